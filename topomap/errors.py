@@ -1,0 +1,28 @@
+"""Exceptions that the CLI turns into a one-line message and exit code 1."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class TopomapError(Exception):
+    """Base class of every error topomap raises on purpose."""
+
+
+class InputError(TopomapError, ValueError):
+    """Bad user input: names the offending file (when there is one) and the problem.
+
+    Examples
+    --------
+    >>> str(InputError("poses.csv", "row 3: heading is NaN"))
+    'poses.csv: row 3: heading is NaN'
+    """
+
+    def __init__(self, path: str | Path | None, problem: str) -> None:
+        self.path = None if path is None else Path(path)
+        self.problem = problem
+        super().__init__(problem if path is None else f"{path}: {problem}")
+
+
+class MapFileError(InputError):
+    """A map, vocabulary or bundle file that is truncated, tampered with or of another version."""

@@ -164,3 +164,120 @@ class FeatureSet:
     def frame_of_row(self) -> np.ndarray:
         """(M,) int64 frame index of every descriptor row."""
         return np.repeat(np.arange(len(self), dtype=np.int64), self.counts())
+
+
+@dataclass(frozen=True)
+class TopoMap:
+    """A topological map: every pipeline stage's frame labels, the regions and their graph.
+
+    The four stages are the paper's Fig. 2 a-d. Frame-level arrays have length N.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Frame names of the mapping sequence.
+    timestamps : (N,) float64
+    positions : (N, 3) float64 or None
+        Odometry used for merging (None: similarity-only map).
+    headings : (N,) float64 or None
+    communities : (N,) int64
+        (a) Louvain communities.
+    pieces : (N,) int64
+        (b) temporally contiguous pieces of the communities.
+    piece_groups : (P,) int64
+        (c) agglomerative (odometry) group of each piece; per frame: ``piece_groups[pieces]``.
+    regions : (N,) int64
+        (d) final regions after the back-merge, numbered 0.. in order of first frame.
+    keyframes : (R,) int64
+        Representative frame per region (signature closest to the region's mean signature).
+    transitions : (T, 3) int64
+        Region graph edges ``(a, b, count)`` with a < b: the sequence passes directly from one
+        region to the other ``count`` times (either direction).
+    signatures : (N, W) scipy.sparse.csr_matrix float32
+        L2-normalised node descriptors (TF-IDF BoW by default).
+    features : FeatureSet or None
+        Map local features, for feature-voting localization.
+    vocabulary : VocabularyTree or None
+        The BoW vocabulary the signatures were made with.
+    region_vocabularies : dict of str -> ndarray, or None
+        Per-region vocabularies for BoW-voting localization (``RegionBowLocalizer.to_arrays``).
+    modularity : float
+        Of the chosen Louvain level.
+    config : dict
+        The :class:`topomap.mapping.MapConfig` as a dict.
+    versions : dict
+        topomap and library versions that built the map.
+    labels : tuple of str or None
+        Ground-truth labels carried from the sequence, for evaluation and display only.
+    source : str
+        The sequence the map was built from.
+    """
+
+    names: tuple[str, ...]
+    timestamps: np.ndarray
+    positions: np.ndarray | None
+    headings: np.ndarray | None
+    communities: np.ndarray
+    pieces: np.ndarray
+    piece_groups: np.ndarray
+    regions: np.ndarray
+    keyframes: np.ndarray
+    transitions: np.ndarray
+    signatures: object
+    features: FeatureSet | None
+    vocabulary: object | None
+    region_vocabularies: dict[str, np.ndarray] | None
+    modularity: float
+    config: dict
+    versions: dict
+    labels: tuple[str, ...] | None = None
+    source: str = ""
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    @property
+    def n_regions(self) -> int:
+        return len(self.keyframes)
+
+    @property
+    def groups(self) -> np.ndarray:
+        """(N,) int64 agglomerative group of each frame (stage c)."""
+        return self.piece_groups[self.pieces]
+
+    def region_frames(self, region: int) -> np.ndarray:
+        """Frame indices of ``region``."""
+        return np.flatnonzero(self.regions == region)
+
+    def region_positions(self) -> np.ndarray | None:
+        """(R, 3) mean position of each region (None without poses)."""
+        if self.positions is None:
+            return None
+        out = np.zeros((self.n_regions, 3))
+        np.add.at(out, self.regions, self.positions)
+        return out / np.bincount(self.regions, minlength=self.n_regions)[:, None]
+
+    def region_graph(self):
+        """The region graph as a ``networkx.Graph``.
+
+        Nodes are region ids with attributes ``n_frames``, ``keyframe`` (frame index),
+        ``keyframe_name``, ``x``, ``y``, ``z`` (mean position, when poses exist); edges carry
+        ``weight`` = number of direct transitions.
+        """
+        import networkx as nx
+
+        g = nx.Graph()
+        counts = np.bincount(self.regions, minlength=self.n_regions)
+        pos = self.region_positions()
+        for r in range(self.n_regions):
+            attrs = {
+                "n_frames": int(counts[r]),
+                "keyframe": int(self.keyframes[r]),
+                "keyframe_name": self.names[int(self.keyframes[r])],
+            }
+            if pos is not None:
+                attrs.update(x=float(pos[r, 0]), y=float(pos[r, 1]), z=float(pos[r, 2]))
+            g.add_node(r, **attrs)
+        for a, b, c in self.transitions.tolist():
+            g.add_edge(int(a), int(b), weight=int(c))
+        return g

@@ -59,10 +59,10 @@ def save_bundle(
     >>> meta["a"], arrays["v"].tolist()
     (1, [0, 1, 2])
     """
-    blobs = {name: _array_bytes(np.asarray(a)) for name, a in arrays.items()}
-    for a in arrays.values():
+    for name, a in arrays.items():
         if np.asarray(a).dtype == object:
-            raise TypeError("object arrays cannot be stored (they would need pickle)")
+            raise TypeError(f"array {name!r}: object arrays cannot be stored (they need pickle)")
+    blobs = {name: _array_bytes(np.asarray(a)) for name, a in arrays.items()}
     manifest = {
         "kind": kind,
         "version": version,

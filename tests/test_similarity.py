@@ -1,0 +1,67 @@
+"""Similarity matrix (Balaska Eq. 4) and graphs: exact values, range, kNN properties."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from topomap.similarity import S_MIN, dense_graph, knn_graph, similarity_matrix
+
+
+def _unit_rows(rng, n, w, density=0.3):
+    m = rng.random((n, w)) * (rng.random((n, w)) < density)
+    norms = np.linalg.norm(m, axis=1, keepdims=True)
+    return np.divide(m, norms, out=np.zeros_like(m), where=norms > 0)
+
+
+def test_exact_values():
+    u = np.array([[1.0, 0.0], [np.sqrt(0.5), np.sqrt(0.5)]])
+    s = similarity_matrix(u)
+    expected = 1 - 0.5 * np.linalg.norm(u[0] - u[1])
+    assert np.isclose(s[0, 1], expected, atol=1e-6)
+    assert np.allclose(np.diag(s), 1.0)
+
+
+def test_range_and_symmetry(rng):
+    v = _unit_rows(rng, 30, 50)
+    s = similarity_matrix(sp.csr_matrix(v))
+    assert s.dtype == np.float32
+    assert np.allclose(s, s.T)
+    assert s.min() >= S_MIN - 1e-6 and s.max() <= 1 + 1e-6
+
+
+def test_empty_signature_gets_minimum():
+    v = np.array([[1.0, 0.0], [0.0, 0.0]])
+    s = similarity_matrix(v)
+    assert np.isclose(s[0, 1], S_MIN) and np.isclose(s[1, 1], S_MIN)
+
+
+def test_dense_graph_has_no_self_loops(rng):
+    s = similarity_matrix(_unit_rows(rng, 12, 20))
+    g = dense_graph(s)
+    assert len(g.edges) == 12 * 11 // 2
+    assert np.all(g.edges[:, 0] < g.edges[:, 1])
+
+
+@settings(max_examples=25, deadline=None)
+@given(n=st.integers(2, 40), k=st.integers(1, 8), seed=st.integers(0, 1000))
+def test_knn_graph_properties(n, k, seed):
+    rng = np.random.default_rng(seed)
+    v = _unit_rows(rng, n, 16, 0.5)
+    g = knn_graph(v, k=k, block=7)
+    assert np.all(g.edges[:, 0] < g.edges[:, 1])  # no self-loops, each edge once
+    assert len(np.unique(g.edges, axis=0)) == len(g.edges)
+    deg = np.bincount(g.edges.ravel(), minlength=n)
+    assert deg.min() >= min(k, n - 1)  # every frame keeps at least its k neighbours
+    s = similarity_matrix(v)
+    assert np.allclose(g.weights, s[g.edges[:, 0], g.edges[:, 1]], atol=1e-6)
+
+
+def test_knn_with_all_neighbours_equals_dense(rng):
+    v = _unit_rows(rng, 10, 12, 0.6)
+    g = knn_graph(v, k=9)
+    d = dense_graph(similarity_matrix(v))
+    assert np.array_equal(g.edges, d.edges)
+    assert np.allclose(g.weights, d.weights, atol=1e-6)

@@ -1,0 +1,257 @@
+"""The ``topomap`` command line: a thin layer over the library.
+
+Known errors (:class:`~topomap.errors.TopomapError`) become one line on stderr and exit 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import fields
+from pathlib import Path
+
+from topomap.errors import InputError, TopomapError
+
+_CONFIG_HELP = {
+    "detector": "local features: orb (binary, default) or sift (float)",
+    "n_features": "f, strongest keypoints kept per image (paper: 300)",
+    "branching": "vocabulary tree branches K (paper: 10)",
+    "levels": "vocabulary tree levels L (paper: 5)",
+    "vocabulary_descriptors": "descriptors sampled to train the vocabulary",
+    "graph": "similarity graph: dense (complete, paper parity) or knn (sparse)",
+    "knn": "neighbours per frame in knn mode",
+    "backend": "Louvain backend: igraph, python-louvain, networkx, leiden",
+    "resolution": "Louvain resolution gamma",
+    "temporal_tolerance": "interruptions of at most this many frames do not split a community",
+    "merge": "odometry merge: robust (default), paper, distance, none (no poses)",
+    "threshold": "inconsistency coefficient threshold r (paper: 0.78)",
+    "linkage": "agglomerative linkage of the paper/distance merges",
+    "merge_distance": "distance cut in metres for --merge distance",
+    "region_vocabulary_alpha": "alpha of the per-region vocabularies k = alpha*N (0: none)",
+    "keep_features": "store map features (feature-voting localization needs them)",
+    "seed": "seed of every random choice",
+}
+
+
+def _add_config_options(p: argparse.ArgumentParser) -> None:
+    from topomap.mapping import PRESETS, MapConfig
+
+    p.add_argument(
+        "--preset", choices=sorted(PRESETS), default="default", help="start from a named preset"
+    )
+    for f in fields(MapConfig):
+        flag = "--" + f.name.replace("_", "-")
+        default = f.default
+        if isinstance(default, bool):
+            p.add_argument(
+                flag, action=argparse.BooleanOptionalAction, default=None, help=_CONFIG_HELP[f.name]
+            )
+        else:
+            p.add_argument(
+                flag,
+                type=type(default),
+                default=None,
+                metavar=f.name.upper(),
+                help=f"{_CONFIG_HELP[f.name]} (default {default})",
+            )
+
+
+def _config_from_args(args: argparse.Namespace):
+    from topomap.mapping import PRESETS, MapConfig, with_overrides
+
+    overrides = {f.name: getattr(args, f.name) for f in fields(MapConfig)}
+    return with_overrides(PRESETS[args.preset], **overrides)
+
+
+def _read_sequence(path: Path, args: argparse.Namespace):
+    from topomap.io.sequences import read_sequence
+
+    return read_sequence(
+        path,
+        fmt=getattr(args, "format", "auto"),
+        poses=getattr(args, "poses", None),
+        labels=getattr(args, "labels_file", None),
+    )
+
+
+def _cache_dir(args: argparse.Namespace) -> Path | None:
+    from topomap.features import default_cache_dir
+
+    if getattr(args, "no_cache", False):
+        return None
+    return args.cache_dir or default_cache_dir()
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from topomap.sim import simulate
+
+    out = simulate(
+        args.out_dir,
+        frames=args.frames,
+        condition=args.condition,
+        traverse=args.traverse,
+        seed=args.seed,
+        width=args.width,
+        height=args.height,
+        quiet=args.quiet,
+    )
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_build(args: argparse.Namespace) -> int:
+    from topomap.io.mapfile import save_map
+    from topomap.mapping import build_map_timed
+
+    config = _config_from_args(args)
+    seq = _read_sequence(args.sequence, args)
+    res = build_map_timed(seq, config, cache_dir=_cache_dir(args), quiet=args.quiet)
+    save_map(res.map, args.output)
+    if not args.quiet:
+        stages = "  ".join(f"{k} {v:.1f}s" for k, v in res.timings.items())
+        print(
+            f"{len(res.map)} frames -> {res.map.n_regions} regions "
+            f"({int(res.map.communities.max()) + 1} communities, "
+            f"{int(res.map.pieces.max()) + 1} pieces); modularity {res.map.modularity:.3f}"
+        )
+        print(f"stages: {stages}")
+    print(f"wrote {args.output}")
+    return 0
+
+
+def _labels_for(topo, labels_file: Path | None) -> list[str]:
+    from topomap.io.labels import read_labels
+
+    if labels_file is None:
+        if topo.labels is None:
+            raise InputError(None, "no ground-truth labels: pass --labels FILE")
+        return list(topo.labels)
+    table = read_labels(labels_file)
+    missing = [n for n in topo.names if n not in table]
+    if missing:
+        raise InputError(labels_file, f"no label for frame {missing[0]} ({len(missing)} missing)")
+    return [table[n] for n in topo.names]
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from topomap.evaluation import clustering_report
+    from topomap.io.mapfile import load_map
+
+    topo = load_map(args.map)
+    report = clustering_report(topo.regions, _labels_for(topo, args.labels))
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=1))
+    else:
+        print(report.table())
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from topomap.io.mapfile import export_map, load_map
+
+    out = args.output or args.map.with_suffix("." + args.format)
+    export_map(load_map(args.map), out, args.format)
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from topomap.evaluation import clustering_report
+    from topomap.io.mapfile import save_map
+    from topomap.io.sequences import read_sequence
+    from topomap.mapping import MapConfig, build_map_timed
+    from topomap.sim import simulate
+
+    work = Path(args.out_dir) if args.out_dir else Path(tempfile.mkdtemp(prefix="topomap-demo-"))
+    t0 = time.perf_counter()
+    print(f"simulating the demo world ({args.frames} frames, cloudy) in {work}/world ...")
+    seq_dir = simulate(work / "world", frames=args.frames, seed=args.seed, quiet=args.quiet)
+    seq = read_sequence(seq_dir)
+    print("building the map ...")
+    res = build_map_timed(seq, MapConfig(seed=args.seed), cache_dir=None, quiet=args.quiet)
+    save_map(res.map, work / "world.topomap")
+    assert seq.labels is not None
+    report = clustering_report(res.map.regions, seq.labels)
+    print(report.table())
+    print(f"map: {work / 'world.topomap'}  ({time.perf_counter() - t0:.0f} s in all)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    import topomap
+
+    p = argparse.ArgumentParser(
+        prog="topomap",
+        description="Topological semantic maps from robot image sequences.",
+    )
+    p.add_argument("--version", action="version", version=f"topomap {topomap.__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def add(name: str, fn: Callable[[argparse.Namespace], int], help_: str):
+        sp = sub.add_parser(name, help=help_, description=help_)
+        sp.set_defaults(func=fn)
+        sp.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+        return sp
+
+    s = add("simulate", cmd_simulate, "render the synthetic world into a sequence folder")
+    s.add_argument("out_dir", type=Path)
+    s.add_argument("--frames", type=int, default=1600)
+    s.add_argument("--condition", default="cloudy", help="cloudy, sunny or night")
+    s.add_argument("--traverse", type=int, default=0, help="0 = mapping run, 1.. = later runs")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--width", type=int, default=320)
+    s.add_argument("--height", type=int, default=240)
+
+    b = add("build", cmd_build, "build a topological map from an image sequence")
+    b.add_argument("sequence", type=Path, help="sequence folder, video or image folder")
+    b.add_argument("-o", "--output", type=Path, required=True, help="map file to write")
+    b.add_argument("--format", default="auto", help="sequence format (auto, folder, cold, ...)")
+    b.add_argument("--poses", type=Path, help="poses file (CSV, TUM, KITTI) beside the images")
+    b.add_argument("--labels-file", type=Path, help="ground-truth labels to keep in the map")
+    b.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
+    b.add_argument("--no-cache", action="store_true", help="do not cache features")
+    _add_config_options(b)
+
+    e = add("evaluate", cmd_evaluate, "score a map's regions against ground-truth places")
+    e.add_argument("map", type=Path)
+    e.add_argument("--labels", type=Path, help="labels file (`name label` lines)")
+    e.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+    x = add("export", cmd_export, "export the region graph (graphml) or the labelling (json)")
+    x.add_argument("map", type=Path)
+    x.add_argument("--format", choices=["graphml", "json"], default="graphml")
+    x.add_argument("-o", "--output", type=Path)
+
+    d = add("demo", cmd_demo, "simulate the demo world, build its map, evaluate it")
+    d.add_argument("--frames", type=int, default=1600)
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--out-dir", type=Path, help="keep the outputs here (default: a temp dir)")
+
+    for extra in _EXTRA_COMMANDS:
+        extra(add)
+    return p
+
+
+#: Later stages (localization, retrieval, viewer) register their sub-commands here.
+_EXTRA_COMMANDS: list[Callable] = []
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except TopomapError as exc:
+        print(f"topomap {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

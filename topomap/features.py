@@ -1,0 +1,379 @@
+"""Local features (METHODS.md §1): OpenCV detectors, the f strongest keypoints by response.
+
+ORB (binary, Hamming) is the fast default; SIFT (float, L2) stands in for the paper's SURF,
+which is patented and absent from PyPI's OpenCV. AKAZE registers when the installed OpenCV
+has it. Extraction runs over frames in a thread pool (OpenCV releases the GIL) and is cached
+on disk in chunks keyed by a hash of the detector config and the image files, so a re-run
+skips finished work.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from topomap.errors import InputError
+from topomap.io.bundle import load_bundle, save_bundle
+from topomap.progress import progress
+from topomap.registry import Registry
+from topomap.types import FeatureSet, Sequence
+
+#: Bump when extraction changes in a way that invalidates cached features.
+_CACHE_VERSION = 1
+_CHUNK = 128
+#: Detectors that cap their own output are asked for this many times f candidates.
+CANDIDATE_FACTOR = 2
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Which detector and how many keypoints.
+
+    Attributes
+    ----------
+    detector : str
+        A name in :data:`DETECTORS` (``orb``, ``sift``, ``akaze`` where available).
+    n_features : int
+        f, the number of strongest keypoints kept per image (Balaska: 300).
+    """
+
+    detector: str = "orb"
+    n_features: int = 300
+
+    def __post_init__(self) -> None:
+        if self.n_features < 1:
+            raise InputError(None, f"n_features must be >= 1, got {self.n_features}")
+
+
+class Detector(Protocol):
+    """A local-feature detector plugin.
+
+    ``detect(grey)`` returns keypoints (K, 2) float32, responses (K,), sizes (K,) and
+    descriptors (K, D) (uint8 packed bits when ``binary``, else float32), at most ``n_features``.
+    """
+
+    name: str
+    binary: bool
+    descriptor_width: int
+
+    def detect(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...
+
+
+DETECTORS: Registry[Detector] = Registry("detectors")
+
+
+class OpenCVDetector:
+    """Wraps an OpenCV ``Feature2D`` factory and keeps the ``n_features`` strongest keypoints.
+
+    Keypoints are ordered by decreasing response (ties by position), so the top-f cut and
+    the descriptor order are deterministic.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        factory: Callable[[], cv2.Feature2D],
+        *,
+        binary: bool,
+        descriptor_width: int,
+        n_features: int,
+    ) -> None:
+        self.name = name
+        self.binary = binary
+        self.descriptor_width = descriptor_width
+        self.n_features = n_features
+        self._factory = factory
+        self._engine: cv2.Feature2D | None = None
+
+    def detect(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        # one engine per detector instance; callers give each thread its own instance
+        if self._engine is None:
+            self._engine = self._factory()
+        kps, desc = self._engine.detectAndCompute(grey, None)
+        dtype = np.uint8 if self.binary else np.float32
+        if desc is None or len(kps) == 0:
+            empty = np.zeros((0, 2), np.float32)
+            return (
+                empty,
+                np.zeros(0, np.float32),
+                np.zeros(0, np.float32),
+                np.zeros((0, self.descriptor_width), dtype),
+            )
+        xy = np.array([k.pt for k in kps], dtype=np.float32).reshape(-1, 2)
+        resp = np.array([k.response for k in kps], dtype=np.float32)
+        size = np.array([k.size for k in kps], dtype=np.float32)
+        order = np.lexsort((xy[:, 0], xy[:, 1], -resp))[: self.n_features]
+        return xy[order], resp[order], size[order], np.ascontiguousarray(desc[order], dtype=dtype)
+
+
+@DETECTORS.register("orb")
+def orb(n_features: int = 300) -> Detector:
+    """ORB, 256-bit binary descriptors (32 bytes), Hamming distance."""
+    # ORB spreads nfeatures over its pyramid levels, so ORB(f) is not the f strongest:
+    # ask for CANDIDATE_FACTOR * f candidates and cut by response
+    return OpenCVDetector(
+        "orb",
+        lambda: cv2.ORB_create(nfeatures=CANDIDATE_FACTOR * n_features),
+        binary=True,
+        descriptor_width=32,
+        n_features=n_features,
+    )
+
+
+@DETECTORS.register("sift")
+def sift(n_features: int = 300) -> Detector:
+    """SIFT, 128-D float descriptors, L2 distance (the float stand-in for SURF)."""
+    return OpenCVDetector(
+        "sift",
+        lambda: cv2.SIFT_create(nfeatures=n_features),
+        binary=False,
+        descriptor_width=128,
+        n_features=n_features,
+    )
+
+
+if hasattr(cv2, "AKAZE_create"):
+
+    @DETECTORS.register("akaze")
+    def akaze(n_features: int = 300) -> Detector:
+        """AKAZE, 486-bit binary MLDB descriptors (61 bytes), Hamming distance."""
+        return OpenCVDetector(
+            "akaze",
+            cv2.AKAZE_create,
+            binary=True,
+            descriptor_width=61,
+            n_features=n_features,
+        )
+
+
+def make_detector(config: FeatureConfig) -> Detector:
+    """Instantiate the detector of ``config``."""
+    return DETECTORS.create(config.detector, n_features=config.n_features)
+
+
+def to_grey(image: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 grey image from a BGR, BGRA or grey array."""
+    if image.ndim == 2:
+        return image if image.dtype == np.uint8 else cv2.convertScaleAbs(image)
+    if image.ndim == 3 and image.shape[2] == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    if image.ndim == 3 and image.shape[2] == 4:
+        return cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY)
+    raise InputError(None, f"an image must be (H, W) or (H, W, 3), got shape {image.shape}")
+
+
+def extract_image(image: np.ndarray, config: FeatureConfig = FeatureConfig()) -> FeatureSet:
+    """Features of one image (a one-frame :class:`FeatureSet`).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> img = (np.random.default_rng(0).random((120, 160)) * 255).astype(np.uint8)
+    >>> fs = extract_image(img)
+    >>> fs.descriptors.dtype, fs.descriptors.shape[1], len(fs)
+    (dtype('uint8'), 32, 1)
+    """
+    det = make_detector(config)
+    return _stack([det.detect(to_grey(image))], det.binary, det.descriptor_width)
+
+
+def _stack(
+    results: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], binary: bool, width: int
+) -> FeatureSet:
+    counts = np.array([len(r[1]) for r in results], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    dtype = np.uint8 if binary else np.float32
+    if results:
+        kps = np.concatenate([r[0] for r in results]).astype(np.float32).reshape(-1, 2)
+        resp = np.concatenate([r[1] for r in results]).astype(np.float32)
+        sizes = np.concatenate([r[2] for r in results]).astype(np.float32)
+        desc = np.concatenate([r[3] for r in results]).astype(dtype).reshape(-1, width)
+    else:
+        kps, resp, sizes = np.zeros((0, 2), np.float32), np.zeros(0, np.float32), np.zeros(0)
+        desc = np.zeros((0, width), dtype)
+    return FeatureSet(
+        keypoints=kps,
+        responses=resp,
+        descriptors=desc,
+        offsets=offsets,
+        binary=binary,
+        sizes=sizes.astype(np.float32),
+    )
+
+
+def concatenate(parts: list[FeatureSet]) -> FeatureSet:
+    """Join feature sets of consecutive frame ranges into one."""
+    if not parts:
+        raise InputError(None, "no feature sets to concatenate")
+    offsets = [np.zeros(1, np.int64)]
+    base = 0
+    for p in parts:
+        offsets.append(p.offsets[1:] + base)
+        base += int(p.offsets[-1])
+    return FeatureSet(
+        keypoints=np.concatenate([p.keypoints for p in parts]),
+        responses=np.concatenate([p.responses for p in parts]),
+        descriptors=np.concatenate([p.descriptors for p in parts]),
+        offsets=np.concatenate(offsets),
+        binary=parts[0].binary,
+        sizes=np.concatenate(
+            [p.sizes if p.sizes is not None else np.zeros(len(p.responses)) for p in parts]
+        ).astype(np.float32),
+    )
+
+
+def default_cache_dir() -> Path:
+    """``$TOPOMAP_CACHE`` or ``$XDG_CACHE_HOME/topomap`` (``~/.cache/topomap``)."""
+    if os.environ.get("TOPOMAP_CACHE"):
+        return Path(os.environ["TOPOMAP_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "topomap"
+
+
+def _chunk_key(seq: Sequence, config: FeatureConfig, start: int, stop: int) -> str:
+    """Hash of detector config, OpenCV version and the chunk's images (path, size, mtime)."""
+    h = hashlib.sha256()
+    h.update(json.dumps([_CACHE_VERSION, cv2.__version__, asdict(config)]).encode())
+    if seq.video_path is not None:
+        st = seq.video_path.stat()
+        h.update(
+            f"{seq.video_path.resolve()}|{st.st_size}|{st.st_mtime_ns}|{start}:{stop}".encode()
+        )
+    else:
+        for p in seq.image_paths[start:stop]:
+            try:
+                st = p.stat()
+            except OSError:
+                raise InputError(p, "image file is missing") from None
+            h.update(f"{p.resolve()}|{st.st_size}|{st.st_mtime_ns}\n".encode())
+    return h.hexdigest()[:32]
+
+
+def _iter_images(seq: Sequence, start: int, stop: int) -> Iterator[np.ndarray]:
+    if seq.video_path is None:
+        for i in range(start, stop):
+            yield seq.image(i)
+        return
+    cap = cv2.VideoCapture(str(seq.video_path))
+    try:
+        cap.set(cv2.CAP_PROP_POS_FRAMES, start)
+        for i in range(start, stop):
+            ok, img = cap.read()
+            if not ok:
+                raise InputError(seq.video_path, f"cannot decode frame {i}")
+            yield img
+    finally:
+        cap.release()
+
+
+def extract_features(
+    seq: Sequence,
+    config: FeatureConfig = FeatureConfig(),
+    *,
+    cache_dir: Path | None = None,
+    workers: int | None = None,
+    quiet: bool = False,
+) -> FeatureSet:
+    """Features of every frame of ``seq``, in frame order.
+
+    Parameters
+    ----------
+    seq : Sequence
+    config : FeatureConfig
+    cache_dir : Path or None
+        Folder for cached chunks (:func:`default_cache_dir` is a good choice); None: no cache.
+    workers : int or None
+        Threads (default: CPU count).
+    quiet : bool
+        No progress bar.
+
+    Returns
+    -------
+    FeatureSet
+        Same result whatever ``workers`` and whether it came from the cache.
+    """
+    det0 = make_detector(config)
+    n = len(seq)
+    workers = workers or os.cpu_count() or 1
+    if n == 0:
+        return _stack([], det0.binary, det0.descriptor_width)
+    # per-thread detectors: OpenCV Feature2D objects are not safe to share across threads
+    detectors = [make_detector(config) for _ in range(workers)]
+    parts: list[FeatureSet] = []
+    chunks = [(s, min(s + _CHUNK, n)) for s in range(0, n, _CHUNK)]
+    bar = progress(chunks, desc=f"features ({config.detector})", total=len(chunks), quiet=quiet)
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        for start, stop in bar:
+            cache_file = None
+            if cache_dir is not None:
+                key = _chunk_key(seq, config, start, stop)
+                cache_file = Path(cache_dir) / "features" / f"{key}.bundle"
+                if cache_file.is_file():
+                    try:
+                        parts.append(_load_chunk(cache_file))
+                        continue
+                    except InputError:
+                        pass  # a damaged cache entry is recomputed, never trusted
+            greys = [to_grey(img) for img in _iter_images(seq, start, stop)]
+            if workers > 1:
+                results = _run_slotted(pool, detectors, greys)
+            else:
+                results = [detectors[0].detect(g) for g in greys]
+            part = _stack(results, det0.binary, det0.descriptor_width)
+            if cache_file is not None:
+                _save_chunk(cache_file, part)
+            parts.append(part)
+    return concatenate(parts)
+
+
+def _run_slotted(
+    pool: ThreadPoolExecutor, detectors: list[Detector], greys: list[np.ndarray]
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Detect on ``greys`` with one task per detector, each handling every w-th image."""
+    w = len(detectors)
+
+    def run(slot: int) -> list[tuple[int, tuple]]:
+        return [(j, detectors[slot].detect(greys[j])) for j in range(slot, len(greys), w)]
+
+    out: list = [None] * len(greys)
+    for fut in [pool.submit(run, s) for s in range(w)]:
+        for j, r in fut.result():
+            out[j] = r
+    return out
+
+
+def _save_chunk(path: Path, fs: FeatureSet) -> None:
+    save_bundle(
+        path,
+        kind="topomap-features",
+        version=_CACHE_VERSION,
+        meta={"binary": fs.binary},
+        arrays={
+            "keypoints": fs.keypoints,
+            "responses": fs.responses,
+            "descriptors": fs.descriptors,
+            "offsets": fs.offsets,
+            "sizes": fs.sizes if fs.sizes is not None else np.zeros(len(fs.responses), np.float32),
+        },
+    )
+
+
+def _load_chunk(path: Path) -> FeatureSet:
+    meta, a = load_bundle(path, kind="topomap-features", version=_CACHE_VERSION)
+    return FeatureSet(
+        keypoints=a["keypoints"],
+        responses=a["responses"],
+        descriptors=a["descriptors"],
+        offsets=a["offsets"],
+        binary=bool(meta["binary"]),
+        sizes=a["sizes"],
+    )

@@ -1,0 +1,348 @@
+"""``build_map(sequence, config)``: the whole mapping pipeline of Balaska et al.
+
+features (§1) -> vocabulary-tree TF-IDF BoW (§2) -> similarity graph (§3) -> Louvain (§4)
+-> temporal split (§5) -> odometry merge (§6) -> back-merge into regions (§7)
+-> region graph, keyframes, per-region vocabularies for localization (§8).
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from topomap.communities import detect_communities
+from topomap.errors import InputError
+from topomap.features import FeatureConfig, extract_features
+from topomap.merge import back_merge, merge_pieces
+from topomap.similarity import dense_graph, knn_graph, similarity_matrix
+from topomap.temporal import temporal_split
+from topomap.types import FeatureSet, Sequence, TopoMap
+from topomap.vocabulary import VocabularyTree
+
+MERGE_METHODS = ("robust", "paper", "distance", "none")
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    """Every parameter of the mapping pipeline, with the papers' defaults (METHODS.md).
+
+    Attributes
+    ----------
+    detector, n_features : str, int
+        Local features (§1): ``orb`` (default) or ``sift``; f = 300 strongest.
+    branching, levels : int
+        Vocabulary tree K = 10, L = 5 (§2).
+    vocabulary_descriptors : int
+        Training sample size of the vocabulary (seeded).
+    graph : str
+        ``dense`` (complete graph, paper parity) or ``knn`` (each frame keeps its ``knn``
+        most similar frames, symmetrised) (§3).
+    knn : int
+    backend : str
+        Community backend: ``igraph`` (default), ``python-louvain``, ``networkx``, ``leiden`` (§4).
+    resolution : float
+        Louvain resolution gamma.
+    temporal_tolerance : int
+        Interruptions of at most this many frames do not split a community (§5; 0 = paper).
+    merge : str
+        ``robust`` (default), ``paper`` (centroids, single linkage, inconsistency cut),
+        ``distance`` (centroids, distance cut in metres) or ``none`` (no odometry: regions are
+        the Louvain communities' back-merged pieces; for sequences without poses) (§6).
+    threshold : float
+        Inconsistency coefficient threshold r (paper 0.78).
+    linkage : str
+        Agglomerative linkage for ``paper``/``distance``.
+    merge_distance : float
+        Cut in metres for ``merge="distance"``.
+    region_vocabulary_alpha : float
+        alpha of the per-region vocabularies (k = alpha N_r, §8); 0 = do not build them.
+    keep_features : bool
+        Store the map's local features (needed for feature-voting localization).
+    seed : int
+        Every random choice of the build flows from it.
+    """
+
+    detector: str = "orb"
+    n_features: int = 300
+    branching: int = 10
+    levels: int = 5
+    vocabulary_descriptors: int = 200_000
+    graph: str = "dense"
+    knn: int = 20
+    backend: str = "igraph"
+    resolution: float = 1.0
+    temporal_tolerance: int = 0
+    merge: str = "robust"
+    threshold: float = 0.78
+    linkage: str = "single"
+    merge_distance: float = 2.0
+    region_vocabulary_alpha: float = 0.3
+    keep_features: bool = True
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.graph not in ("dense", "knn"):
+            raise InputError(None, f"graph must be 'dense' or 'knn', got {self.graph!r}")
+        if self.merge not in MERGE_METHODS:
+            raise InputError(None, f"merge must be one of {MERGE_METHODS}, got {self.merge!r}")
+        if self.knn < 1:
+            raise InputError(None, f"knn must be >= 1, got {self.knn}")
+        if not 0.0 <= self.region_vocabulary_alpha <= 1.0:
+            raise InputError(None, "region_vocabulary_alpha must be in [0, 1]")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> MapConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise InputError(None, f"unknown map config keys: {sorted(unknown)}")
+        return cls(**d)
+
+    @property
+    def feature_config(self) -> FeatureConfig:
+        return FeatureConfig(detector=self.detector, n_features=self.n_features)
+
+
+#: Named presets; ``paper`` is Balaska's procedure exactly (python-louvain, paper merge).
+PRESETS: dict[str, MapConfig] = {
+    "default": MapConfig(),
+    "paper": MapConfig(backend="python-louvain", merge="paper", threshold=0.78),
+    "fast": MapConfig(graph="knn", knn=20),
+}
+
+
+@dataclass(frozen=True)
+class BuildResult:
+    """A map and the wall-clock seconds of each stage."""
+
+    map: TopoMap
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def library_versions() -> dict[str, str]:
+    """Versions of topomap and the libraries whose output the map depends on."""
+    import cv2
+    import igraph
+    import networkx
+    import scipy
+    import sklearn
+
+    import topomap
+
+    return {
+        "topomap": topomap.__version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "opencv": cv2.__version__,
+        "igraph": igraph.__version__,
+        "networkx": networkx.__version__,
+        "scikit-learn": sklearn.__version__,
+    }
+
+
+def region_transitions(regions: np.ndarray) -> np.ndarray:
+    """(T, 3) int64 ``(a, b, count)``, a < b: direct passages between regions in the sequence.
+
+    Examples
+    --------
+    >>> region_transitions(np.array([0, 0, 1, 1, 0, 2, 2])).tolist()
+    [[0, 1, 2], [0, 2, 1]]
+    """
+    regions = np.asarray(regions)
+    change = np.flatnonzero(regions[1:] != regions[:-1])
+    if change.size == 0:
+        return np.zeros((0, 3), np.int64)
+    a, b = regions[change], regions[change + 1]
+    pairs = np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1)
+    uniq, counts = np.unique(pairs, axis=0, return_counts=True)
+    return np.column_stack([uniq, counts]).astype(np.int64)
+
+
+def region_keyframes(regions: np.ndarray, signatures: sp.csr_matrix | np.ndarray) -> np.ndarray:
+    """(R,) int64: per region, the frame whose signature is closest to the region's mean.
+
+    Ties go to the earliest frame; empty signatures never win over non-empty ones.
+    """
+    n_regions = int(regions.max()) + 1 if regions.size else 0
+    member = sp.csr_matrix(
+        (np.ones(len(regions)), (regions, np.arange(len(regions)))), shape=(n_regions, len(regions))
+    )
+    mean = member @ signatures  # (R, W) sums: same argmax as the mean
+    score = np.asarray((sp.csr_matrix(signatures) @ sp.csr_matrix(mean).T).todense())
+    score = score[np.arange(len(regions)), regions]
+    out = np.empty(n_regions, dtype=np.int64)
+    for r in range(n_regions):
+        frames = np.flatnonzero(regions == r)
+        out[r] = frames[int(np.argmax(score[frames]))]
+    return out
+
+
+def _check_sequence(seq: Sequence, config: MapConfig) -> None:
+    if len(seq) == 0:
+        raise InputError(seq.source or None, "the sequence has no frames")
+    if config.merge != "none" and seq.positions is None:
+        raise InputError(
+            seq.source or None,
+            "odometry merge needs poses and this sequence has none; "
+            "give a poses file, or build a similarity-only map with merge='none' (--merge none)",
+        )
+    if seq.positions is not None and not np.all(np.isfinite(seq.positions)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(seq.positions), axis=1))[0])
+        raise InputError(seq.source or None, f"frame {seq.names[bad]}: pose is NaN or infinite")
+
+
+def build_map_timed(
+    seq: Sequence,
+    config: MapConfig = MapConfig(),
+    *,
+    features: FeatureSet | None = None,
+    cache_dir: Path | None = None,
+    quiet: bool = False,
+) -> BuildResult:
+    """:func:`build_map` that also reports the seconds spent in each stage."""
+    _check_sequence(seq, config)
+    t: dict[str, float] = {}
+    clock = time.perf_counter()
+
+    def lap(name: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        t[name] = now - clock
+        clock = now
+
+    if features is None:
+        features = extract_features(seq, config.feature_config, cache_dir=cache_dir, quiet=quiet)
+    elif len(features) != len(seq):
+        raise InputError(None, f"{len(features)} feature frames for {len(seq)} sequence frames")
+    lap("features")
+
+    vocab = VocabularyTree(
+        config.branching,
+        config.levels,
+        seed=config.seed,
+        max_descriptors=config.vocabulary_descriptors,
+        quiet=quiet,
+    ).fit(features.descriptors, features.offsets)
+    lap("vocabulary")
+    signatures = vocab.transform(features.descriptors, features.offsets)
+    lap("bow")
+
+    similarity = None
+    if config.graph == "dense":
+        similarity = similarity_matrix(signatures)
+        graph = dense_graph(similarity)
+    else:
+        graph = knn_graph(signatures, k=config.knn)
+    lap("graph")
+
+    comm = detect_communities(
+        graph, backend=config.backend, resolution=config.resolution, seed=config.seed
+    )
+    lap("communities")
+    pieces = temporal_split(comm.labels, tolerance=config.temporal_tolerance)
+    lap("temporal")
+    if config.merge == "none":
+        piece_groups = np.arange(int(pieces.max()) + 1, dtype=np.int64)
+    else:
+        assert seq.positions is not None
+        merged = merge_pieces(
+            pieces,
+            seq.positions,
+            method=config.merge,
+            threshold=config.threshold,
+            linkage=config.linkage,
+            distance=config.merge_distance,
+            similarity=similarity,
+        )
+        piece_groups = np.asarray(merged.groups, dtype=np.int64)
+    regions = back_merge(comm.labels, pieces, piece_groups)
+    lap("merge")
+
+    keyframes = region_keyframes(regions, signatures)
+    transitions = region_transitions(regions)
+    region_vocabularies = None
+    if config.region_vocabulary_alpha > 0:
+        from topomap.localize import RegionBowLocalizer
+
+        desc_regions = regions[features.frame_of_row()]
+        loc = RegionBowLocalizer(alpha=config.region_vocabulary_alpha, seed=config.seed)
+        region_vocabularies = loc.fit(
+            features.descriptors, desc_regions, features.binary
+        ).to_arrays()
+    lap("region_vocabularies")
+
+    topo = TopoMap(
+        names=seq.names,
+        timestamps=np.asarray(seq.timestamps, dtype=np.float64),
+        positions=seq.positions,
+        headings=seq.headings,
+        communities=comm.labels,
+        pieces=pieces,
+        piece_groups=piece_groups,
+        regions=regions,
+        keyframes=keyframes,
+        transitions=transitions,
+        signatures=sp.csr_matrix(signatures, dtype=np.float32),
+        features=features if config.keep_features else None,
+        vocabulary=vocab,
+        region_vocabularies=region_vocabularies,
+        modularity=comm.modularity,
+        config=config.to_dict(),
+        versions=library_versions(),
+        labels=seq.labels,
+        source=seq.source,
+    )
+    return BuildResult(topo, t)
+
+
+def build_map(
+    seq: Sequence,
+    config: MapConfig = MapConfig(),
+    *,
+    features: FeatureSet | None = None,
+    cache_dir: Path | None = None,
+    quiet: bool = False,
+) -> TopoMap:
+    """Build the topological map of ``seq``.
+
+    Parameters
+    ----------
+    seq : Sequence
+        Frames in order; poses are required unless ``config.merge == "none"``.
+    config : MapConfig
+    features : FeatureSet or None
+        Precomputed features (else extracted, cached in ``cache_dir`` when given).
+    cache_dir : Path or None
+    quiet : bool
+        No progress bars.
+
+    Returns
+    -------
+    TopoMap
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from topomap.sim import simulate
+    >>> from topomap.io.sequences import read_sequence
+    >>> seq = read_sequence(simulate(Path(tempfile.mkdtemp()) / "w", frames=120, quiet=True))
+    >>> m = build_map(seq, MapConfig(levels=3), quiet=True)
+    >>> len(m) == 120 and m.n_regions >= 1
+    True
+    """
+    return build_map_timed(seq, config, features=features, cache_dir=cache_dir, quiet=quiet).map
+
+
+def with_overrides(config: MapConfig, **overrides: Any) -> MapConfig:
+    """``config`` with the non-None ``overrides`` applied (CLI options)."""
+    return replace(config, **{k: v for k, v in overrides.items() if v is not None})

@@ -1,0 +1,173 @@
+"""Similarity matrices and graphs over L2-normalised signatures (METHODS.md §3).
+
+Balaska Eq. 4: S = 1 - 0.5 * ||u - v||_2 = 1 - 0.5 * sqrt(2 - 2 <u, v>) on unit vectors,
+in [1 - sqrt(2)/2, 1] ~ [0.293, 1]. Inner products come from one sparse matrix product
+(an inverted index in effect), never N^2 Python calls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from topomap.errors import InputError
+
+#: The smallest S (orthogonal unit vectors, or an empty signature against anything).
+S_MIN = 1.0 - np.sqrt(2.0) / 2.0
+
+
+def distance_to_similarity(dot: np.ndarray) -> np.ndarray:
+    """S = 1 - 0.5 sqrt(2 - 2 dot), for inner products ``dot`` of unit vectors.
+
+    Examples
+    --------
+    >>> distance_to_similarity(np.array([1.0, 0.0])).round(3).tolist()
+    [1.0, 0.293]
+    """
+    d2 = np.clip(2.0 - 2.0 * dot, 0.0, 4.0)
+    return (1.0 - 0.5 * np.sqrt(d2)).astype(dot.dtype if dot.dtype.kind == "f" else np.float64)
+
+
+def _gram(a: sp.csr_matrix | np.ndarray, b: sp.csr_matrix | np.ndarray) -> np.ndarray:
+    out = a @ b.T
+    if sp.issparse(out):
+        out = out.toarray()
+    return np.asarray(out, dtype=np.float32)
+
+
+def _check_vectors(vectors: sp.csr_matrix | np.ndarray, what: str) -> None:
+    if vectors.ndim != 2:
+        raise InputError(None, f"{what} must be a 2-D (N, W) matrix, got shape {vectors.shape}")
+
+
+def similarity_matrix(
+    vectors: sp.csr_matrix | np.ndarray, others: sp.csr_matrix | np.ndarray | None = None
+) -> np.ndarray:
+    """Dense Balaska similarity between rows of ``vectors`` (and ``others``).
+
+    Parameters
+    ----------
+    vectors : (N, W) sparse or dense, L2-normalised rows (zero rows allowed: empty images)
+    others : (M, W) or None
+        When given, the result is (N, M); otherwise (N, N) with diagonal 1 for non-empty rows.
+
+    Returns
+    -------
+    (N, N) or (N, M) float32
+
+    Examples
+    --------
+    >>> v = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 0.0]])
+    >>> similarity_matrix(v).round(3)
+    array([[1.   , 0.293, 1.   ],
+           [0.293, 1.   , 0.293],
+           [1.   , 0.293, 1.   ]], dtype=float32)
+    """
+    _check_vectors(vectors, "vectors")
+    b = vectors if others is None else others
+    _check_vectors(b, "others")
+    if b.shape[1] != vectors.shape[1]:
+        raise InputError(None, f"signature widths differ: {vectors.shape[1]} vs {b.shape[1]}")
+    return distance_to_similarity(_gram(vectors, b))
+
+
+@dataclass(frozen=True)
+class WeightedGraph:
+    """An undirected weighted graph without self-loops, as edge arrays.
+
+    Attributes
+    ----------
+    n_nodes : int
+    edges : (E, 2) int64, ``edges[:, 0] < edges[:, 1]``, sorted
+    weights : (E,) float64, > 0
+    """
+
+    n_nodes: int
+    edges: np.ndarray
+    weights: np.ndarray
+
+    def to_networkx(self):  # -> nx.Graph (networkx imported lazily: it is slow to import)
+        import networkx as nx
+
+        g = nx.Graph()
+        g.add_nodes_from(range(self.n_nodes))
+        g.add_weighted_edges_from(
+            zip(
+                self.edges[:, 0].tolist(),
+                self.edges[:, 1].tolist(),
+                self.weights.tolist(),
+                strict=True,
+            )
+        )
+        return g
+
+    def to_sparse(self) -> sp.csr_matrix:
+        """Symmetric (N, N) adjacency matrix."""
+        i, j = self.edges[:, 0], self.edges[:, 1]
+        a = sp.coo_matrix(
+            (np.concatenate([self.weights, self.weights]), (np.r_[i, j], np.r_[j, i])),
+            shape=(self.n_nodes, self.n_nodes),
+        )
+        return a.tocsr()
+
+
+def dense_graph(similarity: np.ndarray) -> WeightedGraph:
+    """The complete weighted graph of a similarity matrix (paper parity), no self-loops.
+
+    Examples
+    --------
+    >>> g = dense_graph(np.array([[1.0, 0.5, 0.4], [0.5, 1.0, 0.9], [0.4, 0.9, 1.0]]))
+    >>> g.edges.tolist(), g.weights.tolist()
+    ([[0, 1], [0, 2], [1, 2]], [0.5, 0.4, 0.9])
+    """
+    n = similarity.shape[0]
+    if similarity.shape != (n, n):
+        raise InputError(None, f"a similarity matrix must be square, got {similarity.shape}")
+    i, j = np.triu_indices(n, k=1)
+    w = np.asarray(similarity[i, j], dtype=np.float64)
+    if not np.all(np.isfinite(w)):
+        raise InputError(None, "similarity matrix has NaN or infinite entries")
+    keep = w > 0
+    return WeightedGraph(n, np.stack([i[keep], j[keep]], axis=1).astype(np.int64), w[keep])
+
+
+def knn_graph(
+    vectors: sp.csr_matrix | np.ndarray, k: int = 20, *, block: int = 1024
+) -> WeightedGraph:
+    """Sparse graph: each frame keeps its ``k`` most similar frames, symmetrised (union).
+
+    Memory is O(N k + block N): the N x N matrix is never held, so long sequences fit.
+    Edge weight = Balaska similarity S. Ties are broken by frame index.
+
+    Examples
+    --------
+    >>> v = np.eye(4)[[0, 0, 1, 1]]
+    >>> knn_graph(v, k=1).edges.tolist()
+    [[0, 1], [2, 3]]
+    """
+    _check_vectors(vectors, "vectors")
+    n = vectors.shape[0]
+    if k < 1:
+        raise InputError(None, f"k must be >= 1, got {k}")
+    k = min(k, n - 1)
+    if k <= 0:
+        return WeightedGraph(n, np.zeros((0, 2), np.int64), np.zeros(0))
+    rows, cols, vals = [], [], []
+    csr = sp.csr_matrix(vectors) if not sp.issparse(vectors) else vectors.tocsr()
+    for start in range(0, n, block):
+        stop = min(start + block, n)
+        s = distance_to_similarity(_gram(csr[start:stop], csr))
+        s[np.arange(stop - start), np.arange(start, stop)] = -np.inf  # no self-loops
+        # stable top-k: sort by (-S, index)
+        idx = np.argsort(-s, axis=1, kind="stable")[:, :k]
+        rows.append(np.repeat(np.arange(start, stop), k))
+        cols.append(idx.ravel())
+        vals.append(np.take_along_axis(s, idx, axis=1).ravel())
+    r, c, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals).astype(np.float64)
+    lo, hi = np.minimum(r, c), np.maximum(r, c)
+    key = lo * n + hi
+    key, first = np.unique(key, return_index=True)
+    edges = np.stack([key // n, key % n], axis=1).astype(np.int64)
+    return WeightedGraph(n, edges, w[first])

@@ -91,8 +91,9 @@ def l2_normalise_rows(m: np.ndarray) -> np.ndarray:
 
     Examples
     --------
-    >>> l2_normalise_rows(np.array([[3.0, 4.0], [0.0, 0.0]])).round(3).tolist()
-    [[0.6, 0.8], [0.0, 0.0]]
+    >>> l2_normalise_rows(np.array([[3.0, 4.0], [0.0, 0.0]]))
+    array([[0.6, 0.8],
+           [0. , 0. ]], dtype=float32)
     """
     m = np.asarray(m, dtype=np.float32)
     n = np.linalg.norm(m, axis=1, keepdims=True)

@@ -22,3 +22,20 @@ def shared_data() -> Path:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def small_world(tmp_path_factory) -> Path:
+    """A short synthetic traverse (cloudy), rendered once per test session."""
+    from topomap.sim import simulate
+
+    return simulate(tmp_path_factory.mktemp("world") / "w", frames=240, seed=0, quiet=True)
+
+
+@pytest.fixture(scope="session")
+def small_map(small_world):
+    """The map of :func:`small_world` (small vocabulary to stay fast)."""
+    from topomap.io.sequences import read_sequence
+    from topomap.mapping import MapConfig, build_map
+
+    return build_map(read_sequence(small_world), MapConfig(levels=3), quiet=True)

@@ -1,0 +1,76 @@
+"""Louvain backends on one dense similarity graph: time and modularity.
+
+The graph is the complete Balaska-similarity graph of N frames. With the real descriptors in
+``../shared/data/bow_bench`` (ORB-300 of 3000 real images and variants) the BoW signatures come
+from topomap's vocabulary tree; without them, from the synthetic world.
+
+    python benchmarks/bench_louvain.py [--frames 2000] [--backends igraph python-louvain]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from topomap.communities import BACKENDS, detect_communities
+from topomap.datasets import shared_data_dir
+from topomap.similarity import dense_graph, similarity_matrix
+from topomap.vocabulary import VocabularyTree
+
+
+def signatures(n_frames: int):
+    data = shared_data_dir()
+    if data is not None and (data / "bow_bench/orb300_3000.npz").is_file():
+        z = np.load(data / "bow_bench/orb300_3000.npz")
+        desc, off = z["descriptors"], z["offsets"][: n_frames + 1]
+        desc = desc[: off[-1]]
+        source = f"bow_bench ORB-300, first {n_frames} images"
+    else:
+        import tempfile
+        from pathlib import Path
+
+        from topomap.features import extract_features
+        from topomap.io.sequences import read_sequence
+        from topomap.sim import simulate
+
+        seq = read_sequence(simulate(Path(tempfile.mkdtemp()) / "w", frames=n_frames, quiet=True))
+        f = extract_features(seq, quiet=True)
+        desc, off = f.descriptors, f.offsets
+        source = f"synthetic world, {n_frames} frames"
+    vocab = VocabularyTree(10, 5, seed=0).fit(desc, off)
+    return vocab.transform(desc, off), source
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--frames", type=int, default=2000)
+    ap.add_argument("--backends", nargs="+", default=["igraph", "python-louvain", "leiden"])
+    args = ap.parse_args()
+    sig, source = signatures(args.frames)
+    t = time.perf_counter()
+    graph = dense_graph(similarity_matrix(sig))
+    print(
+        f"graph: {source}; {graph.n_nodes} nodes, {len(graph.weights)} edges "
+        f"({time.perf_counter() - t:.1f} s to build)"
+    )
+    rows = []
+    for name in args.backends:
+        if name not in BACKENDS:
+            raise SystemExit(f"unknown backend {name}")
+        t = time.perf_counter()
+        c = detect_communities(graph, backend=name, seed=0)
+        dt = time.perf_counter() - t
+        rows.append((name, dt, c.modularity, int(c.labels.max()) + 1))
+    base = rows[0][1]
+    ratio = "x " + rows[0][0]
+    print(f"{'backend':<16}{'seconds':>10}{ratio:>14}{'modularity':>12}{'communities':>13}")
+    for name, dt, q, k in rows:
+        print(f"{name:<16}{dt:>10.2f}{dt / base:>14.1f}{q:>12.4f}{k:>13}")
+    qs = [r[2] for r in rows]
+    print(f"modularity spread: {100 * (max(qs) - min(qs)) / max(qs):.2f}% of the best")
+
+
+if __name__ == "__main__":
+    main()

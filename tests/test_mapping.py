@@ -1,0 +1,128 @@
+"""The whole mapping pipeline: properties, determinism, edge cases, end to end."""
+
+from __future__ import annotations
+
+import networkx as nx
+import numpy as np
+import pytest
+
+from topomap.errors import InputError
+from topomap.evaluation import clustering_report
+from topomap.io.mapfile import save_map
+from topomap.io.sequences import read_sequence
+from topomap.mapping import MapConfig, build_map, region_transitions
+
+
+def _join(communities, pieces, piece_groups):
+    """Independent reference: components of 'same group' OR 'same community' over frames."""
+    g = nx.Graph()
+    n = len(communities)
+    g.add_nodes_from(range(n))
+    groups = piece_groups[pieces]
+    for key in (communities, groups):
+        for v in np.unique(key):
+            members = np.flatnonzero(key == v)
+            nx.add_path(g, members.tolist())
+    comp = np.empty(n, dtype=np.int64)
+    for c, nodes in enumerate(nx.connected_components(g)):
+        comp[list(nodes)] = c
+    return comp
+
+
+def test_stage_properties(small_map):
+    m = small_map
+    n = len(m)
+    for stage in (m.communities, m.pieces, m.regions):
+        assert stage.shape == (n,) and stage.dtype == np.int64
+    # every temporal piece is contiguous in time and inside one community
+    for p in np.unique(m.pieces):
+        frames = np.flatnonzero(m.pieces == p)
+        assert np.all(np.diff(frames) == 1)
+        assert len(np.unique(m.communities[frames])) == 1
+    # regions partition the frames, numbered 0.. in order of first frame
+    assert set(np.unique(m.regions)) == set(range(m.n_regions))
+    firsts = [np.flatnonzero(m.regions == r)[0] for r in range(m.n_regions)]
+    assert firsts == sorted(firsts)
+    # final regions are exactly the join of "same group" and "same community"
+    ref = _join(m.communities, m.pieces, m.piece_groups)
+    assert len(np.unique(ref)) == m.n_regions
+    pairs = {(a, b) for a, b in zip(ref.tolist(), m.regions.tolist(), strict=True)}
+    assert len(pairs) == m.n_regions  # a bijection between the two labellings
+    # keyframes belong to their region; transitions match the sequence
+    assert np.array_equal(m.regions[m.keyframes], np.arange(m.n_regions))
+    assert np.array_equal(m.transitions, region_transitions(m.regions))
+    g = m.region_graph()
+    assert g.number_of_nodes() == m.n_regions
+    assert sum(d["n_frames"] for _, d in g.nodes(data=True)) == n
+
+
+def test_same_seed_same_map_file(small_world, small_map, tmp_path):
+    seq = read_sequence(small_world)
+    again = build_map(seq, MapConfig(levels=3), quiet=True)
+    a = save_map(small_map, tmp_path / "a.topomap").read_bytes()
+    b = save_map(again, tmp_path / "b.topomap").read_bytes()
+    assert a == b
+
+
+def test_frames_without_poses_need_merge_none(small_world):
+    seq = read_sequence(small_world)
+    from dataclasses import replace
+
+    no_pose = replace(seq, positions=None, headings=None)
+    with pytest.raises(InputError, match="odometry merge needs poses"):
+        build_map(no_pose, MapConfig(levels=2), quiet=True)
+    m = build_map(no_pose, MapConfig(levels=2, merge="none"), quiet=True)
+    # without merging, regions are the back-merged pieces = the communities
+    assert m.n_regions == int(m.communities.max()) + 1
+
+
+def test_zero_keypoint_frames_do_not_crash(small_world):
+    """Frames with no keypoints get empty signatures and still get a region."""
+    from topomap.features import extract_features
+    from topomap.types import FeatureSet
+
+    seq = read_sequence(small_world).subset(slice(0, 60))
+    f = extract_features(seq, quiet=True)
+    keep = np.ones(len(f.descriptors), bool)
+    for i in (0, 10, 11, 59):
+        keep[f.offsets[i] : f.offsets[i + 1]] = False
+    counts = f.counts().copy()
+    counts[[0, 10, 11, 59]] = 0
+    empty = FeatureSet(
+        keypoints=f.keypoints[keep],
+        responses=f.responses[keep],
+        descriptors=f.descriptors[keep],
+        offsets=np.concatenate([[0], np.cumsum(counts)]),
+        binary=True,
+        sizes=f.sizes[keep],
+    )
+    m = build_map(seq, MapConfig(levels=2), features=empty, quiet=True)
+    assert m.signatures[[0, 10, 11, 59]].nnz == 0
+    assert len(m.regions) == 60
+
+
+def test_knn_mode_and_backends(small_world):
+    seq = read_sequence(small_world)
+    for config in (
+        MapConfig(levels=3, graph="knn", knn=10),
+        MapConfig(levels=3, backend="python-louvain", merge="paper"),
+    ):
+        m = build_map(seq, config, quiet=True)
+        r = clustering_report(m.regions, seq.labels)
+        assert r.ari > 0.3, config  # a sane map, not a degenerate labelling
+
+
+@pytest.mark.slow
+def test_default_world_acceptance(tmp_path):
+    """Issue 3 target: default world (>= 1500 frames, >= 5 places, cloudy), paper-parity mode
+    (dense graph, igraph Louvain): mean mis-clustered <= 10%, no place above 25%, ARI >= 0.8."""
+    from topomap.sim import simulate
+
+    seq = read_sequence(simulate(tmp_path / "w", frames=1600, seed=0, quiet=True))
+    assert len(set(seq.labels)) >= 5
+    m = build_map(seq, MapConfig(graph="dense", backend="igraph"), quiet=True)
+    r = clustering_report(m.regions, seq.labels)
+    print(r.table())
+    assert r.mean_misclustered_pct <= 10.0
+    assert r.max_misclustered_pct <= 25.0
+    assert r.ari >= 0.8

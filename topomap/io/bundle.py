@@ -46,7 +46,12 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
 
 
 def save_bundle(
-    path: str | Path, *, kind: str, version: int, meta: dict[str, Any], arrays: dict[str, np.ndarray]
+    path: str | Path,
+    *,
+    kind: str,
+    version: int,
+    meta: dict[str, Any],
+    arrays: dict[str, np.ndarray],
 ) -> None:
     """Save ``meta`` (JSON-serialisable) and ``arrays`` as one bundle file.
 

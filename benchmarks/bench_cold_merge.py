@@ -1,0 +1,286 @@
+"""Temporal split + odometry merge + back-merge on real COLD trajectories (METHODS.md §5–§7, §9).
+
+COLD label files (``t<time>_x<x>_y<y>_a<heading>.jpeg LABEL`` per line) give real odometry and
+the room of every frame, but no images, so Louvain's output is simulated: each room's frames are
+split by heading (:func:`topomap.merge.oversegment_by_heading`; the default set-up, 2 sectors
+starting at π/2, is the one behind METHODS.md §7's figures), optionally with Louvain-like mistakes
+(:func:`topomap.merge.perturb_communities`). Then ``temporal_split`` → ``merge_pieces`` →
+``back_merge`` exactly as the pipeline runs them, for the paper's merge and the robust default,
+scored against the room labels: ARI, NMI, and the per-room "mis-clustered" % (Balaska Table 2:
+frames of a room outside the region that holds most of them; mean and max over rooms).
+
+Usage (from the project root, topomap installed or ``PYTHONPATH=.``)::
+
+    python benchmarks/bench_cold_merge.py [FOLDER_OR_FILES ...] [--bins 2] [--offset 1.5708]
+        [--hysteresis 0] [--noise random|runs --fraction 0.05 --seeds 5] [--tolerance 0]
+        [--param min_extent=1.0 ...] [--family] [--loo]
+
+``FOLDER`` defaults to the shared ``cold_labels``. Mis-clustered % only sees rooms split apart,
+not rooms joined together (a region holding two whole rooms scores 0%), hence the ARI and the
+region count ``reg`` next to it. ``--family`` repeats the clean run over 24
+over-segmentations (2/3/4 sectors x 4 sector offsets x hysteresis 0/0.3 rad) and prints per
+sequence mean and min ARI; ``--loo`` picks ``offset_fraction`` by leave-one-sequence-out over that
+family (and reports held-out ARI), to show the default is not tuned to any one sequence.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from sklearn.metrics import adjusted_rand_score, normalized_mutual_info_score
+
+from topomap.datasets import shared_data_dir
+from topomap.io.sequences import read_cold_list
+from topomap.merge import (
+    ROBUST_DEFAULTS,
+    back_merge,
+    merge_pieces,
+    oversegment_by_heading,
+    perturb_communities,
+)
+from topomap.temporal import temporal_split
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    name: str
+    positions: np.ndarray  # (N, 3) metres, z = 0
+    headings: np.ndarray  # (N,) radians
+    labels: np.ndarray  # (N,) str
+
+
+def read_cold_lst(path: Path) -> Trajectory:
+    """One COLD ``.lst`` label file: pose from each file name, room label after it."""
+    seq = read_cold_list(path)
+    return Trajectory(
+        path.stem, np.asarray(seq.positions), np.asarray(seq.headings), np.array(seq.labels)
+    )
+
+
+def misclustered(labels: np.ndarray, regions: np.ndarray) -> dict[str, float]:
+    """Balaska Table 2: % of each room's frames not in the region holding most of them."""
+    out = {}
+    for room in np.unique(labels):
+        _, counts = np.unique(regions[labels == room], return_counts=True)
+        out[str(room)] = 100.0 * (1.0 - counts.max() / counts.sum())
+    return out
+
+
+@dataclass(frozen=True)
+class Score:
+    ari: float
+    nmi: float
+    mis_mean: float
+    mis_max: float
+    n_pieces: int
+    n_regions: int
+
+
+def run(
+    traj: Trajectory,
+    communities: np.ndarray,
+    method: str,
+    *,
+    tolerance: int = 0,
+    **params: float,
+) -> Score:
+    """§5–§7 on given communities, scored against the room labels."""
+    pieces = temporal_split(communities, tolerance=tolerance)
+    groups = merge_pieces(pieces, traj.positions, method=method, **params).groups
+    regions = back_merge(communities, pieces, groups)
+    mis = misclustered(traj.labels, regions)
+    return Score(
+        adjusted_rand_score(traj.labels, regions),
+        normalized_mutual_info_score(traj.labels, regions),
+        float(np.mean(list(mis.values()))),
+        float(np.max(list(mis.values()))),
+        int(pieces.max()) + 1,
+        int(regions.max()) + 1,
+    )
+
+
+def family() -> list[tuple[int, float, float]]:
+    """24 over-segmentations: sectors x sector offsets x hysteresis."""
+    out = []
+    for hysteresis in (0.0, 0.3):
+        for n_bins in (2, 3, 4):
+            for k in range(4):
+                out.append((n_bins, k * (2 * np.pi / n_bins) / 4, hysteresis))
+    return out
+
+
+def _table(rows: list[tuple[str, Score, Score]], what: str) -> None:
+    print(f"\n{what}")
+    print(
+        f"{'sequence':32s} {'pieces':>6s} | {'paper ARI':>9s} {'NMI':>5s} {'mis%':>5s} {'max%':>5s}"
+        f" {'reg':>4s} | {'robust ARI':>10s} {'NMI':>5s} {'mis%':>5s} {'max%':>5s} {'reg':>4s}"
+    )
+    for name, p, r in rows:
+        print(
+            f"{name:32s} {p.n_pieces:6d} | {p.ari:9.3f} {p.nmi:5.3f} {p.mis_mean:5.1f}"
+            f" {p.mis_max:5.1f} {p.n_regions:4d} | {r.ari:10.3f} {r.nmi:5.3f} {r.mis_mean:5.1f}"
+            f" {r.mis_max:5.1f} {r.n_regions:4d}"
+        )
+
+
+def _paths(args: Sequence[str]) -> list[Path]:
+    if not args:
+        root = shared_data_dir()
+        if root is None:
+            raise SystemExit("no COLD folder given and ../shared/data is not on this machine")
+        args = [str(root / "cold_labels")]
+    out: list[Path] = []
+    for a in args:
+        p = Path(a)
+        out += sorted(p.glob("*.lst")) if p.is_dir() else [p]
+    if not out:
+        raise SystemExit(f"no .lst files in {list(args)}")
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("paths", nargs="*", help="COLD .lst files or folders of them")
+    ap.add_argument("--bins", type=int, default=2, help="heading sectors per room")
+    ap.add_argument("--offset", type=float, default=np.pi / 2, help="start of sector 0 (rad)")
+    ap.add_argument("--hysteresis", type=float, default=0.0, help="sector hysteresis (rad)")
+    ap.add_argument("--noise", choices=("random", "runs"), help="perturb the communities")
+    ap.add_argument("--fraction", type=float, default=0.05, help="share of frames perturbed")
+    ap.add_argument("--seeds", type=int, default=5, help="noise draws per sequence")
+    ap.add_argument("--tolerance", type=int, default=0, help="temporal_split tolerance (frames)")
+    ap.add_argument("--threshold", type=float, default=0.78, help="paper inconsistency cut")
+    ap.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help=f"override a robust parameter ({', '.join(ROBUST_DEFAULTS)}); repeatable",
+    )
+    ap.add_argument("--family", action="store_true", help="also run 24 over-segmentations")
+    ap.add_argument("--loo", action="store_true", help="leave-one-out choice of offset_fraction")
+    args = ap.parse_args(argv)
+
+    trajs = [read_cold_lst(p) for p in _paths(args.paths)]
+    robust = dict(ROBUST_DEFAULTS)
+    for item in args.param:
+        key, _, value = item.partition("=")
+        if key not in robust:
+            raise SystemExit(f"--param {item}: unknown; known: {', '.join(robust)}")
+        robust[key] = float(value)
+    print(
+        f"paper: single linkage, inconsistency r = {args.threshold}, depth 2 | robust: "
+        + ", ".join(f"{k} = {v:.3g}" for k, v in robust.items())
+    )
+    print(
+        f"communities: room x heading, {args.bins} sectors from {args.offset:.4f} rad, "
+        f"hysteresis {args.hysteresis} rad; temporal tolerance {args.tolerance}"
+    )
+
+    def comms(t: Trajectory, n_bins: int, offset: float, hyst: float) -> np.ndarray:
+        return oversegment_by_heading(
+            t.labels, t.headings, n_bins=n_bins, offset=offset, hysteresis=hyst
+        )
+
+    t0 = time.perf_counter()
+    rows = []
+    for t in trajs:
+        c = comms(t, args.bins, args.offset, args.hysteresis)
+        rows.append(
+            (
+                t.name,
+                run(t, c, "paper", tolerance=args.tolerance, threshold=args.threshold),
+                run(t, c, "robust", tolerance=args.tolerance, **robust),
+            )
+        )
+    _table(rows, "clean communities")
+
+    if args.noise:
+        print(
+            f"\nnoisy communities: {args.noise}, {100 * args.fraction:.0f}% of frames, "
+            f"{args.seeds} seeds (mean [min] over seeds)"
+        )
+        print(f"{'sequence':32s} | {'paper ARI':>14s} | {'robust ARI':>14s} | {'robust max%':>11s}")
+        for t in trajs:
+            c = comms(t, args.bins, args.offset, args.hysteresis)
+            res = {"paper": [], "robust": []}
+            mis = []
+            for seed in range(args.seeds):
+                noisy = perturb_communities(c, fraction=args.fraction, mode=args.noise, seed=seed)
+                res["paper"].append(
+                    run(t, noisy, "paper", tolerance=args.tolerance, threshold=args.threshold).ari
+                )
+                s = run(t, noisy, "robust", tolerance=args.tolerance, **robust)
+                res["robust"].append(s.ari)
+                mis.append(s.mis_max)
+            p, r = np.array(res["paper"]), np.array(res["robust"])
+            print(
+                f"{t.name:32s} | {p.mean():6.3f} [{p.min():5.3f}] | "
+                f"{r.mean():6.3f} [{r.min():5.3f}] | {np.mean(mis):11.1f}"
+            )
+
+    if args.family or args.loo:
+        fam = family()
+        cache = {(t.name, f): comms(t, *f) for t in trajs for f in fam}
+
+        def ari_matrix(method: str, **params: float) -> np.ndarray:
+            return np.array(
+                [
+                    [
+                        run(t, cache[(t.name, f)], method, tolerance=args.tolerance, **params).ari
+                        for t in trajs
+                    ]
+                    for f in fam
+                ]
+            )
+
+        if args.family:
+            p, r = ari_matrix("paper", threshold=args.threshold), ari_matrix("robust", **robust)
+            print(f"\nfamily of {len(fam)} over-segmentations: ARI mean [min]")
+            print(f"{'sequence':32s} | {'paper':>14s} | {'robust':>14s} | robust >= paper")
+            for k, t in enumerate(trajs):
+                print(
+                    f"{t.name:32s} | {p[:, k].mean():6.3f} [{p[:, k].min():5.3f}] | "
+                    f"{r[:, k].mean():6.3f} [{r[:, k].min():5.3f}] | "
+                    f"{(r[:, k] >= p[:, k] - 1e-9).sum()}/{len(fam)}"
+                )
+        if args.loo:
+            _loo(trajs, lambda fr: ari_matrix("robust", **{**robust, "offset_fraction": fr}))
+    print(f"\n({time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
+def _loo(trajs: list[Trajectory], ari_of: Callable[[float], np.ndarray]) -> None:
+    """Choose offset_fraction on all sequences but one, score the one left out.
+
+    Two choice rules: best mean family ARI on the others, and best worst case (max of min).
+    Ties (a flat plateau) go to the value nearest the geometric default 1/3.
+    """
+    grid = np.round(np.arange(0.15, 0.501, 0.025), 3)
+    scores = {fr: ari_of(fr) for fr in grid}  # (family, sequence)
+    print("\noffset_fraction over the family (all sequences): mean and min ARI")
+    for fr in grid:
+        print(f"  {fr:5.3f}: mean {scores[fr].mean():.3f} min {scores[fr].min():.3f}")
+    rules: dict[str, Callable[[np.ndarray], float]] = {
+        "mean": lambda a: round(float(a.mean()), 6),
+        "worst": lambda a: round(float(a.min()), 6),
+    }
+    for rule, stat in rules.items():
+        print(f"leave-one-out, choosing by {rule} ARI on the other sequences:")
+        for k, t in enumerate(trajs):
+            others = [j for j in range(len(trajs)) if j != k]
+            best = max(grid, key=lambda fr: (stat(scores[fr][:, others]), -abs(fr - 1 / 3)))
+            held = scores[best][:, k]
+            print(
+                f"  held out {t.name:32s}: chosen {best:5.3f} -> held-out ARI"
+                f" mean {held.mean():.3f} min {held.min():.3f}"
+            )
+
+
+if __name__ == "__main__":
+    sys.exit(main())

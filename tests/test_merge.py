@@ -1,0 +1,372 @@
+"""merge_pieces and back_merge (METHODS.md §6–§7): exact cases, properties, errors."""
+
+from __future__ import annotations
+
+import networkx as nx
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from topomap.errors import InputError
+from topomap.merge import (
+    ROBUST_DEFAULTS,
+    back_merge,
+    merge_pieces,
+    oversegment_by_heading,
+    perturb_communities,
+)
+from topomap.temporal import temporal_split
+
+
+def _pieces_from_paths(*paths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Concatenate (n_k, 2) paths into (pieces, positions (N, 3))."""
+    pos = np.vstack([np.column_stack([p, np.zeros(len(p))]) for p in paths])
+    pieces = np.repeat(np.arange(len(paths)), [len(p) for p in paths])
+    return pieces, pos
+
+
+def _line(x0: float, y0: float, x1: float, y1: float, step: float = 0.1) -> np.ndarray:
+    n = round(np.hypot(x1 - x0, y1 - y0) / step) + 1
+    return np.column_stack([np.linspace(x0, x1, n), np.linspace(y0, y1, n)])
+
+
+# ---------------------------------------------------------------------------- paper / distance
+
+
+def _three_clusters() -> tuple[np.ndarray, np.ndarray]:
+    # Nine single-frame pieces: three tight clusters (0.2 m spacing) 10 m apart, on a line.
+    xs = [0.0, 0.2, 0.4, 10.4, 10.6, 10.8, 20.8, 21.0, 21.2]
+    return _pieces_from_paths(*[np.array([[x, 0.0]]) for x in xs])
+
+
+def test_paper_inconsistency_cut_hand_checked() -> None:
+    pieces, pos = _three_clusters()
+    res = merge_pieces(pieces, pos, method="paper")
+    assert res.groups.tolist() == [0, 0, 0, 1, 1, 1, 2, 2, 2]
+    assert res.linkage_matrix.shape == (8, 4)
+    assert res.inconsistency.shape == (8, 4)
+    np.testing.assert_allclose(res.centroids[:, 0], [0, 0.2, 0.4, 10.4, 10.6, 10.8, 20.8, 21, 21.2])
+    # Depth 2: the first 10 m link sees {10, 0.2, 0.2} -> c = 2/sqrt(3); the top link sees
+    # {10, 10, 0.2} -> c = 1/sqrt(3); within-cluster links have zero spread -> c = 0.
+    c = res.inconsistency[:, 3]
+    np.testing.assert_allclose(c[:6], 0.0, atol=1e-12)
+    np.testing.assert_allclose(c[6:], [2 / np.sqrt(3), 1 / np.sqrt(3)], rtol=1e-6)
+    # The top link alone is below 0.78, but a group needs its whole subtree below the cut.
+    assert merge_pieces(pieces, pos, method="paper", threshold=1.2).groups.tolist() == [0] * 9
+    assert merge_pieces(pieces, pos, method="paper", threshold=0.5).n_groups == 3
+
+
+def test_distance_cut_in_metres() -> None:
+    pieces, pos = _three_clusters()
+    assert merge_pieces(pieces, pos, method="distance", distance=1.0).n_groups == 3
+    assert merge_pieces(pieces, pos, method="distance", distance=0.1).n_groups == 9
+    assert merge_pieces(pieces, pos, method="distance", distance=10.5).n_groups == 1
+
+
+def test_centroids_are_piece_means_and_2d_positions_are_planar() -> None:
+    pieces = np.array([0, 0, 1, 1, 1])
+    pos2 = np.array([[0, 0], [2, 0], [5, 5], [6, 5], [7, 5]], dtype=float)
+    res = merge_pieces(pieces, pos2, method="paper")
+    np.testing.assert_allclose(res.centroids, [[1, 0, 0], [6, 5, 0]])
+
+
+@pytest.mark.parametrize("method", ["robust", "paper", "distance"])
+@pytest.mark.parametrize("n_frames", [0, 1, 5])
+def test_fewer_than_two_pieces(method: str, n_frames: int) -> None:
+    pieces = np.zeros(n_frames, dtype=np.int64)
+    pos = np.column_stack([np.arange(n_frames), np.zeros((n_frames, 2))]).astype(float)
+    kw = {"distance": 1.0} if method == "distance" else {}
+    res = merge_pieces(pieces, pos, method=method, **kw)
+    assert res.groups.tolist() == ([0] if n_frames else [])
+    assert res.linkage_matrix.shape == (0, 4)
+
+
+# ---------------------------------------------------------------------------------- robust
+
+
+def test_robust_retrace_dissimilarity_exact() -> None:
+    # a: 4 m along b at 0.3 m lateral offset -> median offset 0.3, allowed min(4/3, 1) = 1.
+    pieces, pos = _pieces_from_paths(_line(0, 0.3, 4, 0.3), _line(0, 0, 8, 0))
+    res = merge_pieces(pieces, pos)
+    np.testing.assert_allclose(res.extents, [4.0, 8.0])
+    np.testing.assert_allclose(res.dissimilarity[0, 1], 0.3, atol=1e-9)
+    assert res.dissimilarity[0, 1] == res.dissimilarity[1, 0]
+    assert res.groups.tolist() == [0, 0]
+
+
+def test_robust_touching_at_an_end_is_not_a_link_crossing_is() -> None:
+    corridor = _line(-5, 0, 5, 0)
+    # A room path leaving the corridor: median distance = half its length = 1.5 > 1.
+    touch_p, touch_x = _pieces_from_paths(_line(0, 0, 0, 3), corridor)
+    assert merge_pieces(touch_p, touch_x).groups.tolist() == [0, 1]
+    # Offsets beyond max_offset are not measured (inf); lift the cap to see the value.
+    assert merge_pieces(touch_p, touch_x).dissimilarity[0, 1] == np.inf
+    res = merge_pieces(touch_p, touch_x, max_offset=5.0)
+    np.testing.assert_allclose(res.dissimilarity[0, 1], 1.5 / 1.0, atol=1e-9)
+    assert res.groups.tolist() == [0, 1]
+    # A path crossing the corridor at its middle: median |y| = 0.75 <= 1 (same room).
+    cross_p, cross_x = _pieces_from_paths(_line(0, -1.5, 0, 1.5), corridor)
+    assert merge_pieces(cross_p, cross_x).groups.tolist() == [0, 0]
+
+
+def test_robust_weighs_path_not_frames() -> None:
+    # The same touching path, but the robot dwells 100 frames at the doorway: by frames the
+    # median offset would be 0 (a link); by path length it is still 1.5.
+    room = np.vstack([np.zeros((100, 2)), _line(0, 0, 0, 3)])
+    pieces, pos = _pieces_from_paths(room, _line(-5, 0, 5, 0))
+    res = merge_pieces(pieces, pos, max_offset=5.0)
+    np.testing.assert_allclose(res.dissimilarity[0, 1], 1.5, atol=1e-9)
+    assert res.groups.tolist() == [0, 1]
+
+
+def test_robust_min_extent_and_max_offset() -> None:
+    corridor = _line(0, 0, 20, 0)
+    # A 0.4 m piece lying exactly on the corridor: too short to cast a link by default.
+    short_p, short_x = _pieces_from_paths(_line(5, 0, 5.4, 0), corridor)
+    assert merge_pieces(short_p, short_x).groups.tolist() == [0, 1]
+    assert merge_pieces(short_p, short_x, min_extent=0.3).groups.tolist() == [0, 0]
+    # A stationary piece has no extent at all and never links.
+    still_p, still_x = _pieces_from_paths(np.full((30, 2), 5.0) * [1, 0], corridor)
+    assert merge_pieces(still_p, still_x, min_extent=0.0).groups.tolist() == [0, 1]
+    # A parallel corridor 3 m away: 3 m < 20 m / 3, but beyond max_offset (1 m).
+    par_p, par_x = _pieces_from_paths(_line(0, 3, 20, 3), corridor)
+    assert merge_pieces(par_p, par_x).groups.tolist() == [0, 1]
+    assert merge_pieces(par_p, par_x, max_offset=5.0).groups.tolist() == [0, 0]
+
+
+def test_robust_does_not_join_a_room_through_its_doorway() -> None:
+    # Corridor passed both ways, a room entered and left in the middle. The room's centroid is
+    # close to the corridor's; the paper's merge joins them, the robust merge does not.
+    out = _line(0, 0, 10, 0)
+    back = _line(10, 0.3, 0, 0.3)
+    room_in, room_out = _line(5, 0.5, 5, 3.5), _line(5.3, 3.5, 5.3, 0.5)
+    pieces, pos = _pieces_from_paths(out, room_in, room_out, back)
+    assert merge_pieces(pieces, pos).groups.tolist() == [0, 1, 1, 0]
+    assert merge_pieces(pieces, pos, method="distance", distance=3.0).n_groups == 1
+
+
+def test_robust_matches_brute_force() -> None:
+    # Independent O(N^2) computation of the retrace dissimilarity on random walks.
+    from scipy.spatial.distance import cdist, pdist
+
+    rng = np.random.default_rng(5)
+    c = np.repeat(rng.integers(0, 5, size=30), rng.integers(2, 40, size=30))
+    pos = np.column_stack(
+        [np.cumsum(rng.normal(size=(c.size, 2)) * 0.08, axis=0), np.zeros(c.size)]
+    )
+    p = temporal_split(c)
+    n = int(p.max()) + 1
+    res = merge_pieces(p, pos, min_extent=0.0, max_offset=100.0)
+    frames = [pos[p == k] for k in range(n)]
+    ext = np.array([pdist(x).max() if len(x) > 1 else 0.0 for x in frames])
+    expected = np.full((n, n), np.inf)
+    for a in range(n):
+        step = np.linalg.norm(np.diff(frames[a], axis=0), axis=1)
+        w = np.r_[step, 0] / 2 + np.r_[0, step] / 2
+        for b in range(n):
+            if a != b and 0 < ext[a] <= ext[b]:
+                d = cdist(frames[a], frames[b]).min(axis=1)
+                o = np.argsort(d)
+                median = d[o][np.searchsorted(np.cumsum(w[o]), w.sum() / 2 * (1 - 1e-12))]
+                expected[a, b] = median / (ext[a] / 3)
+    expected = np.minimum(expected, expected.T)
+    np.fill_diagonal(expected, 0.0)
+    np.testing.assert_allclose(res.extents, ext)
+    np.testing.assert_allclose(res.dissimilarity, expected)
+    links = nx.Graph()
+    links.add_nodes_from(range(n))
+    links.add_edges_from(zip(*np.nonzero(expected <= 1.0), strict=True))
+    for comp in nx.connected_components(links):
+        assert np.unique(res.groups[list(comp)]).size == 1
+    assert res.n_groups == nx.number_connected_components(links)
+
+
+def test_robust_big_input_uses_exact_extent() -> None:
+    # More than 1024 frames in one piece: the hull shortcut must give the exact diameter.
+    rng = np.random.default_rng(0)
+    path = np.cumsum(rng.normal(size=(3000, 2)) * 0.05, axis=0)
+    pieces, pos = _pieces_from_paths(path, path[:50] + 0.01)
+    from scipy.spatial.distance import pdist
+
+    res = merge_pieces(pieces, pos)
+    assert res.extents[0] == pytest.approx(pdist(path).max())
+    assert res.extents[1] == pytest.approx(pdist(path[:50]).max())
+
+
+# ------------------------------------------------------------------------------- back-merge
+
+
+def test_back_merge_exact() -> None:
+    communities = np.array([0, 0, 1, 1, 0, 2, 2])
+    pieces = temporal_split(communities)
+    assert pieces.tolist() == [0, 0, 1, 1, 2, 3, 3]
+    # Piece 0 and 2 share community 0; pieces 1 and 3 share group 1 -> two regions.
+    assert back_merge(communities, pieces, np.array([0, 1, 2, 1])).tolist() == [0, 0, 1, 1, 0, 1, 1]
+    # All pieces in separate groups: regions are the communities, renumbered by first frame.
+    c2 = np.array([5, 5, 3, 3, 5, 9, 9])
+    assert back_merge(c2, pieces, np.arange(4)).tolist() == [0, 0, 1, 1, 0, 2, 2]
+
+
+def _reference_regions(communities: np.ndarray, pieces: np.ndarray, groups: np.ndarray) -> list:
+    """Independent join: networkx components over pieces, as frame partitions."""
+    g = nx.Graph()
+    n_pieces = int(pieces.max()) + 1
+    g.add_nodes_from(range(n_pieces))
+    comm = {int(k): int(communities[pieces == k][0]) for k in range(n_pieces)}
+    for a in range(n_pieces):
+        for b in range(a + 1, n_pieces):
+            if groups[a] == groups[b] or comm[a] == comm[b]:
+                g.add_edge(a, b)
+    region_of_piece = {}
+    for r, comp in enumerate(nx.connected_components(g)):
+        for k in comp:
+            region_of_piece[k] = r
+    return [region_of_piece[int(k)] for k in pieces]
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    communities=st.lists(st.integers(0, 5), min_size=1, max_size=60),
+    seed=st.integers(0, 2**32 - 1),
+    n_groups=st.integers(1, 8),
+)
+def test_back_merge_is_the_join_of_both_relations(
+    communities: list[int], seed: int, n_groups: int
+) -> None:
+    c = np.array(communities)
+    pieces = temporal_split(c)
+    groups = np.random.default_rng(seed).integers(0, n_groups, size=int(pieces.max()) + 1)
+    regions = back_merge(c, pieces, groups)
+    ref = np.array(_reference_regions(c, pieces, groups))
+    # Same partition (ids may differ), and ours is numbered by first frame.
+    assert np.array_equal(regions[:, None] == regions[None, :], ref[:, None] == ref[None, :])
+    _, first = np.unique(regions, return_index=True)
+    assert np.all(np.diff(first) > 0) and regions[0] == 0
+
+
+def test_pipeline_is_deterministic_and_pure() -> None:
+    rng = np.random.default_rng(3)
+    c = np.repeat(rng.integers(0, 4, size=40), rng.integers(3, 15, size=40))
+    pos = np.column_stack([np.cumsum(rng.normal(size=(c.size, 2)) * 0.1, axis=0), np.zeros(c.size)])
+    c0, pos0 = c.copy(), pos.copy()
+    pieces = temporal_split(c)
+    p0 = pieces.copy()
+    for method, kw in [("robust", {}), ("paper", {}), ("distance", {"distance": 1.0})]:
+        a = merge_pieces(pieces, pos, method=method, **kw)
+        b = merge_pieces(pieces, pos, method=method, **kw)
+        np.testing.assert_array_equal(a.groups, b.groups)
+        np.testing.assert_array_equal(a.linkage_matrix, b.linkage_matrix)
+        g0 = a.groups.copy()
+        r1 = back_merge(c, pieces, a.groups)
+        np.testing.assert_array_equal(r1, back_merge(c, pieces, a.groups))
+        np.testing.assert_array_equal(a.groups, g0)
+        # Groups are numbered by first piece.
+        _, first = np.unique(a.groups, return_index=True)
+        assert np.all(np.diff(first) > 0)
+    np.testing.assert_array_equal(c, c0)
+    np.testing.assert_array_equal(pos, pos0)
+    np.testing.assert_array_equal(pieces, p0)
+
+
+# ---------------------------------------------------------------------------------- errors
+
+
+def test_bad_positions() -> None:
+    pieces = np.array([0, 0, 1])
+    good = np.zeros((3, 3))
+    with pytest.raises(InputError, match="odometry merge needs poses"):
+        merge_pieces(pieces, None)  # type: ignore[arg-type]
+    bad = good.copy()
+    bad[1, 0] = np.nan
+    with pytest.raises(InputError, match="finite: frame 1"):
+        merge_pieces(pieces, bad)
+    with pytest.raises(InputError, match=r"\(N, 3\)"):
+        merge_pieces(pieces, np.zeros((4, 3)))
+    with pytest.raises(InputError, match=r"\(N, 3\)"):
+        merge_pieces(pieces, np.zeros((3, 4)))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"method": "ward"}, "method must be"),
+        ({"linkage": "nearest"}, "linkage must be"),
+        ({"method": "distance"}, "needs distance"),
+        ({"method": "paper", "threshold": float("nan")}, "threshold"),
+        ({"method": "paper", "depth": 0}, "depth"),
+        ({"radius": 2.0}, "unknown robust parameter"),
+        ({"method": "paper", "min_extent": 1.0}, "method='robust' only"),
+        ({"min_extent": -1.0}, ">= 0"),
+        ({"offset_fraction": 0.0}, "> 0"),
+        ({"similarity": np.ones((2, 2))}, "similarity must be"),
+        ({"linkage": "ward"}, "Euclidean"),
+    ],
+)
+def test_bad_arguments(kwargs: dict, match: str) -> None:
+    with pytest.raises(InputError, match=match):
+        merge_pieces(np.array([0, 0, 1]), np.zeros((3, 3)), **kwargs)
+
+
+def test_bad_pieces_and_back_merge_inputs() -> None:
+    with pytest.raises(InputError, match="without gaps"):
+        merge_pieces(np.array([0, 2]), np.zeros((2, 3)))
+    with pytest.raises(InputError, match="integer"):
+        merge_pieces(np.array([0.0, 1.0]), np.zeros((2, 3)))
+    c = np.array([0, 0, 1])
+    with pytest.raises(InputError, match="spans communities"):
+        back_merge(c, np.array([0, 0, 0]), np.array([0]))
+    with pytest.raises(InputError, match="entries"):
+        back_merge(c, np.array([0, 1]), np.array([0, 0]))
+    with pytest.raises(InputError, match="groups has 1 entries"):
+        back_merge(c, np.array([0, 0, 1]), np.array([0]))
+    assert back_merge(np.array([], int), np.array([], int), np.array([], int)).shape == (0,)
+
+
+def test_similarity_is_accepted() -> None:
+    pieces, pos = _three_clusters()
+    s = np.full((9, 9), 0.5)
+    np.testing.assert_array_equal(
+        merge_pieces(pieces, pos, similarity=s).groups, merge_pieces(pieces, pos).groups
+    )
+
+
+def test_robust_defaults_are_documented_values() -> None:
+    assert ROBUST_DEFAULTS == {"offset_fraction": 1 / 3, "max_offset": 1.0, "min_extent": 0.5}
+
+
+# ------------------------------------------------------------------ evaluation helpers
+
+
+def test_oversegment_by_heading() -> None:
+    labels = ["A", "A", "A", "B", "B", "A"]
+    h = np.array([0.0, np.pi, 0.1, 0.0, np.pi, 3.0])
+    # Two sectors from pi/2: "facing -x" vs "facing +x"; all visits of a (room, sector) share
+    # one community, numbered by first frame.
+    assert oversegment_by_heading(labels, h).tolist() == [0, 1, 0, 2, 3, 1]
+    assert oversegment_by_heading(labels, h, n_bins=1).tolist() == [0, 0, 0, 1, 1, 0]
+    # Hysteresis keeps the sector while the heading wobbles just past its edge.
+    wobble = np.array([1.4, 1.6, 1.5, 1.65, 1.2, 2.5])
+    plain = oversegment_by_heading(["A"] * 6, wobble)
+    assert plain.tolist() == [0, 1, 0, 1, 0, 1]
+    assert oversegment_by_heading(["A"] * 6, wobble, hysteresis=0.2).tolist() == [0] * 5 + [1]
+    with pytest.raises(InputError, match="hysteresis"):
+        oversegment_by_heading(["A"], np.zeros(1), hysteresis=2.0)
+    with pytest.raises(InputError, match=r"\(N,\)"):
+        oversegment_by_heading(["A", "B"], np.zeros(3))
+
+
+def test_perturb_communities() -> None:
+    c = np.repeat(np.arange(5), 40)
+    c0 = c.copy()
+    rnd = perturb_communities(c, fraction=0.1, seed=0)
+    assert (rnd != c).sum() == 20
+    np.testing.assert_array_equal(c, c0)
+    np.testing.assert_array_equal(rnd, perturb_communities(c, fraction=0.1, seed=0))
+    runs = perturb_communities(c, fraction=0.1, mode="runs", run_length=(5, 5), seed=1)
+    changed = runs != c
+    assert changed.sum() >= 20
+    # Changed frames come in runs (a run may partly keep its labels only where it overlaps
+    # the original community, which cannot happen here since a run takes another one).
+    assert set(np.unique(runs)) <= set(np.unique(c))
+    assert perturb_communities(c, fraction=0.0, seed=0).tolist() == c.tolist()

@@ -1,0 +1,675 @@
+"""Odometry merge of temporal pieces and back-merge into regions (METHODS.md §6–§7).
+
+Balaska §3.1.4 merges the pieces of :func:`topomap.temporal.temporal_split` by clustering
+their mean positions (hierarchical, single linkage, cut by the inconsistency coefficient), and
+§3.1.5 joins, into one final region, pieces of one agglomerative group *or* one Louvain
+community. That union amplifies any mistake: one wrong centroid link joins two whole rooms.
+
+``merge_pieces`` offers three methods:
+
+``"paper"``
+    The paper's procedure, as in its reference MATLAB code: centroids, ``linkage`` (single),
+    ``fcluster(criterion="inconsistent", depth=2, t=0.78)``.
+``"distance"``
+    Same dendrogram, cut at a plain distance in metres.
+``"robust"`` (default)
+    Pieces are joined only where the *path* of one retraces the path of the other, judged on
+    all their frames, not on two centroids. See :func:`merge_pieces`.
+
+The module also holds two helpers that *simulate* Louvain output from ground truth, used only to
+evaluate this stage on real trajectories without images (``tests/test_cold_trajectories.py``,
+``benchmarks/bench_cold_merge.py``): :func:`oversegment_by_heading` and
+:func:`perturb_communities`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.cluster import hierarchy
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import ConvexHull, cKDTree
+from scipy.spatial.distance import pdist, squareform
+
+from topomap.errors import InputError
+
+__all__ = [
+    "ROBUST_DEFAULTS",
+    "MergeResult",
+    "back_merge",
+    "merge_pieces",
+    "oversegment_by_heading",
+    "perturb_communities",
+]
+
+#: Parameters of the ``"robust"`` method (keyword arguments of :func:`merge_pieces`).
+ROBUST_DEFAULTS: dict[str, float] = {
+    # A piece retraces another when half its path lies within this fraction of its own extent
+    # of the other. 1/2 is what a path merely touching the other at one end scores (a doorway),
+    # 1/4 what a straight path crossing the other at its middle scores (which happens only
+    # inside one room, at a junction or a loop); 1/3 sits between, nearer the crossing bound to
+    # leave margin for label fuzz and dwell at doorways.
+    "offset_fraction": 1.0 / 3.0,
+    # ... but never farther than this (metres): two passes along one corridor or room differ
+    # laterally by well under a metre, paths in neighbouring rooms or parallel corridors are
+    # at least a wall plus clearance on both sides apart. Caps the test for long pieces.
+    "max_offset": 1.0,
+    # Pieces that span less than this (metres) cast no link: a turn in place in a doorway or a
+    # second of mislabelled frames says nothing reliable about which room it is in. They still
+    # join a region through their community.
+    "min_extent": 0.5,
+}
+
+_METHODS = ("robust", "paper", "distance")
+_LINKAGES = ("single", "complete", "average", "weighted", "centroid", "median", "ward")
+# Stand-in for "never link" in a dissimilarity handed to scipy, which wants finite values.
+_FAR = 1e9
+
+
+@dataclass(frozen=True)
+class MergeResult:
+    """Output of :func:`merge_pieces`.
+
+    Attributes
+    ----------
+    groups : (P,) int64
+        Agglomerative group of each piece, numbered 0, 1, ... in order of first piece (the group
+        of piece 0 is 0, the next new group met in piece order is 1, ...).
+    method : str
+        ``"robust"``, ``"paper"`` or ``"distance"``.
+    linkage_matrix : (P-1, 4) float64
+        The scipy dendrogram that was cut: over centroid distances (m) for ``"paper"`` and
+        ``"distance"``, over the dimensionless retrace dissimilarity for ``"robust"`` (groups
+        are its clusters at height <= 1; "never" links appear at height 1e9). (0, 4) when P < 2.
+    centroids : (P, 3) float64
+        Mean position of each piece (metres).
+    inconsistency : (P-1, 4) float64 or None
+        ``"paper"`` only: scipy/MATLAB ``inconsistent`` matrix (mean, std, count, coefficient)
+        of each link, at the depth used.
+    dissimilarity : (P, P) float64 or None
+        ``"robust"`` only: the retrace dissimilarity (median offset of the smaller piece from
+        the larger, over the allowed offset); <= 1 means linked. ``inf`` where the pair cannot
+        link: the smaller piece is shorter than ``min_extent``, or its median offset exceeds
+        ``max_offset`` (such offsets are not measured).
+    extents : (P,) float64 or None
+        ``"robust"`` only: each piece's extent, the largest distance between two of its frames.
+    """
+
+    groups: np.ndarray
+    method: str
+    linkage_matrix: np.ndarray
+    centroids: np.ndarray
+    inconsistency: np.ndarray | None = None
+    dissimilarity: np.ndarray | None = None
+    extents: np.ndarray | None = None
+
+    @property
+    def n_groups(self) -> int:
+        """Number of agglomerative groups."""
+        return int(self.groups.max()) + 1 if self.groups.size else 0
+
+
+# --------------------------------------------------------------------------------------------
+# validation and small helpers
+# --------------------------------------------------------------------------------------------
+
+
+def _as_labels(x: np.ndarray, what: str, n: int | None = None) -> np.ndarray:
+    a = np.asarray(x)
+    if a.ndim != 1:
+        raise InputError(None, f"{what} must be a 1-D array, got shape {a.shape}")
+    if a.size and not np.issubdtype(a.dtype, np.integer):
+        raise InputError(None, f"{what} must be integer labels, got dtype {a.dtype}")
+    if n is not None and a.size != n:
+        raise InputError(None, f"{what} has {a.size} entries for {n} frames")
+    return a.astype(np.int64, copy=False)
+
+
+def _check_pieces(pieces: np.ndarray) -> tuple[np.ndarray, int]:
+    p = _as_labels(pieces, "pieces")
+    if p.size == 0:
+        return p, 0
+    if p.min() < 0:
+        raise InputError(None, "piece ids must be >= 0")
+    n_pieces = int(p.max()) + 1
+    if np.unique(p).size != n_pieces:
+        raise InputError(None, f"piece ids must be 0..{n_pieces - 1} without gaps")
+    return p, n_pieces
+
+
+def _check_positions(positions: np.ndarray | None, n: int) -> np.ndarray:
+    if positions is None:
+        raise InputError(None, "odometry merge needs poses: positions is None")
+    x = np.asarray(positions, dtype=np.float64)
+    if x.ndim != 2 or x.shape[0] != n or x.shape[1] not in (2, 3):
+        raise InputError(None, f"positions must be (N, 3) for N = {n} frames, got {x.shape}")
+    if not np.isfinite(x).all():
+        bad = int(np.flatnonzero(~np.isfinite(x).all(axis=1))[0])
+        raise InputError(None, f"positions must be finite: frame {bad} is {x[bad].tolist()}")
+    if x.shape[1] == 2:  # planar odometry: z = 0, as the reference code does
+        x = np.column_stack([x, np.zeros(n)])
+    return x
+
+
+def _number_by_first(labels: np.ndarray) -> np.ndarray:
+    """Relabel to 0, 1, ... in order of first appearance."""
+    if labels.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    _, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
+    rank = np.empty(first.size, dtype=np.int64)
+    rank[np.argsort(first)] = np.arange(first.size)
+    return rank[inverse.ravel()]
+
+
+def _members(pieces: np.ndarray, n_pieces: int) -> list[np.ndarray]:
+    """Frame indices of each piece, in frame order."""
+    order = np.argsort(pieces, kind="stable")
+    bounds = np.searchsorted(pieces[order], np.arange(n_pieces + 1))
+    return [order[bounds[k] : bounds[k + 1]] for k in range(n_pieces)]
+
+
+def _centroids(x: np.ndarray, pieces: np.ndarray, n_pieces: int) -> np.ndarray:
+    counts = np.bincount(pieces, minlength=n_pieces).astype(np.float64)
+    sums = np.stack([np.bincount(pieces, weights=x[:, k], minlength=n_pieces) for k in range(3)])
+    return (sums / counts).T
+
+
+# --------------------------------------------------------------------------------------------
+# merge
+# --------------------------------------------------------------------------------------------
+
+
+def merge_pieces(
+    pieces: np.ndarray,
+    positions: np.ndarray,
+    *,
+    method: str = "robust",
+    threshold: float = 0.78,
+    linkage: str = "single",
+    depth: int = 2,
+    distance: float | None = None,
+    similarity: np.ndarray | None = None,
+    **robust_params: float,
+) -> MergeResult:
+    """Group temporal pieces that are in the same place, from odometry.
+
+    Parameters
+    ----------
+    pieces : (N,) int
+        Piece of each frame, ids 0..P-1 (from :func:`topomap.temporal.temporal_split`).
+    positions : (N, 3) float64
+        Frame positions in metres ((N, 2) is read as planar, z = 0). Required: frames without
+        poses cannot be merged by odometry.
+    method : {"robust", "paper", "distance"}
+        ``"paper"``: Balaska §3.1.4 — mean position of each piece, hierarchical clustering of
+        the centroids (``linkage``), cut by the inconsistency coefficient c = (d - mean) / std
+        over the links within ``depth`` levels below, MATLAB's ``cluster(Z, 'cutoff', r)``
+        semantics as in ``scipy.cluster.hierarchy.fcluster(criterion='inconsistent')``: a link
+        and all links below it with c <= ``threshold`` stay in one group; links whose children
+        are both single pieces have c = 0. ``"distance"``: the same dendrogram cut at
+        ``distance`` metres. ``"robust"``: see Notes.
+    threshold : float, default 0.78
+        Inconsistency cut r of ``"paper"`` (paper 0.78, reference code 0.71, meaningful
+        0.71–1.2). Not used by the other methods.
+    linkage : str, default "single"
+        scipy linkage method of the dendrogram (the reference code used single). For
+        ``"robust"`` it links over the retrace dissimilarity instead of centroid distances
+        (single, complete, average or weighted only); ``"single"`` makes groups the connected
+        components of the retrace links.
+    depth : int, default 2
+        Depth of the inconsistency statistics (``"paper"``; MATLAB's default is 2).
+    distance : float, optional
+        Cut height in metres for ``"distance"`` (required there).
+    similarity : (N, N) float array, optional
+        Frame appearance similarity (values in about [0.29, 1]). Checked for shape but not used
+        by any method: the pieces the merge must join are, by construction, those that Louvain
+        found to look different (the same room seen from opposite directions), so appearance
+        cannot tell a good join from a bad one here.
+    **robust_params
+        ``offset_fraction`` (default 1/3), ``max_offset`` (metres, default 1.0),
+        ``min_extent`` (metres, default 0.5): see Notes and :data:`ROBUST_DEFAULTS`.
+
+    Returns
+    -------
+    MergeResult
+        ``groups`` (P,) plus diagnostics (dendrogram, centroids, inconsistency or retrace
+        dissimilarity).
+
+    Raises
+    ------
+    InputError
+        Missing or non-finite positions, length mismatches, unknown method / linkage / robust
+        parameter, ``"distance"`` without ``distance``.
+
+    Notes
+    -----
+    The ``"robust"`` method (topomap's default, not in the paper) joins two pieces only when one
+    *retraces* the other, which two rooms cannot do: their paths meet only at a doorway.
+
+    For pieces a (the one of smaller extent) and b, let D be the median, weighted by path
+    length, of the distance from a's frames to the nearest frame of b. Weighting by path length
+    rather than by frame makes the statistic a property of the path: a robot dwelling or turning
+    in a doorway adds many frames but no path. a and b are linked when
+
+        D <= min(offset_fraction * extent(a), max_offset)  and  extent(a) >= min_extent,
+
+    where extent is the largest distance between two frames of a piece. Half of a's path then
+    lies alongside b. A straight piece that only touches b at one end has D = extent / 2, one
+    crossing b at its middle D = extent / 4; retracing pieces have D near their lateral offset.
+    ``offset_fraction`` = 1/3 separates touching (doorways) from retracing and crossing (same
+    room); the test is scale-free, so it works for a 1 m turn and a 20 m corridor alike, and
+    ``max_offset`` caps it for long pieces (parallel corridors). Groups are the clusters of
+    ``linkage`` over D / allowed offset cut at 1 (with single linkage: connected components).
+
+    Compared with ``"paper"``, a group can no longer form from one pair of centroids that
+    happen to be close (a room's centroid next to a corridor piece's centroid): it needs half
+    of one piece's path to lie along the other's. It is still a single link in the sense that
+    one passing pair joins two rooms in the back-merge, so the criterion is kept strict;
+    ``min_extent`` keeps very short pieces (which noisy communities create) from linking.
+
+    On the five COLD trajectories of ``data/cold_labels`` (rooms split by heading as Louvain
+    would, ``benchmarks/bench_cold_merge.py``) ARI goes from 0.26 / 0.85 / 1.00 / 1.00 / 0.57
+    (``"paper"``) to 0.99 / 1.00 / 1.00 / 1.00 / 1.00. With noisy communities the union in
+    :func:`back_merge` remains the weak point whatever the merge: a community holding a few
+    frames of another room bridges the two rooms as soon as those frames are grouped, correctly,
+    with that room.
+
+    Examples
+    --------
+    Two passes along one corridor in opposite directions, and a room off its end:
+
+    >>> import numpy as np
+    >>> x = np.r_[np.linspace(0, 6, 31), np.linspace(6, 0, 31), np.full(21, 6.0)]
+    >>> y = np.r_[np.zeros(31), np.full(31, 0.3), np.linspace(0.5, 4.5, 21)]
+    >>> positions = np.column_stack([x, y, np.zeros(x.size)])
+    >>> pieces = np.repeat([0, 1, 2], [31, 31, 21])
+    >>> merge_pieces(pieces, positions).groups.tolist()
+    [0, 0, 1]
+    >>> merge_pieces(pieces, positions, method="distance", distance=5.0).groups.tolist()
+    [0, 0, 0]
+    """
+    if method not in _METHODS:
+        raise InputError(None, f"method must be one of {_METHODS}, got {method!r}")
+    if linkage not in _LINKAGES:
+        raise InputError(None, f"linkage must be one of {_LINKAGES}, got {linkage!r}")
+    if method == "robust" and linkage in ("centroid", "median", "ward"):
+        raise InputError(None, f"linkage {linkage!r} needs Euclidean distances; robust is not")
+    p, n_pieces = _check_pieces(pieces)
+    x = _check_positions(positions, p.size)
+    if similarity is not None:
+        s = np.asarray(similarity)
+        if s.shape != (p.size, p.size):
+            raise InputError(None, f"similarity must be (N, N) = {(p.size,) * 2}, got {s.shape}")
+    if method != "robust" and robust_params:
+        raise InputError(None, f"{sorted(robust_params)} apply to method='robust' only")
+    if method == "paper" and not (np.isfinite(threshold) and threshold >= 0):
+        raise InputError(None, f"threshold must be a finite number >= 0, got {threshold}")
+    if method == "paper" and (isinstance(depth, bool) or int(depth) != depth or depth < 1):
+        raise InputError(None, f"depth must be an integer >= 1, got {depth}")
+    if method == "distance" and (distance is None or not np.isfinite(distance) or distance < 0):
+        raise InputError(None, f"method='distance' needs distance >= 0 in metres, got {distance}")
+
+    centroids = _centroids(x, p, n_pieces) if n_pieces else np.zeros((0, 3))
+    if method == "robust":
+        return _merge_robust(p, x, n_pieces, centroids, linkage, robust_params)
+
+    if n_pieces < 2:  # nothing to merge
+        return MergeResult(
+            groups=np.zeros(n_pieces, dtype=np.int64),
+            method=method,
+            linkage_matrix=np.zeros((0, 4)),
+            centroids=centroids,
+            inconsistency=np.zeros((0, 4)) if method == "paper" else None,
+        )
+    z = hierarchy.linkage(centroids, method=linkage, metric="euclidean")
+    if method == "paper":
+        r = hierarchy.inconsistent(z, d=int(depth))
+        labels = hierarchy.fcluster(z, t=threshold, criterion="inconsistent", depth=depth, R=r)
+    else:
+        r = None
+        labels = hierarchy.fcluster(z, t=distance, criterion="distance")
+    return MergeResult(
+        groups=_number_by_first(labels),
+        method=method,
+        linkage_matrix=z,
+        centroids=centroids,
+        inconsistency=r,
+    )
+
+
+def _robust_params(params: dict[str, Any]) -> dict[str, float]:
+    unknown = sorted(set(params) - set(ROBUST_DEFAULTS))
+    if unknown:
+        raise InputError(
+            None, f"unknown robust parameter(s) {unknown}; known: {sorted(ROBUST_DEFAULTS)}"
+        )
+    out = {**ROBUST_DEFAULTS, **params}
+    for key, value in out.items():
+        if not np.isfinite(value) or value < 0:
+            raise InputError(None, f"{key} must be a finite number >= 0, got {value}")
+    if out["offset_fraction"] <= 0 or out["max_offset"] <= 0:
+        raise InputError(None, "offset_fraction and max_offset must be > 0")
+    return out
+
+
+def _diameter(x: np.ndarray) -> float:
+    """Largest distance between two rows of ``x`` (exact)."""
+    if len(x) < 2:
+        return 0.0
+    if len(x) > 1024:
+        # The two farthest points are hull vertices; the hull of a path has few of them.
+        # Constant coordinates (z = 0 on planar odometry) would make the hull degenerate.
+        varying = np.ptp(x, axis=0) > 0
+        if not varying.any():
+            return 0.0
+        if varying.sum() == 1:
+            return float(np.ptp(x[:, varying]))
+        if varying.sum() >= 2:
+            # "QJ" joggles (near-)collinear input; the vertices it returns are input points.
+            hull = ConvexHull(x[:, varying], qhull_options="QJ")
+            x = x[hull.vertices]
+    return float(pdist(x).max()) if len(x) > 1 else 0.0
+
+
+def _path_weights(x: np.ndarray) -> np.ndarray:
+    """Path length each frame stands for: half of each adjacent step."""
+    if len(x) < 2:
+        return np.ones(len(x))
+    step = np.linalg.norm(np.diff(x, axis=0), axis=1)
+    w = np.zeros(len(x))
+    w[1:] += step / 2
+    w[:-1] += step / 2
+    # A piece that never moves has no path to weigh by; count its frames instead.
+    return w if w.sum() > 0 else np.ones(len(x))
+
+
+def _weighted_medians(d: np.ndarray, w: np.ndarray, owner: np.ndarray, n: int) -> np.ndarray:
+    """Lower weighted median of ``d`` within each ``owner`` group (inf for empty groups).
+
+    The lower median m is the smallest value with weight(d <= m) >= half the group's weight,
+    so m <= t exactly when at least half of the group's weight lies within t.
+    """
+    out = np.full(n, np.inf)
+    if d.size == 0:
+        return out
+    order = np.lexsort((d, owner))
+    o, dd, ww = owner[order], d[order], w[order]
+    cum = np.cumsum(ww)
+    starts = np.flatnonzero(np.r_[True, o[1:] != o[:-1]])
+    ends = np.r_[starts[1:], o.size]
+    before = np.where(starts > 0, cum[starts - 1], 0.0)
+    half = before + 0.5 * (cum[ends - 1] - before)
+    # Relative slack so that an exact half (e.g. two equal weights) is not lost to rounding.
+    k = np.searchsorted(cum, half * (1 - 1e-12), side="left")
+    out[o[starts]] = dd[np.minimum(k, ends - 1)]
+    return out
+
+
+def _merge_robust(
+    p: np.ndarray,
+    x: np.ndarray,
+    n_pieces: int,
+    centroids: np.ndarray,
+    linkage: str,
+    params: dict[str, Any],
+) -> MergeResult:
+    prm = _robust_params(params)
+    members = _members(p, n_pieces)
+    extents = np.array([_diameter(x[m]) for m in members])
+    weights = np.empty(p.size)
+    for m in members:
+        weights[m] = _path_weights(x[m])
+    allowed = np.minimum(prm["offset_fraction"] * extents, prm["max_offset"])
+    casts = (extents >= prm["min_extent"]) & (allowed > 0)
+
+    # median[a, b]: path-weighted median distance from a's frames to b's nearest frame, only
+    # computed where a may link to b (a casts links, b is at least as large). Distances beyond
+    # max_offset can never pass, so the k-d tree stops there (inf).
+    median = np.full((n_pieces, n_pieces), np.inf)
+    source = casts[p]
+    lo = np.array([x[m].min(axis=0) for m in members]) - prm["max_offset"]
+    hi = np.array([x[m].max(axis=0) for m in members]) + prm["max_offset"]
+    for b in range(n_pieces):
+        cand = source & (extents[p] <= extents[b]) & (p != b)
+        cand &= np.all((x >= lo[b]) & (x <= hi[b]), axis=1)
+        if not cand.any():
+            continue
+        owners = np.unique(p[cand])
+        frames = np.concatenate([members[a] for a in owners])
+        d = np.full(frames.size, np.inf)
+        near = cand[frames]  # frames outside b's padded box are farther than max_offset
+        d[near], _ = cKDTree(x[members[b]]).query(
+            x[frames[near]], distance_upper_bound=prm["max_offset"]
+        )
+        median[:, b] = _weighted_medians(d, weights[frames], p[frames], n_pieces)
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(casts[:, None], median / allowed[:, None], np.inf)
+    # The smaller piece decides (both directions were computed only for equal extents).
+    dissim = np.minimum(ratio, ratio.T)
+    np.fill_diagonal(dissim, 0.0)
+
+    if n_pieces < 2:
+        z = np.zeros((0, 4))
+        groups = np.zeros(n_pieces, dtype=np.int64)
+    else:
+        finite = np.where(np.isfinite(dissim), np.minimum(dissim, _FAR), _FAR)
+        z = hierarchy.linkage(squareform(finite, checks=False), method=linkage)
+        groups = _number_by_first(hierarchy.fcluster(z, t=1.0, criterion="distance"))
+    return MergeResult(
+        groups=groups,
+        method="robust",
+        linkage_matrix=z,
+        centroids=centroids,
+        dissimilarity=dissim,
+        extents=extents,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# back-merge
+# --------------------------------------------------------------------------------------------
+
+
+def back_merge(communities: np.ndarray, pieces: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    """Final regions: pieces join when in one agglomerative group or one Louvain community.
+
+    Balaska §3.1.5: the union of the two relations, closed transitively (connected components
+    of the graph whose nodes are pieces and whose edges join pieces sharing a group or a
+    community). This undoes the temporal split, so a region can span several visits.
+
+    Parameters
+    ----------
+    communities : (N,) int
+        Louvain community of each frame (the input of ``temporal_split``).
+    pieces : (N,) int
+        Piece of each frame, ids 0..P-1, each piece within one community.
+    groups : (P,) int
+        Agglomerative group of each piece (``merge_pieces(...).groups``).
+
+    Returns
+    -------
+    regions : (N,) int64
+        Final region of each frame, numbered 0, 1, ... in order of first frame.
+
+    Raises
+    ------
+    InputError
+        Length mismatches, or a piece whose frames belong to different communities.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> communities = np.array([0, 0, 1, 1, 0, 2, 2])
+    >>> pieces = np.array([0, 0, 1, 1, 2, 3, 3])
+    >>> back_merge(communities, pieces, np.array([0, 1, 2, 1])).tolist()
+    [0, 0, 1, 1, 0, 1, 1]
+    """
+    c = _as_labels(communities, "communities")
+    p, n_pieces = _check_pieces(pieces)
+    if p.size != c.size:
+        raise InputError(None, f"pieces has {p.size} entries for {c.size} communities")
+    g = _as_labels(groups, "groups", n_pieces)
+    if n_pieces == 0:
+        return np.zeros(0, dtype=np.int64)
+
+    piece_comm = np.full(n_pieces, -1, dtype=np.int64)
+    piece_comm[p] = c  # any frame's community; checked next
+    mixed = np.flatnonzero(piece_comm[p] != c)
+    if mixed.size:
+        f = int(mixed[0])
+        raise InputError(
+            None,
+            f"piece {p[f]} spans communities {piece_comm[p[f]]} and {c[f]} (frame {f}); "
+            "pieces must come from temporal_split of these communities",
+        )
+    # Bipartite graph: piece nodes 0..P-1, then one node per group, then one per community.
+    _, gi = np.unique(g, return_inverse=True)
+    _, ci = np.unique(piece_comm, return_inverse=True)
+    n_g = int(gi.max()) + 1
+    size = n_pieces + n_g + int(ci.max()) + 1
+    rows = np.r_[np.arange(n_pieces), np.arange(n_pieces)]
+    cols = np.r_[n_pieces + gi, n_pieces + n_g + ci]
+    graph = coo_matrix((np.ones(rows.size), (rows, cols)), shape=(size, size))
+    _, component = connected_components(graph, directed=False)
+    return _number_by_first(component[:n_pieces][p])
+
+
+# --------------------------------------------------------------------------------------------
+# evaluation helpers: simulated Louvain output (never used to build a map)
+# --------------------------------------------------------------------------------------------
+
+
+def oversegment_by_heading(
+    labels: np.ndarray | list[str],
+    headings: np.ndarray,
+    *,
+    n_bins: int = 2,
+    offset: float = np.pi / 2,
+    hysteresis: float = 0.0,
+) -> np.ndarray:
+    """Simulated Louvain communities: each ground-truth room split by viewing direction.
+
+    For evaluation only (METHODS.md §7). Louvain on appearance splits a room seen from
+    opposite directions, but groups all visits of a room seen the same way; this helper does
+    the same from labels: community = (room, heading sector), over the whole sequence. The
+    temporal split then separates the visits and the direction changes, and a correct merge +
+    back-merge must rebuild the rooms.
+
+    Parameters
+    ----------
+    labels : (N,) str or int
+        Ground-truth place of each frame.
+    headings : (N,) float
+        Heading (yaw) of each frame, radians.
+    n_bins : int, default 2
+        Heading sectors of 2π / n_bins each.
+    offset : float, default π/2
+        Start of sector 0. With n_bins = 2 and offset = π/2 (the set-up of METHODS.md §7's
+        figures) sector 0 is "facing -x" ([π/2, 3π/2)) and sector 1 "facing +x".
+    hysteresis : float, default 0.0
+        Radians a heading must pass beyond its sector's edge before the frame changes sector
+        (0 = plain binning, which flickers while the heading hovers at an edge). Reset at every
+        change of room.
+
+    Returns
+    -------
+    communities : (N,) int64
+        Community ids 0, 1, ... in order of first frame.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> headings = np.array([0.0, 3.1, 0.1, 0.0, 3.0])
+    >>> oversegment_by_heading(["A", "A", "A", "B", "A"], headings).tolist()
+    [0, 1, 0, 2, 1]
+    """
+    lab = np.asarray(labels)
+    a = np.asarray(headings, dtype=np.float64)
+    if lab.ndim != 1 or a.shape != lab.shape:
+        raise InputError(None, f"labels {lab.shape} and headings {a.shape} must be (N,) each")
+    if not np.isfinite(a).all():
+        raise InputError(None, "headings must be finite")
+    if isinstance(n_bins, bool) or int(n_bins) != n_bins or n_bins < 1:
+        raise InputError(None, f"n_bins must be an integer >= 1, got {n_bins}")
+    if not (np.isfinite(hysteresis) and 0 <= hysteresis < np.pi / n_bins):
+        raise InputError(None, f"hysteresis must be in [0, pi / n_bins), got {hysteresis}")
+    if lab.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    _, room = np.unique(lab, return_inverse=True)
+    width = 2 * np.pi / n_bins
+    u = np.mod(a - offset, 2 * np.pi) / width  # position in sector units, [0, n_bins)
+    sector = np.floor(u).astype(np.int64) % n_bins
+    if hysteresis > 0:
+        h = hysteresis / width
+        for i in range(1, lab.size):
+            if room[i] != room[i - 1]:
+                continue
+            prev = sector[i - 1]
+            # Offset, in sector units, of u[i] from the previous sector's centre (wrapped).
+            off_centre = np.mod(u[i] - prev - 0.5 + n_bins / 2, n_bins) - n_bins / 2
+            if abs(off_centre) < 0.5 + h:
+                sector[i] = prev
+    return _number_by_first(room.ravel() * n_bins + sector)
+
+
+def perturb_communities(
+    communities: np.ndarray,
+    *,
+    fraction: float = 0.05,
+    mode: str = "random",
+    run_length: tuple[int, int] = (5, 25),
+    seed: int = 0,
+) -> np.ndarray:
+    """Simulated Louvain mistakes: a copy of ``communities`` with some frames relabelled.
+
+    For evaluation only. ``"random"``: ``round(fraction * N)`` distinct frames, drawn
+    uniformly, each get a different community drawn uniformly from the others. ``"runs"``: runs
+    of consecutive frames (length uniform in ``run_length``, inclusive) at uniform starts, each
+    run given one community other than that of its first frame, until at least
+    ``fraction * N`` frames have been overwritten (runs may overlap).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> c = np.repeat([0, 1, 2], 100)
+    >>> noisy = perturb_communities(c, fraction=0.05, seed=1)
+    >>> int((noisy != c).sum()), int((c != np.repeat([0, 1, 2], 100)).sum())
+    (15, 0)
+    """
+    c = _as_labels(communities, "communities")
+    if not (0 <= fraction <= 1):
+        raise InputError(None, f"fraction must be in [0, 1], got {fraction}")
+    if mode not in ("random", "runs"):
+        raise InputError(None, f"mode must be 'random' or 'runs', got {mode!r}")
+    lo, hi = run_length
+    if not (1 <= lo <= hi):
+        raise InputError(None, f"run_length must be (lo, hi) with 1 <= lo <= hi, got {run_length}")
+    ids = np.unique(c)
+    out = c.copy()
+    if c.size == 0 or ids.size < 2 or fraction == 0:
+        return out
+    rng = np.random.default_rng(seed)
+
+    def other(k: np.ndarray) -> np.ndarray:
+        # A uniform draw among the ids other than k: draw among n - 1 and skip k's slot.
+        pos = np.searchsorted(ids, k)
+        r = rng.integers(0, ids.size - 1, size=np.shape(k))
+        return ids[r + (r >= pos)]
+
+    if mode == "random":
+        idx = rng.choice(c.size, size=round(fraction * c.size), replace=False)
+        out[idx] = other(c[idx])
+        return out
+    target = int(np.ceil(fraction * c.size))
+    changed = np.zeros(c.size, dtype=bool)
+    while changed.sum() < target:
+        length = int(rng.integers(lo, hi + 1))
+        start = int(rng.integers(0, max(c.size - length, 0) + 1))
+        stop = min(start + length, c.size)
+        out[start:stop] = other(np.asarray(c[start]))
+        changed[start:stop] = True
+    return out

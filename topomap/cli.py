@@ -240,6 +240,15 @@ def build_parser() -> argparse.ArgumentParser:
 _EXTRA_COMMANDS: list[Callable] = []
 
 
+def _viz_commands(add: Callable) -> None:
+    from topomap.viz.commands import register
+
+    register(add)
+
+
+_EXTRA_COMMANDS.append(_viz_commands)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -1,0 +1,108 @@
+"""``topomap view`` and ``topomap plot``: thin CLI handlers over :mod:`topomap.viz`.
+
+:func:`register` has the signature of the CLI's extra-command hook; nothing here imports rerun
+or matplotlib until a command runs, so ``topomap --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+AddCommand = Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser]
+
+
+def register(add: AddCommand) -> None:
+    """Add the ``view`` and ``plot`` sub-commands through the CLI's ``add(name, fn, help)``."""
+    v = add("view", cmd_view, "show a map in the rerun viewer (save, spawn or serve on loopback)")
+    v.add_argument("map", type=Path)
+    v.add_argument("--seq", type=Path, help="the mapping sequence: keyframe images, masks, depth")
+    v.add_argument("--format", default="auto", help="sequence format (auto, folder, cold, ...)")
+    v.add_argument("--poses", type=Path, help="poses file of the sequence")
+    v.add_argument(
+        "--localization", type=Path, help="results CSV: name,predicted,confidence[,true]"
+    )
+    v.add_argument("--sim-plan", action="store_true", help="draw the synthetic world's walls")
+    v.add_argument("--camera-every", type=int, help="also show every k-th frame (needs --seq)")
+    v.add_argument("--max-similarity", type=int, default=512, help="similarity image side")
+    how = v.add_mutually_exclusive_group(required=True)
+    how.add_argument("--save", type=Path, metavar="OUT.rrd", help="write a recording file")
+    how.add_argument("--spawn", action="store_true", help="open a native viewer")
+    how.add_argument("--serve", action="store_true", help="web viewer on 127.0.0.1")
+    v.add_argument("--web-port", type=int, help="--serve: web viewer port (default: free)")
+    v.add_argument("--grpc-port", type=int, help="--serve: data port (default: free)")
+
+    p = add("plot", cmd_plot, "draw a map as a static figure (path by region, graph, similarity)")
+    p.add_argument("map", type=Path)
+    p.add_argument("-o", "--output", type=Path, required=True, help="figure file (png, pdf, svg)")
+    p.add_argument("--stages", type=Path, help="also draw the four pipeline stages to this file")
+    p.add_argument("--sim-plan", action="store_true", help="draw the synthetic world's walls")
+    p.add_argument("--max-similarity", type=int, default=512, help="similarity image side")
+
+
+def _walls(args: argparse.Namespace):
+    if not args.sim_plan:
+        return None
+    from topomap.sim.plan import freiburg_plan
+    from topomap.viz.plot import walls_from_plan
+
+    return walls_from_plan(freiburg_plan())
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from topomap.io.mapfile import load_map
+    from topomap.viz import rerun as viz
+    from topomap.viz.tracks import read_localization_csv
+
+    topo = load_map(args.map)
+    seq = None
+    if args.seq is not None:
+        from topomap.io.sequences import read_sequence
+
+        seq = read_sequence(args.seq, fmt=args.format, poses=args.poses)
+    kwargs = {
+        "sequence": seq,
+        "localization": (
+            read_localization_csv(args.localization) if args.localization is not None else None
+        ),
+        "walls": _walls(args),
+        "max_similarity": args.max_similarity,
+        "camera_every": args.camera_every,
+    }
+    if args.save is not None:
+        print(f"wrote {viz.save_rrd(topo, args.save, **kwargs)}")
+        return 0
+    if args.spawn:
+        viz.spawn(topo, **kwargs)
+        return 0
+    # the server runs in its own session, so a plain SIGTERM to us would orphan it: turn
+    # SIGTERM into SystemExit while serving so the with-block below ends it
+    previous = signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    try:
+        with viz.serve(topo, web_port=args.web_port, grpc_port=args.grpc_port, **kwargs) as server:
+            server.wait_ready()
+            print(f"serving on 127.0.0.1 only; open {server.url}  (Ctrl-C stops)", flush=True)
+            while server.process.poll() is None:
+                time.sleep(0.5)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    return 0
+
+
+def _exit_on_sigterm(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from topomap.io.mapfile import load_map
+    from topomap.viz.plot import plot_map, plot_stages
+
+    topo = load_map(args.map)
+    walls = _walls(args)
+    print(f"wrote {plot_map(topo, args.output, walls=walls, max_similarity=args.max_similarity)}")
+    if args.stages is not None:
+        print(f"wrote {plot_stages(topo, args.stages, walls=walls)}")
+    return 0

@@ -13,6 +13,7 @@ import json
 import os
 import tempfile
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -76,12 +77,14 @@ def save_bundle(
     }
     buf = io.BytesIO()
     # fixed timestamps and sorted names: same content -> same bytes (bit-for-bit reproducible maps)
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+    # stored, not deflated: loading is then a memcpy (a vocabulary's near-random centre bits
+    # compress by only ~20% and inflating them was 3/4 of its load time)
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
         for name, data in [(_MANIFEST, json.dumps(manifest, sort_keys=True).encode())] + [
             (f"{n}.npy", blobs[n]) for n in sorted(blobs)
         ]:
             info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
+            info.compress_type = zipfile.ZIP_STORED
             zf.writestr(info, data)
     atomic_write_bytes(path, buf.getvalue())
 
@@ -119,6 +122,15 @@ def load_bundle(
                 arrays[name] = np.load(io.BytesIO(data), allow_pickle=False)
     except MapFileError:
         raise
-    except (zipfile.BadZipFile, OSError, EOFError, ValueError, KeyError, TypeError) as exc:
+    except (
+        zipfile.BadZipFile,
+        zlib.error,
+        NotImplementedError,
+        OSError,
+        EOFError,
+        ValueError,
+        KeyError,
+        TypeError,
+    ) as exc:
         raise MapFileError(path, f"unreadable or truncated {kind} file ({exc})") from None
     return manifest["meta"], arrays

@@ -1,0 +1,887 @@
+"""Vocabulary tree with TF-IDF weighting (METHODS.md §2; Nistér & Stewénius 2006; DBoW2).
+
+A hierarchical k-means tree quantises local descriptors into visual words; an image becomes the
+L2-normalised TF-IDF histogram of its words, a sparse row of a :class:`scipy.sparse.csr_matrix`.
+
+* Binary descriptors (``uint8``, packed bits: ORB, AKAZE) are clustered in Hamming space by
+  k-majority (each centre is the bitwise majority of its members).
+* Float descriptors (``float32``: SIFT) are clustered by L2 k-means.
+* Both are seeded by k-means++ and trained on a seeded subsample.
+
+Flat layout
+-----------
+Nodes are numbered level by level: level ``l`` (1 … L) has ``n_l`` nodes, their centres are
+``level_centres_[l - 1]`` (``(n_l, D)``) and ``level_children_[l - 1][p, b]`` is the id, at
+level ``l``, of branch ``b`` of node ``p`` of level ``l - 1`` (level 0 is the root alone). The
+level-L nodes are the words. Two conventions make the tree a set of rectangular arrays, so that
+descending it is a few array operations per level and saving it is a handful of ``.npy`` files:
+
+* a node with ``c < K`` children fills its unused branch slots with its first child, so a
+  descriptor never picks a padding slot (ties go to the lowest slot);
+* a node that stops early (a leaf above level L) gets one child at the next level, a copy of
+  itself, down to level L ("pass-through" nodes), so every descriptor descends exactly L levels.
+
+Children are ordered by their earliest training descriptor, so word ids do not depend on the
+order k-means++ happened to pick the seeds in.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+from topomap.errors import InputError, MapFileError
+from topomap.io.bundle import load_bundle, save_bundle
+from topomap.progress import progress
+
+__all__ = ["VocabularyTree", "flat_words"]
+
+_KIND = "vocabulary"
+_VERSION = 1
+# Descriptors per block in the descent. Measured on bow_bench (ORB, K = 10): 1024-4096 are
+# within 15% of each other; 2048 keeps the (K, n, 4) uint64 block (~1.3 MB) in L2 cache.
+_BINARY_CHUNK = 2048
+# Float blocks are (K, n, D) float32: size n so one block is about 2 MB.
+_FLOAT_BLOCK_BYTES = 1 << 21
+
+
+# --------------------------------------------------------------------------------------------
+# input checks
+
+
+def _as_descriptors(descriptors: np.ndarray, what: str = "descriptors") -> tuple[np.ndarray, bool]:
+    """The descriptor array (not copied when uint8 or float32) and whether it is binary."""
+    x = np.asarray(descriptors)
+    if x.ndim != 2:
+        raise InputError(None, f"{what} must be a 2-D (M, D) array, got shape {x.shape}")
+    if x.shape[1] == 0:
+        raise InputError(None, f"{what} have width D = 0")
+    if x.dtype == np.uint8:
+        return x, True
+    if x.dtype.kind == "f":
+        x = x.astype(np.float32, copy=False)
+        if not np.isfinite(x).all():
+            raise InputError(None, f"{what} contain NaN or infinite values")
+        return x, False
+    raise InputError(
+        None,
+        f"{what} must be uint8 (binary, packed bits) or float32 (L2), got dtype {x.dtype}",
+    )
+
+
+def _as_offsets(offsets: np.ndarray, m: int, what: str = "offsets") -> np.ndarray:
+    """``offsets`` as int64 after checking they split ``m`` rows into images."""
+    o = np.asarray(offsets)
+    if o.ndim != 1 or len(o) == 0:
+        raise InputError(None, f"{what} must be a 1-D (N + 1,) array, got shape {o.shape}")
+    if o.dtype.kind not in "iu":
+        raise InputError(None, f"{what} must be integers, got dtype {o.dtype}")
+    o = o.astype(np.int64, copy=False)
+    if o[0] != 0 or o[-1] != m:
+        raise InputError(
+            None,
+            f"{what} must start at 0 and end at the number of descriptors ({m}), "
+            f"got {int(o[0])} … {int(o[-1])}",
+        )
+    if len(o) > 1 and np.any(o[1:] < o[:-1]):
+        raise InputError(None, f"{what} must be non-decreasing")
+    return o
+
+
+def _padded_words(x: np.ndarray, width: int) -> np.ndarray:
+    """(M, width // 8) uint64 view of uint8 descriptors, zero-padded to ``width`` bytes.
+
+    Zero bytes in both the descriptor and the centre add nothing to a Hamming distance, so any
+    width works with the uint64 popcount. No copy when the rows are already ``width`` bytes.
+    """
+    if x.shape[1] == width and x.flags.c_contiguous:
+        return x.view(np.uint64)
+    buf = np.zeros((len(x), width), np.uint8)
+    buf[:, : x.shape[1]] = x
+    return buf.view(np.uint64)
+
+
+# --------------------------------------------------------------------------------------------
+# distance kernels (shared by training and descent, so both break ties the same way)
+
+
+def _popsum(pc: np.ndarray) -> np.ndarray:
+    """Sum of per-uint64 popcounts (uint8) over the last axis: uint16 for 4 words, else uint32."""
+    if pc.shape[-1] == 4 and pc.flags.c_contiguous:
+        # 32-byte descriptors (ORB): add the four counts as two uint16 lanes, which is 2-3x
+        # faster than a reduction over an axis of length 4. Each count is <= 64, so the byte
+        # sums are <= 128 and never carry into the next byte.
+        v = pc.view(np.uint16)
+        t = v[..., 0] + v[..., 1]
+        return (t & 0xFF) + (t >> 8)
+    return pc.sum(axis=-1, dtype=np.uint32)
+
+
+def _hamming_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise Hamming distances of two (n, W) uint64 arrays, as float64."""
+    return _popsum(np.bitwise_count(a ^ b)).astype(np.float64)
+
+
+def _sqdist_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise squared L2 distances of two (n, D) float32 arrays, as float64."""
+    d = a - b
+    return np.einsum("nd,nd->n", d, d).astype(np.float64)
+
+
+def _key_dtype(width: int, n_ids: int) -> tuple[type[np.unsignedinteger], int]:
+    """Key dtype and shift for ``distance << shift | id`` with ids < n_ids, 8·width-bit words."""
+    shift = max(1, (n_ids - 1).bit_length())
+    bits = (8 * width).bit_length() + shift
+    if bits > 64:
+        raise InputError(None, f"too many nodes ({n_ids}) for a {width}-byte descriptor tree")
+    return (np.uint32 if bits <= 32 else np.uint64), shift
+
+
+def _nearest_binary(
+    x: np.ndarray, node: np.ndarray, blocks: np.ndarray, ids: np.ndarray, shift: int
+) -> np.ndarray:
+    """``ids`` of the nearest of the K centres ``blocks[:, node[i]]`` for every row ``i``.
+
+    ``x`` (n, W) uint64, ``blocks`` (K, P, W) uint64, ``ids`` (K, 1) or (K, n) unsigned: the
+    slot numbers when training, the children's node ids when descending. Distance and id are
+    packed in one key (``dist << shift | id``), so a single vectorised minimum over the K rows
+    gives the answer with ties going to the smallest id (an argmin over a short last axis is
+    ~5x slower in NumPy, and returning ids saves the child-table lookup).
+    """
+    if blocks.shape[1] == 1:
+        c = np.bitwise_xor(blocks, x[None])  # one parent (the root): broadcast, no gather
+    else:
+        c = blocks.take(node, axis=1)  # the method: np.take's wrapper costs ~1 µs a call
+        np.bitwise_xor(c, x, out=c)
+    key = _popsum(np.bitwise_count(c)).astype(ids.dtype)
+    key <<= shift
+    key |= ids
+    return np.minimum.reduce(key, axis=0) & ((1 << shift) - 1)
+
+
+def _nearest_float(x: np.ndarray, node: np.ndarray, blocks: np.ndarray) -> np.ndarray:
+    """As :func:`_nearest_binary` for float32 ``x`` (n, D) and ``blocks`` (K, P, D), in L2.
+
+    Squared distances are computed from differences, not ``|c|² - 2x·c``, so near-equal
+    distances are not swamped by cancellation (and match a brute-force check exactly).
+    """
+    if blocks.shape[1] == 1:
+        d = blocks - x[None]
+    else:
+        d = blocks.take(node, axis=1)
+        np.subtract(d, x, out=d)
+    return np.einsum("knd,knd->kn", d, d).argmin(axis=0)
+
+
+class _Kernel:
+    """Nearest-slot search among each group's K centres, chunked over descriptors (training)."""
+
+    def __init__(self, binary: bool, k: int, width: int) -> None:
+        self.binary = binary
+        self.k = k
+        dtype, self.shift = _key_dtype(width, k)
+        self.slots = np.arange(k, dtype=dtype)[:, None]
+        self.chunk = _BINARY_CHUNK if binary else max(16, _FLOAT_BLOCK_BYTES // (4 * k * width))
+
+    def assign(self, x: np.ndarray, group: np.ndarray, blocks: np.ndarray) -> np.ndarray:
+        """(n,) intp nearest slot of every row of ``x`` among its group's K centres."""
+        out = np.empty(len(x), np.intp)
+        for s in range(0, len(x), self.chunk):
+            e = s + self.chunk
+            if self.binary:
+                out[s:e] = _nearest_binary(x[s:e], group[s:e], blocks, self.slots, self.shift)
+            else:
+                out[s:e] = _nearest_float(x[s:e], group[s:e], blocks)
+        return out
+
+
+# --------------------------------------------------------------------------------------------
+# training
+
+
+def _cluster_centres(
+    x: np.ndarray, rows: np.ndarray, key: np.ndarray, binary: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Centres of the clusters of rows ``x[rows]`` labelled ``key``: (keys present, centres).
+
+    Binary: bitwise majority, a bit is set when at least half of the members have it (DBoW2's
+    ``>= ceil(n/2)`` rule). Members are sorted by cluster and their bits summed along
+    contiguous rows of a transposed copy (``reduceat`` over axis 0 of a (n, W) array is ~10x
+    slower), eight counters at a time in the byte lanes of uint64 words (SWAR), in blocks of
+    at most 255 members so a lane never overflows. Float: the mean (pass float64 ``x`` to
+    accumulate in float64).
+    """
+    order = np.argsort(key)
+    ks = key[order]
+    new = np.empty(len(ks), bool)
+    new[0] = True
+    np.not_equal(ks[1:], ks[:-1], out=new[1:])
+    starts = np.flatnonzero(new)
+    sizes = np.diff(starts, append=len(ks))
+    members = rows[order]
+    n_keys = len(starts)
+    if not binary:
+        # sums as a sparse one-hot product (members sorted, so the CSR arrays come for free):
+        # ~7x faster than reduceat over a transposed copy
+        onehot = sp.csr_matrix(
+            (np.ones(len(ks)), members, np.append(starts, len(ks))), shape=(n_keys, len(x))
+        )
+        return ks[starts], ((onehot @ x) / sizes[:, None]).astype(np.float32)
+    # (B, members) uint64 for B descriptor bytes: byte i of lanes[j, m] is bit i of byte j of
+    # member m (unpackbits on a flat array is ~4x faster than a 256-entry table lookup)
+    member_bytes = np.ascontiguousarray(x.view(np.uint8)[members].T)
+    n_bytes = len(member_bytes)
+    lanes = np.unpackbits(member_bytes.ravel()).view(np.uint64).reshape(n_bytes, -1)
+    if sizes.max() <= 255:
+        # all in SWAR: adding 128 - ceil(size/2) to every byte counter sets its top bit exactly
+        # when the bit has a majority (no byte overflows: count + 128 - ceil(size/2) <= 255);
+        # the multiply then gathers the eight top bits of a word into one byte, bit 7 first
+        counts = np.add.reduceat(lanes, starts, axis=1)
+        counts += ((128 - (sizes + 1) // 2) * 0x0101010101010101).astype(np.uint64)
+        counts &= 0x8080808080808080
+        counts >>= 7
+        counts *= 0x8040201008040201
+        counts >>= 56
+        centres = counts.astype(np.uint8).T
+        return ks[starts], np.ascontiguousarray(centres).view(np.uint64)
+    # large clusters: byte counters summed over blocks of <= 255 members, then blocks in int32
+    pos = np.arange(len(ks)) - np.repeat(starts, sizes)
+    block = np.flatnonzero(new | (pos % 255 == 0))
+    part = np.add.reduceat(lanes, block, axis=1).view(np.uint8)
+    part = np.ascontiguousarray(
+        part.reshape(n_bytes, len(block), 8).transpose(0, 2, 1), dtype=np.int32
+    )
+    counts = np.add.reduceat(part, np.searchsorted(block, starts), axis=2)
+    major = counts.transpose(0, 2, 1) >= ((sizes + 1) // 2)[None, :, None]
+    centres = np.packbits(major, axis=-1).reshape(n_bytes, n_keys).T
+    return ks[starts], np.ascontiguousarray(centres).view(np.uint64)
+
+
+def _kmeans_level(
+    x: np.ndarray,
+    group: np.ndarray,
+    n_groups: int,
+    kernel: _Kernel,
+    n_iter: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cluster the rows of every group into up to K clusters, all groups at once.
+
+    ``x`` (n, W) uint64 or (n, D) float32 with ``group`` (n,) sorted. Returns ``centres``
+    (K, G, W|D) in canonical order (by earliest member) with unused slots holding the first
+    centre, ``n_children`` (G,) non-empty clusters per group, and ``labels`` (n,) slots.
+    """
+    k = kernel.k
+    sizes = np.bincount(group, minlength=n_groups)
+    ends = np.cumsum(sizes)
+    starts = ends - sizes
+    dist = _hamming_rows if kernel.binary else _sqdist_rows
+
+    # k-means++ seeding, each round for all groups at once: the next seed of a group is drawn
+    # with probability proportional to the distance to its nearest seed so far (D for Hamming,
+    # the k-medians analogue DBoW2 uses too; D² for L2). A group whose remaining weight is 0
+    # has no distinct descriptor left: it keeps fewer seeds (copies of its first fill the slots).
+    chosen = np.empty((k, n_groups), np.intp)
+    chosen[0] = starts + np.minimum((rng.random(n_groups) * sizes).astype(np.intp), sizes - 1)
+    mind = dist(x, x[chosen[0]][group])
+    n_seeds = np.ones(n_groups, np.intp)
+    for r in range(1, k):
+        cs = np.cumsum(mind)
+        base = np.where(starts > 0, cs[np.maximum(starts - 1, 0)], 0.0)
+        total = cs[ends - 1] - base
+        live = total > 0
+        # one draw per group every round, live or not: the stream does not depend on the data
+        target = base + rng.random(n_groups) * total
+        pick = np.clip(np.searchsorted(cs, target, side="right"), starts, ends - 1)
+        chosen[r] = np.where(live, pick, chosen[0])
+        n_seeds += live
+        mind = np.minimum(mind, dist(x, x[chosen[r]][group]))
+
+    centres = x[chosen]  # (K, G, ·)
+    pad = np.arange(k)[:, None] >= n_seeds[None, :]
+    flat = centres.reshape(k * n_groups, -1)
+
+    # Lloyd iterations. A group none of whose labels changed has converged for good (same
+    # members -> same centres), so later iterations only revisit the groups still moving.
+    labels = kernel.assign(x, group, centres)
+    rows = np.arange(len(x))
+    values = x if kernel.binary else x.astype(np.float64)  # float means accumulate in float64
+    for _ in range(n_iter):
+        key = labels[rows] * n_groups + group[rows]
+        present, c = _cluster_centres(values, rows, key, kernel.binary)
+        flat[present] = c  # empty clusters keep their previous centre
+        centres[pad] = np.broadcast_to(centres[0], centres.shape)[pad]
+        new = kernel.assign(x[rows], group[rows], centres)
+        changed = new != labels[rows]
+        labels[rows] = new
+        if not changed.any():
+            break
+        moving = np.zeros(n_groups, bool)
+        moving[group[rows][changed]] = True
+        rows = rows[moving[group[rows]]]
+
+    # canonical order: children sorted by their earliest member (rows are in training order
+    # within each group); empty clusters sort last and are dropped
+    key = labels * n_groups + group
+    first = np.full(k * n_groups, len(x), np.intp)
+    np.minimum.at(first, key, np.arange(len(x)))
+    first = first.reshape(k, n_groups)
+    order = np.argsort(first, axis=0, kind="stable")  # new slot j <- old slot order[j]
+    n_children = (first < len(x)).sum(axis=0)
+    centres = np.take_along_axis(centres, order[:, :, None], axis=0)
+    rank = np.empty_like(order)
+    np.put_along_axis(rank, order, np.arange(k)[:, None], axis=0)
+    labels = rank[labels, group]
+    unused = np.arange(k)[:, None] >= n_children[None, :]
+    centres[unused] = np.broadcast_to(centres[0], centres.shape)[unused]
+    return centres, n_children, labels
+
+
+def _build_tree(
+    x: np.ndarray,
+    kernel: _Kernel,
+    levels: int,
+    n_iter: int,
+    rng: np.random.Generator,
+    quiet: bool,
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Hierarchical k-means, one level at a time over all nodes of the level.
+
+    Returns per level the node centres (n_l, W|D) and the child tables (n_{l-1}, K) int32.
+    """
+    k = kernel.k
+    rows = np.arange(len(x))  # training rows still in nodes that may split
+    node = np.zeros(len(x), np.intp)  # their node at the previous level
+    n_prev = 1
+    leaf_prev = np.zeros(1, bool)
+    centres_prev: np.ndarray | None = None  # the root has no centre unless it is a leaf
+    all_centres: list[np.ndarray] = []
+    all_children: list[np.ndarray] = []
+    for _ in progress(range(levels), desc="vocabulary tree", total=levels, quiet=quiet):
+        sizes = np.bincount(node, minlength=n_prev)
+        # a node with fewer descriptors than branches is not split: it stays a leaf
+        split = (sizes >= k) & ~leaf_prev
+        keep = split[node]
+        rows, node = rows[keep], node[keep]
+        order = np.argsort(node, kind="stable")
+        rows, node = rows[order], node[order]
+        groups = np.flatnonzero(split)
+        group = np.searchsorted(groups, node)
+        if len(groups):
+            c, n_children, labels = _kmeans_level(x[rows], group, len(groups), kernel, n_iter, rng)
+        else:
+            c = np.empty((k, 0, x.shape[1]), x.dtype)
+            n_children = labels = np.empty(0, np.intp)
+
+        n_child = np.ones(n_prev, np.intp)  # leaves get one pass-through child
+        real = n_children >= 2  # a group that stayed in one cluster did not split either
+        n_child[groups[real]] = n_children[real]
+        first = np.cumsum(n_child) - n_child
+        slot = np.arange(k)[None, :]
+        children = first[:, None] + np.where(slot < n_child[:, None], slot, 0)
+        n_cur = int(n_child.sum())
+
+        centres = np.empty((n_cur, x.shape[1]), x.dtype)
+        through = n_child == 1
+        if centres_prev is None:  # level 1: a pass-through root needs a centre of its own
+            centres_prev = np.empty((1, x.shape[1]), x.dtype)
+            if through[0]:
+                values = x if kernel.binary else x.astype(np.float64)
+                _, centres_prev = _cluster_centres(
+                    values, np.arange(len(x)), np.zeros(len(x), np.intp), kernel.binary
+                )
+        centres[first[through]] = centres_prev[through]
+        g_real = np.flatnonzero(real)
+        for j in range(k):  # copy slot j of every group that has a child there
+            gj = g_real[n_children[g_real] > j]
+            centres[first[groups[gj]] + j] = c[j, gj]
+
+        # rows of groups that really split move to their child; the others are leaves now
+        moved = real[group]
+        rows = rows[moved]
+        node = children[node[moved], labels[moved]]
+        leaf_cur = np.zeros(n_cur, bool)
+        leaf_cur[first[through]] = True
+        all_centres.append(centres)
+        all_children.append(children.astype(np.int32))
+        centres_prev, leaf_prev, n_prev = centres, leaf_cur, n_cur
+    return all_centres, all_children
+
+
+# --------------------------------------------------------------------------------------------
+# the estimator
+
+
+class VocabularyTree:
+    """Hierarchical k-means vocabulary with TF-IDF weighting (METHODS.md §2).
+
+    Parameters
+    ----------
+    branching : int, default 10
+        K, children per node (Nistér & Stewénius; DBoW2's default).
+    levels : int, default 5
+        L, depth of the tree: up to K^L words.
+    seed : int, default 0
+        Seeds the subsample and the k-means++ / k-majority initialisation
+        (``np.random.default_rng(seed)`` inside :meth:`fit`; no global state).
+    max_descriptors : int or None, default 200_000
+        Train the tree on at most this many descriptors drawn at random without replacement
+        (None: all of them). The IDF always uses every training descriptor.
+    n_iter : int, default 10
+        Maximum centre updates per level (a node stops as soon as its labels stop changing).
+    quiet : bool, default True
+        No progress bar.
+
+    Attributes
+    ----------
+    binary_ : bool
+        True for Hamming (``uint8`` packed bits), False for L2 (``float32``).
+    n_features_in_ : int
+        D, descriptor width (bytes for binary, values for float).
+    n_words_ : int
+        Number of words (the level-L nodes).
+    idf_ : (n_words_,) float32
+        Word weights ``log(N / N_i)``; all ones in the degenerate case described in Notes.
+    n_training_images_ : int
+        N, training images (including any without descriptors).
+    level_centres_ : tuple of L arrays (n_l, D), uint8 or float32
+        Centres of the nodes of each level; ``level_centres_[-1]`` are the word centres.
+    level_children_ : tuple of L arrays (n_{l-1}, K) int32
+        Child tables (see the module docstring for the padding and pass-through rules).
+
+    Notes
+    -----
+    * Binary centres are bitwise majorities: a bit is set when at least half of the members
+      have it (DBoW2's ``>= ceil(n/2)`` rule; a tie sets the bit).
+    * A node with fewer than K training descriptors, or whose descriptors are all identical, is
+      not split: it is a word at a shallower depth (DBoW2 instead makes each descriptor a word).
+    * Words: ``tf(i, I) = n_i / n`` (n = descriptors in the image), ``u = tf · idf``,
+      ``ū = u / ‖u‖₂``. An image without descriptors, or whose words all have weight 0, gets an
+      all-zero row (its similarity to anything is then the minimum, never NaN).
+    * **Every idf is 0** (always with one training image, ``log(1/1) = 0``; also when every word
+      occurs in every training image): tf-idf would make every vector zero, so the tree falls
+      back to uniform weights (``idf_`` all ones), i.e. plain L2-normalised term frequencies.
+      With zero weights no two images could be compared at all; uniform weights keep the
+      vectors meaningful and are what TF-IDF tends to when N_i/N carries no information.
+    * :meth:`fit` never writes to its inputs (DBoW2/3 overwrite part of the caller's
+      descriptors in place while training).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> desc = rng.integers(0, 256, size=(600, 32), dtype=np.uint8)  # 600 ORB-like rows
+    >>> offsets = np.arange(0, 601, 100)  # 6 images of 100 descriptors
+    >>> voc = VocabularyTree(branching=4, levels=3, seed=0).fit(desc, offsets)
+    >>> voc.binary_, voc.n_words_ <= 4**3
+    (True, True)
+    >>> bow = voc.transform(desc, offsets)
+    >>> bow.shape == (6, voc.n_words_), bool(np.allclose((bow.multiply(bow)).sum(axis=1), 1))
+    (True, True)
+    """
+
+    def __init__(
+        self,
+        branching: int = 10,
+        levels: int = 5,
+        *,
+        seed: int = 0,
+        max_descriptors: int | None = 200_000,
+        n_iter: int = 10,
+        quiet: bool = True,
+    ) -> None:
+        self.branching = branching
+        self.levels = levels
+        self.seed = seed
+        self.max_descriptors = max_descriptors
+        self.n_iter = n_iter
+        self.quiet = quiet
+
+    # -- fitting ------------------------------------------------------------------------------
+
+    def _check_params(self) -> None:
+        def integer(v: object) -> bool:
+            return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+        if not integer(self.branching) or not 2 <= self.branching <= 1 << 16:
+            raise InputError(
+                None, f"branching must be an integer in [2, 65536], got {self.branching!r}"
+            )
+        if not integer(self.levels) or self.levels < 1:
+            raise InputError(None, f"levels must be an integer >= 1, got {self.levels!r}")
+        if not integer(self.n_iter) or self.n_iter < 1:
+            raise InputError(None, f"n_iter must be an integer >= 1, got {self.n_iter!r}")
+        if self.max_descriptors is not None and (
+            not integer(self.max_descriptors) or self.max_descriptors < 1
+        ):
+            raise InputError(
+                None,
+                f"max_descriptors must be None or an integer >= 1, got {self.max_descriptors!r}",
+            )
+
+    def fit(self, descriptors: np.ndarray, offsets: np.ndarray) -> VocabularyTree:
+        """Learn the tree from ``descriptors`` and the IDF from the images of ``offsets``.
+
+        Parameters
+        ----------
+        descriptors : (M, D) uint8 or float32
+            ``uint8``: packed binary descriptors, Hamming distance, k-majority centres.
+            Floating point (cast to float32): L2 distance, k-means centres.
+        offsets : (N + 1,) int
+            Image i owns rows ``offsets[i]:offsets[i + 1]`` (:class:`topomap.types.FeatureSet`).
+
+        Returns
+        -------
+        self : VocabularyTree
+        """
+        self._check_params()
+        x, binary = _as_descriptors(descriptors)
+        m, d = x.shape
+        if m == 0:
+            raise InputError(None, "cannot fit a vocabulary on zero descriptors")
+        off = _as_offsets(offsets, m)
+        k = int(self.branching)
+        rng = np.random.default_rng(self.seed)
+
+        if self.max_descriptors is not None and m > self.max_descriptors:
+            train = x[np.sort(rng.choice(m, int(self.max_descriptors), replace=False))]
+        else:
+            train = x.copy()  # a private copy: training never touches the caller's array
+        kernel = _Kernel(binary, k, d)
+        if binary:
+            width = -(-d // 8) * 8
+            data = _padded_words(train, width)
+        else:
+            data = np.ascontiguousarray(train)
+        centres, children = _build_tree(
+            data, kernel, int(self.levels), int(self.n_iter), rng, self.quiet
+        )
+        if binary:  # stored as the caller's bytes, unpadded
+            centres = [np.ascontiguousarray(c.view(np.uint8)[:, :d]) for c in centres]
+
+        self.binary_ = binary
+        self.n_features_in_ = d
+        self.level_centres_ = tuple(centres)
+        self.level_children_ = tuple(children)
+        self.n_words_ = len(centres[-1])
+        self._compile()
+
+        # IDF over every training descriptor, not only the subsample
+        n_images = len(off) - 1
+        words = self._descend(x)
+        image = np.repeat(np.arange(n_images, dtype=np.int64), np.diff(off))
+        pairs = np.unique(image * self.n_words_ + words)
+        n_i = np.bincount(pairs % self.n_words_, minlength=self.n_words_)
+        idf = np.log(n_images / np.maximum(n_i, 1))
+        if not np.any(idf > 0):
+            idf = np.ones_like(idf)  # every weight 0 (e.g. one image): see Notes
+        self.idf_ = idf.astype(np.float32)
+        self.n_training_images_ = n_images
+        return self
+
+    def _compile(self) -> None:
+        """Descent tables: per level the (K, P, W|D) centre blocks of every parent's children.
+
+        Binary trees also keep the children's ids as (K, P) key-dtype tables and the key shift;
+        float trees keep the flat child table.
+        """
+        k = int(self.branching)
+        d = self.n_features_in_
+        self._chunk = _Kernel(self.binary_, k, d).chunk
+        width = -(-d // 8) * 8
+        self._levels = []
+        for c, ch in zip(self.level_centres_, self.level_children_, strict=True):
+            blocks = np.take(c, ch.T, axis=0)  # (K, P, D)
+            if self.binary_:
+                p = blocks.shape[1]
+                blocks = _padded_words(blocks.reshape(k * p, -1), width).reshape(k, p, -1)
+                dtype, shift = _key_dtype(width, len(c))
+                self._levels.append((blocks, np.ascontiguousarray(ch.T, dtype=dtype), shift))
+            else:
+                self._levels.append((blocks, ch.ravel().astype(np.intp), 0))
+
+    # -- using it -----------------------------------------------------------------------------
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "idf_"):
+            raise InputError(
+                None, "this VocabularyTree is not fitted: call fit() or VocabularyTree.load() first"
+            )
+
+    def _check_query(self, descriptors: np.ndarray) -> np.ndarray:
+        self._check_fitted()
+        x, binary = _as_descriptors(descriptors)
+        if binary != self.binary_:
+            raise InputError(
+                None,
+                f"the vocabulary is {'binary (uint8)' if self.binary_ else 'float (float32)'} "
+                f"but the descriptors are {'binary (uint8)' if binary else 'float'}",
+            )
+        if x.shape[1] != self.n_features_in_:
+            raise InputError(
+                None,
+                f"descriptors have width {x.shape[1]}, the vocabulary was trained on width "
+                f"{self.n_features_in_}",
+            )
+        return x
+
+    def words(self, descriptors: np.ndarray) -> np.ndarray:
+        """Word id of every descriptor: the leaf reached by descending the tree.
+
+        Descriptors go down in blocks (~2000), all of a block one level at a time, so the
+        cost is a few array operations per level and block, not a Python loop per descriptor.
+
+        Parameters
+        ----------
+        descriptors : (M, D) uint8 or float32, same kind and width as in :meth:`fit`
+
+        Returns
+        -------
+        (M,) int64 word ids in ``[0, n_words_)``.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> x = np.array([[0.0, 0.0], [0.1, 0.0], [10.0, 10.0], [10.0, 10.1]], np.float32)
+        >>> voc = VocabularyTree(branching=2, levels=1).fit(x, [0, 4])
+        >>> voc.words(np.array([[9.0, 9.0], [0.5, 0.5]], np.float32)).tolist()
+        [1, 0]
+        """
+        return self._descend(self._check_query(descriptors))
+
+    def _descend(self, x: np.ndarray) -> np.ndarray:
+        """:meth:`words` for checked descriptors."""
+        k = int(self.branching)
+        if self.binary_:
+            x = _padded_words(x, self._levels[0][0].shape[2] * 8)
+        out = np.empty(len(x), np.int64)
+        for s in range(0, len(x), self._chunk):
+            xc = x[s : s + self._chunk]
+            node = np.zeros(len(xc), np.intp)
+            for blocks, child, shift in self._levels:
+                if self.binary_:
+                    ids = child if child.shape[1] == 1 else child.take(node, axis=1)
+                    node = _nearest_binary(xc, node, blocks, ids, shift)
+                else:
+                    node = child.take(node * k + _nearest_float(xc, node, blocks))
+            out[s : s + self._chunk] = node
+        return out
+
+    def transform(self, descriptors: np.ndarray, offsets: np.ndarray) -> sp.csr_matrix:
+        """L2-normalised TF-IDF vectors of the images of ``offsets``.
+
+        Parameters
+        ----------
+        descriptors : (M, D) uint8 or float32
+        offsets : (N + 1,) int
+            Image i owns rows ``offsets[i]:offsets[i + 1]``; empty images are allowed.
+
+        Returns
+        -------
+        (N, n_words_) csr_matrix, float32
+            Row i is ``ū`` of image i (unit L2 norm, or all zero; see the class Notes); sorted
+            indices, no explicit zeros. Cosine similarity is then ``A @ B.T``.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> x = np.array([[0.0], [0.1], [5.0], [5.1], [9.0], [9.1]], np.float32)
+        >>> voc = VocabularyTree(branching=3, levels=1).fit(x, [0, 2, 4, 6])
+        >>> voc.transform(x[[0, 1, 2]], [0, 3, 3]).toarray().round(3)  # 2nd image is empty
+        array([[0.894, 0.447, 0.   ],
+               [0.   , 0.   , 0.   ]], dtype=float32)
+        """
+        x = self._check_query(descriptors)
+        off = _as_offsets(offsets, len(x))
+        n_images = len(off) - 1
+        nw = self.n_words_
+        counts = off[1:] - off[:-1]
+        image = np.repeat(np.arange(n_images, dtype=np.int64), counts)
+        key = image * nw + self._descend(x)
+        key.sort()
+        first = np.ones(len(key), bool)
+        np.not_equal(key[1:], key[:-1], out=first[1:])
+        starts = np.flatnonzero(first)
+        n_i = np.append(starts[1:], len(key)) - starts
+        uniq = key[starts]
+        rows = uniq // nw
+        cols = uniq - rows * nw
+        u = (n_i / counts[rows]) * self.idf_[cols]
+        keep = u > 0  # words of weight 0 carry nothing: no explicit zeros in the matrix
+        rows, cols, u = rows[keep], cols[keep], u[keep]
+        norm = np.sqrt(np.bincount(rows, weights=u * u, minlength=n_images))
+        u /= norm[rows]  # rows with entries have norm > 0
+        indptr = np.zeros(n_images + 1, np.int64)
+        np.cumsum(np.bincount(rows, minlength=n_images), out=indptr[1:])
+        idx_dtype = np.int32 if nw < 2**31 else np.int64
+        return sp.csr_matrix(
+            (u.astype(np.float32), cols.astype(idx_dtype), indptr.astype(idx_dtype)),
+            shape=(n_images, nw),
+        )
+
+    # -- files --------------------------------------------------------------------------------
+
+    def save(self, path: str | Path) -> None:
+        """Write the vocabulary as a checksummed array bundle (JSON + ``.npy``, no pickle).
+
+        The same fitted tree always gives the same bytes.
+        """
+        meta, arrays = self.to_arrays()
+        save_bundle(path, kind=_KIND, version=_VERSION, meta=meta, arrays=arrays)
+
+    def to_arrays(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """The fitted tree as JSON-able ``meta`` and plain arrays (for embedding in maps)."""
+        self._check_fitted()
+        meta = {
+            "branching": int(self.branching),
+            "levels": int(self.levels),
+            "seed": None if self.seed is None else int(self.seed),
+            "max_descriptors": None if self.max_descriptors is None else int(self.max_descriptors),
+            "n_iter": int(self.n_iter),
+            "binary": bool(self.binary_),
+            "n_features_in": int(self.n_features_in_),
+            "n_words": int(self.n_words_),
+            "n_training_images": int(self.n_training_images_),
+        }
+        arrays = {"idf": self.idf_}
+        for i, (c, ch) in enumerate(zip(self.level_centres_, self.level_children_, strict=True)):
+            arrays[f"centres_{i + 1}"] = c
+            arrays[f"children_{i + 1}"] = ch
+        return meta, arrays
+
+    @classmethod
+    def load(cls, path: str | Path) -> VocabularyTree:
+        """Read a vocabulary written by :meth:`save`.
+
+        Raises
+        ------
+        MapFileError
+            Missing, truncated, altered or inconsistent file.
+
+        Examples
+        --------
+        >>> import tempfile, numpy as np
+        >>> from pathlib import Path
+        >>> x = np.random.default_rng(1).random((50, 8), dtype=np.float32)
+        >>> voc = VocabularyTree(branching=3, levels=2).fit(x, [0, 25, 50])
+        >>> p = Path(tempfile.mkdtemp()) / "voc.bundle"
+        >>> voc.save(p)
+        >>> back = VocabularyTree.load(p)
+        >>> bool((back.words(x) == voc.words(x)).all())
+        True
+        """
+        meta, arrays = load_bundle(path, kind=_KIND, version=_VERSION)
+        return cls.from_arrays(meta, arrays, path=path)
+
+    @classmethod
+    def from_arrays(
+        cls, meta: dict, arrays: dict[str, np.ndarray], *, path: str | Path | None = None
+    ) -> VocabularyTree:
+        """Rebuild a tree from :meth:`to_arrays` output, checking its consistency.
+
+        ``path`` only names the file in error messages.
+        """
+        try:
+            voc = cls(
+                branching=int(meta["branching"]),
+                levels=int(meta["levels"]),
+                seed=meta["seed"],
+                max_descriptors=meta["max_descriptors"],
+                n_iter=int(meta["n_iter"]),
+            )
+            levels, k = voc.levels, voc.branching
+            binary, d = bool(meta["binary"]), int(meta["n_features_in"])
+            centres = tuple(arrays[f"centres_{i + 1}"] for i in range(levels))
+            children = tuple(arrays[f"children_{i + 1}"] for i in range(levels))
+            idf = arrays["idf"]
+            n_training_images = int(meta["n_training_images"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise MapFileError(path, f"incomplete vocabulary file ({exc!r})") from None
+        n_parent = 1
+        for i, (c, ch) in enumerate(zip(centres, children, strict=True)):
+            ok = (
+                c.ndim == 2
+                and c.shape[1] == d
+                and c.dtype == (np.uint8 if binary else np.float32)
+                and ch.dtype == np.int32
+                and ch.shape == (n_parent, k)
+                and (ch.size == 0 or (ch.min() >= 0 and ch.max() < len(c)))
+            )
+            if not ok:
+                raise MapFileError(path, f"level {i + 1} of the tree is inconsistent")
+            n_parent = len(c)
+        if idf.shape != (n_parent,) or idf.dtype != np.float32 or meta["n_words"] != n_parent:
+            raise MapFileError(path, "word weights do not match the number of words")
+        voc.binary_ = binary
+        voc.n_features_in_ = d
+        voc.level_centres_ = centres
+        voc.level_children_ = children
+        voc.n_words_ = n_parent
+        voc.idf_ = idf
+        voc.n_training_images_ = n_training_images
+        voc._compile()
+        return voc
+
+
+# --------------------------------------------------------------------------------------------
+# flat baseline
+
+
+def flat_words(descriptors: np.ndarray, centres: np.ndarray, binary: bool) -> np.ndarray:
+    """Nearest of all ``centres`` for every descriptor, by brute force (ties: lowest index).
+
+    The exact quantiser a vocabulary tree approximates; the benchmark compares the two with the
+    same words (``flat_words(x, voc.level_centres_[-1], voc.binary_)``). Cost is O(M × n_words).
+
+    Parameters
+    ----------
+    descriptors : (M, D) uint8 or float32
+    centres : (n_words, D), same dtype
+    binary : bool
+        Hamming (packed bits) when True, L2 otherwise.
+
+    Returns
+    -------
+    (M,) int64
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> c = np.array([[0b0000_0000], [0b1111_0000]], np.uint8)
+    >>> flat_words(np.array([[0b0111_0000], [0b0000_0001]], np.uint8), c, True).tolist()
+    [1, 0]
+    """
+    x, is_binary = _as_descriptors(descriptors)
+    c, c_binary = _as_descriptors(centres, "centres")
+    if is_binary != binary or c_binary != binary or x.shape[1] != c.shape[1]:
+        raise InputError(
+            None,
+            f"descriptors {x.dtype}{x.shape} and centres {c.dtype}{c.shape} do not match "
+            f"binary={binary}",
+        )
+    out = np.empty(len(x), np.int64)
+    if len(c) == 0:
+        if len(x):
+            raise InputError(None, "no centres")
+        return out
+    if binary:
+        width = -(-x.shape[1] // 8) * 8
+        xw = _padded_words(x, width)
+        cw = [np.ascontiguousarray(col) for col in _padded_words(c, width).T]
+        step = max(1, (1 << 20) // len(c))
+        for s in range(0, len(x), step):
+            xs = xw[s : s + step]
+            dist = np.zeros((len(xs), len(c)), np.uint32)
+            for j, col in enumerate(cw):
+                dist += np.bitwise_count(xs[:, j, None] ^ col[None, :])
+            out[s : s + step] = dist.argmin(axis=1)
+    else:
+        c2 = np.einsum("nd,nd->n", c, c)
+        step = max(1, (1 << 22) // len(c))
+        for s in range(0, len(x), step):
+            xs = x[s : s + step]
+            d = c2[None, :] - 2.0 * (xs @ c.T)  # |x|² is the same for every centre
+            out[s : s + step] = d.argmin(axis=1)
+    return out

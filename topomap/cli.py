@@ -14,6 +14,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import fields
 from pathlib import Path
 
+import numpy as np
+
 from topomap.errors import InputError, TopomapError
 
 _CONFIG_HELP = {
@@ -124,17 +126,13 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 
 def _labels_for(topo, labels_file: Path | None) -> list[str]:
-    from topomap.io.labels import read_labels
+    from topomap.io.labels import labels_for
 
     if labels_file is None:
         if topo.labels is None:
             raise InputError(None, "no ground-truth labels: pass --labels FILE")
         return list(topo.labels)
-    table = read_labels(labels_file)
-    missing = [n for n in topo.names if n not in table]
-    if missing:
-        raise InputError(labels_file, f"no label for frame {missing[0]} ({len(missing)} missing)")
-    return [table[n] for n in topo.names]
+    return list(labels_for(labels_file, topo.names))
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -178,6 +176,69 @@ def cmd_demo(args: argparse.Namespace) -> int:
     report = clustering_report(res.map.regions, seq.labels)
     print(report.table())
     print(f"map: {work / 'world.topomap'}  ({time.perf_counter() - t0:.0f} s in all)")
+    return 0
+
+
+def cmd_localize(args: argparse.Namespace) -> int:
+    from topomap.io.localization_files import write_localization_csv
+    from topomap.io.mapfile import load_map
+    from topomap.localize import MapLocalizer, regions_to_places
+
+    topo = load_map(args.map)
+    loc = MapLocalizer(
+        topo,
+        method=args.method,
+        search=args.search,
+        ratio=args.ratio,
+        min_confidence=args.min_confidence,
+    )
+    seq = _read_sequence(args.query, args)
+    results = loc.localize_sequence(seq, cache_dir=_cache_dir(args), quiet=args.quiet)
+    places = None if topo.labels is None else regions_to_places(topo.regions, topo.labels)
+    write_localization_csv(args.output, seq.names, results, places)
+    n_unknown = sum(r.unknown for r in results)
+    print(f"{len(results)} frames localized ({n_unknown} unknown); wrote {args.output}")
+    return 0
+
+
+def cmd_evaluate_localization(args: argparse.Namespace) -> int:
+    from topomap.io.labels import labels_for
+    from topomap.io.localization_files import read_localization_csv
+    from topomap.io.mapfile import load_map
+    from topomap.localize import localization_accuracy, regions_to_places
+
+    table = read_localization_csv(args.results)
+    truth = labels_for(args.labels, table.names)
+    if args.map is not None:
+        topo = load_map(args.map)
+        map_labels = labels_for(args.map_labels, topo.names) if args.map_labels else topo.labels
+        if map_labels is None:
+            raise InputError(args.map, "the map carries no labels: pass --map-labels FILE")
+        region_places = regions_to_places(topo.regions, map_labels)
+    else:
+        region_places = {
+            int(r): p for r, p in zip(table.region, table.place, strict=True) if r >= 0 and p
+        }
+        if not region_places and (table.region >= 0).any():
+            raise InputError(
+                args.results,
+                "the results name no place per region (the map had no labels): "
+                "pass --map MAP [--map-labels FILE]",
+            )
+    pred = np.where(table.unknown, -1, table.region)
+    score = localization_accuracy(pred, truth, region_places)
+    if args.json:
+        print(json.dumps(score.to_dict(), indent=1))
+        return 0
+    w = max(5, *(len(p) for p in score.labels))
+    print(f"{'place':<{w}}  % correct")
+    for place, pct in score.per_place.items():
+        print(f"{place:<{w}}  {pct:9.1f}")
+    print(f"overall {score.overall:.1f}% of {score.n_frames} frames")
+    print("confusion (rows true, columns predicted; last column unknown):")
+    print(" " * (w + 2) + " ".join(f"{c[:6]:>6}" for c in [*score.labels, "unk"]))
+    for place, row in zip(score.labels, score.confusion, strict=True):
+        print(f"{place:<{w}}  " + " ".join(f"{v:>6}" for v in row))
     return 0
 
 
@@ -230,6 +291,31 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--frames", type=int, default=1600)
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out-dir", type=Path, help="keep the outputs here (default: a temp dir)")
+
+    lo = add("localize", cmd_localize, "localize query frames in a saved map")
+    lo.add_argument("map", type=Path)
+    lo.add_argument("query", type=Path, help="query sequence (folder, video, ...)")
+    lo.add_argument("-o", "--output", type=Path, required=True, help="results CSV")
+    lo.add_argument("--method", choices=["feature", "bow"], default="feature")
+    lo.add_argument("--search", choices=["exact", "approx"], default="exact")
+    lo.add_argument("--ratio", type=float, help="Lowe ratio test (feature voting)")
+    lo.add_argument(
+        "--min-confidence", type=float, default=0.0, help="vote share below which: unknown"
+    )
+    lo.add_argument("--format", default="auto", help="query sequence format")
+    lo.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
+    lo.add_argument("--no-cache", action="store_true", help="do not cache features")
+
+    el = add(
+        "evaluate-localization",
+        cmd_evaluate_localization,
+        "score localization results against ground-truth places",
+    )
+    el.add_argument("results", type=Path)
+    el.add_argument("--labels", type=Path, required=True, help="labels of the query frames")
+    el.add_argument("--map", type=Path, help="map (when the results carry no places)")
+    el.add_argument("--map-labels", type=Path, help="labels of the map frames")
+    el.add_argument("--json", action="store_true")
 
     for extra in _EXTRA_COMMANDS:
         extra(add)

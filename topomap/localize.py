@@ -34,6 +34,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -41,7 +42,7 @@ from scipy import sparse
 
 from topomap.errors import InputError
 from topomap.progress import progress
-from topomap.types import FeatureSet
+from topomap.types import FeatureSet, Sequence, TopoMap
 
 __all__ = [
     "FeatureVotingLocalizer",
@@ -1118,3 +1119,106 @@ def localization_accuracy(
     n = len(truth)
     overall = 100.0 * np.trace(confusion[:, :unknown]) / n if n else 0.0
     return LocalizationScore(per_place, float(overall), labels, confusion, n)
+
+
+# ----------------------------------------------------------------------------- maps
+
+
+class MapLocalizer:
+    """Localize query frames in a saved :class:`~topomap.types.TopoMap` (localization-only mode).
+
+    The map is only read: features of query frames are extracted with the map's own detector
+    settings and matched against the map's features (feature voting) or its per-region
+    vocabularies (BoW voting). Frames can be streamed one at a time (:meth:`localize_image`)
+    or a whole sequence at once (:meth:`localize_sequence`).
+
+    Parameters
+    ----------
+    topo : TopoMap
+    method : {"feature", "bow"}
+        Feature voting (nearest map descriptor votes) or per-region BoW voting.
+    search : {"exact", "approx"}
+        Exact brute force or the inverted-file approximate index.
+    ratio : float or None
+        Lowe ratio test for feature voting.
+    min_confidence : float
+        Vote share below which a frame is flagged unknown ("not in the map").
+    seed : int
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from topomap.mapping import build_map, MapConfig
+    >>> from topomap.sim import simulate
+    >>> from topomap.io.sequences import read_sequence
+    >>> seq = read_sequence(simulate(Path(tempfile.mkdtemp()) / "w", frames=60, quiet=True))
+    >>> topo = build_map(seq, MapConfig(levels=2), quiet=True)
+    >>> loc = MapLocalizer(topo, method="feature").localize_image(seq.image(10))
+    >>> loc.region == topo.regions[10]
+    True
+    """
+
+    def __init__(
+        self,
+        topo: TopoMap,
+        *,
+        method: str = "feature",
+        search: str = "exact",
+        ratio: float | None = None,
+        min_confidence: float = 0.0,
+        seed: int = 0,
+    ) -> None:
+        from topomap.features import FeatureConfig
+
+        self.topo = topo
+        self.method = method
+        self.feature_config = FeatureConfig(
+            detector=str(topo.config.get("detector", "orb")),
+            n_features=int(topo.config.get("n_features", 300)),
+        )
+        if method == "feature":
+            if topo.features is None:
+                raise InputError(
+                    topo.source or None,
+                    "this map was built without its features (keep_features=False): "
+                    "feature voting needs them; use --method bow",
+                )
+            f = topo.features
+            self._localizer: FeatureVotingLocalizer | RegionBowLocalizer = FeatureVotingLocalizer(
+                search=search, ratio=ratio, min_confidence=min_confidence, seed=seed
+            ).fit(f.descriptors, topo.regions[f.frame_of_row()], f.binary)
+        elif method == "bow":
+            if topo.region_vocabularies is None:
+                raise InputError(
+                    topo.source or None,
+                    "this map has no per-region vocabularies (built with "
+                    "region_vocabulary_alpha=0): BoW voting needs them; rebuild the map with "
+                    "--region-vocabulary-alpha 0.3, or use --method feature",
+                )
+            self._localizer = RegionBowLocalizer.from_arrays(
+                topo.region_vocabularies,
+                min_confidence=min_confidence,
+                seed=seed,
+                search=search,
+            )
+        else:
+            raise InputError(None, f"method must be 'feature' or 'bow', got {method!r}")
+
+    def localize_features(self, features: FeatureSet, *, quiet: bool = True) -> list[Localization]:
+        """One :class:`Localization` per frame of ``features``."""
+        return self._localizer.localize_many(features, quiet=quiet)
+
+    def localize_image(self, image: np.ndarray) -> Localization:
+        """Localize one frame given as an (H, W[, 3]) uint8 image."""
+        from topomap.features import extract_image
+
+        return self.localize_features(extract_image(image, self.feature_config))[0]
+
+    def localize_sequence(
+        self, seq: Sequence, *, cache_dir: Path | None = None, quiet: bool = False
+    ) -> list[Localization]:
+        """Localize every frame of ``seq`` (features extracted, optionally cached)."""
+        from topomap.features import extract_features
+
+        feats = extract_features(seq, self.feature_config, cache_dir=cache_dir, quiet=quiet)
+        return self.localize_features(feats, quiet=quiet)

@@ -45,23 +45,125 @@ def thumbnail(image: np.ndarray, width: int = 64, height: int = 32, patch: int =
     return patch_normalise(small.astype(np.float32), patch).ravel()
 
 
-def sad_similarity(a: np.ndarray, b: np.ndarray, *, block: int = 512) -> np.ndarray:
-    """(Na, Nb) negative mean absolute difference (higher = more similar), in row blocks.
+# Queries per cv2.batchDistance call (its K). batchDistance only returns the K nearest of each
+# row, sorted, and its Python binding refuses K = 0 ("all, unsorted"); with K = the block size
+# it returns every distance plus the permutation to undo. Its insertion sort is O(K^2) per row,
+# so small blocks win: 8 measured fastest here (4 and 16 within ~10%, 64 ~50% slower).
+_QUERY_BLOCK = 8
+
+
+def _grid(lo: float, hi: float) -> tuple[float, int]:
+    """Finest power-of-two step ``h`` and integer origin ``o`` with ``rint(x / h) - o`` in
+    0..255 for every ``x`` in [lo, hi]."""
+    # a power of two makes x / h exact and puts the grid points on the lattice h * Z whatever
+    # the origin, so a value always rounds to the same point whatever else is in the batch.
+    # k starts at h >= (hi - lo) / 255; the retry only happens when h < (hi - lo) / 254.5, so
+    # the final h < (hi - lo) / 127 (the documented bound)
+    k = int(np.ceil(np.log2((hi - lo) / 255.0))) if hi > lo else 0
+    while True:
+        h = float(np.ldexp(1.0, k))
+        o = int(np.floor(lo / h))
+        if np.rint(hi / h) - o <= 255:
+            return h, o
+        k += 1  # the origin's alignment cost the last step; at most one retry
+
+
+def _quantise(x: np.ndarray, h: float, o: int, block: int) -> np.ndarray:
+    """uint8 ``rint(x / h) - o``, ``block`` rows at a time to bound the float64 temporary."""
+    q = np.empty(x.shape, dtype=np.uint8)
+    for s in range(0, len(x), block):
+        # float64: x / h and the subtraction of the integer origin are then exact, so each
+        # value lands on its nearest grid point (error <= h / 2)
+        v = x[s : s + block].astype(np.float64)
+        v /= h
+        np.rint(v, out=v)
+        v -= o
+        q[s : s + block] = v
+    return q
+
+
+def sad_similarity(a: np.ndarray, b: np.ndarray, *, block: int = 1024) -> np.ndarray:
+    """(Na, Nb) float32 negative mean absolute difference (higher = more similar), rows = ``a``.
+
+    The values are rounded to a shared grid of 256 levels and the sums of absolute differences
+    of the uint8 codes are taken exactly by OpenCV's SIMD ``cv2.batchDistance``: 4000 x 4000
+    thumbnails of 2048 values take ~1.5 s of CPU, against ~20 s for SciPy's float ``cdist``
+    and ~250 s for float NumPy (``benchmarks/bench_thumbnail_sad.py``). The grid step ``h`` is
+    the finest power of two that spans ``[min, max]`` of ``a`` and ``b`` together in 256
+    levels, so:
+
+    * **Error bound**: every entry is within ``h`` of the exact float ``-mean |a - b|``
+      (each value moves by at most ``h / 2``), and ``h < (max - min) / 127``; for
+      patch-normalised thumbnails (patch 8, so ``|x| <= sqrt(63)``) ``h <= 1 / 16``. The
+      rounding errors of 2048 pixels mostly cancel, so the actual error is far smaller: on
+      real 64 x 32 thumbnails (h = 1/16) mean 5e-4 and max 3e-3, i.e. 0.07% and 0.4% of a
+      typical entry (~0.75), and the best match per query was unchanged.
+    * Inputs already on a power-of-two grid spanning at most 256 levels (integer pixels
+      0..255, halves, ...) give the exact result.
+
+    Parameters
+    ----------
+    a, b : (Na, W), (Nb, W) array_like
+        Float thumbnails (e.g. from :func:`thumbnail`); must be finite.
+    block : int
+        Rows of the longer operand per OpenCV call and per quantisation step: bounds the
+        temporaries to about ``block * W * 8`` bytes (besides the uint8 copies of ``a`` and
+        ``b``, a quarter of their float32 size, and the output).
+
+    Returns
+    -------
+    (Na, Nb) float32
+
+    Raises
+    ------
+    InputError
+        If ``a`` and ``b`` are not 2-D with the same positive width, or hold NaN or inf.
 
     Examples
     --------
     >>> sad_similarity(np.array([[0.0, 1.0]]), np.array([[0.0, 1.0], [1.0, 1.0]])).tolist()
     [[-0.0, -0.5]]
+    >>> rng = np.random.default_rng(0)
+    >>> a, b = rng.standard_normal((3, 2048)), rng.standard_normal((4, 2048))
+    >>> exact = -np.abs(a[:, None] - b[None]).mean(axis=2)
+    >>> bool(np.abs(sad_similarity(a, b) - exact).max() < 1e-3)
+    True
     """
     a = np.asarray(a, dtype=np.float32)
     b = np.asarray(b, dtype=np.float32)
-    if a.shape[1] != b.shape[1]:
+    if a.ndim != 2 or b.ndim != 2:
+        raise InputError(None, f"thumbnails must be 2-D (N, W) arrays, got {a.shape}, {b.shape}")
+    width = a.shape[1]
+    if width != b.shape[1]:
         raise InputError(None, f"thumbnail sizes differ: {a.shape[1]} vs {b.shape[1]} pixels")
+    if width == 0:
+        raise InputError(None, "thumbnails have no pixels")
     out = np.empty((len(a), len(b)), dtype=np.float32)
-    # chunk over the pairs so the (block, Nb, W) temporary stays ~100 MB at most
-    step = max(1, min(block, int(2.5e7 // max(1, len(b) * a.shape[1]))))
-    for s in range(0, len(a), step):
-        out[s : s + step] = -np.abs(a[s : s + step, None, :] - b[None, :, :]).mean(axis=2)
+    if out.size == 0:
+        return out
+    lo = float(min(a.min(), b.min()))
+    hi = float(max(a.max(), b.max()))
+    if not (np.isfinite(lo) and np.isfinite(hi)):  # max/min propagate NaN
+        raise InputError(None, "thumbnails hold NaN or inf values")
+    block = max(1, int(block))
+    h, o = _grid(lo, hi)
+    qa, qb = _quantise(a, h, o, block), _quantise(b, h, o, block)
+    # OpenCV parallelises over the rows of its first operand: give it the longer one
+    rows, cols, target = (qa, qb, out) if len(qa) >= len(qb) else (qb, qa, out.T)
+    for r in range(0, len(rows), block):
+        part = rows[r : r + block]
+        dest = target[r : r + block]
+        for c in range(0, len(cols), _QUERY_BLOCK):
+            group = cols[c : c + _QUERY_BLOCK]
+            # CV_32S: exact integer sums (<= 255 * W); CV_32F output takes a slow scalar path
+            dist, order = cv2.batchDistance(
+                part, group, cv2.CV_32S, normType=cv2.NORM_L1, K=len(group)
+            )
+            # distances come sorted per row; order[i, k] = column of the k-th smallest
+            np.put_along_axis(dest[:, c : c + len(group)], order, dist, axis=1)
+    # one division by the exact -W / h: correctly rounded float32 (a multiply by -h / W would
+    # round twice when W is not a power of two)
+    out /= np.float32(-width / h)
     return out
 
 

@@ -1,0 +1,605 @@
+"""Place retrieval with any signature, and the field's retrieval metrics (METHODS.md §11).
+
+:func:`retrieve` fits a signature on database frames and ranks them for every query;
+:func:`evaluate_retrieval` scores the ranking against ground truth given either as a frame
+tolerance (each query's list of true database frames, as Corridor's ``ground_truth.csv``)
+or as a radius around the query's position (Flores, TSVLoc):
+
+* **Recall@K**: a query is correct when any of its top-K frames is a true match. Queries
+  without any true match are excluded, and counted (``n_excluded``).
+* **Precision–recall over the top-1 score** and its area, as VPR-Bench computes them
+  (scikit-learn's ``precision_recall_curve`` on (top-1 correct, top-1 score), trapezoidal
+  ``auc``; recall is relative to the number of correct top-1 matches), and **recall at
+  100% precision**.
+* **AR@1 within d metres** (Flores Eq. 2–3: top-1 closer than d, strict, over all queries
+  with poses), and the distribution of query → top-1 distances.
+
+Files (the matches CSV, ground-truth files) are read and written by
+:mod:`topomap.io.retrieval_files`; :func:`plot_pr_curves` and
+:func:`plot_distance_distributions` draw PNG figures (matplotlib, Agg, imported lazily).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from collections.abc import Sequence as Seq
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from topomap.errors import InputError
+from topomap.signatures.base import FrameData, Signature, create_signature
+from topomap.signatures.state import transform_database
+from topomap.types import Sequence
+
+#: Distances (metres) of Flores' AR@1 when the caller names none.
+FLORES_RADIUS = 20.0
+
+
+@dataclass(frozen=True)
+class Matches:
+    """The top-k database frames of every query, best first.
+
+    Attributes
+    ----------
+    query_names : tuple of str, length Nq
+    indices : (Nq, k) int64
+        Database frame indices, best first (ties by lower index).
+    scores : (Nq, k) float32
+        The signature's similarity (higher = more similar).
+    db_names : (Nq, k) str
+        Names of the retrieved database frames.
+    n_db : int
+        Database size.
+    distances : (Nq, k) float64 or None
+        Metres from the query to each retrieved frame, when both sequences have poses.
+    nearest_distances : (Nq,) float64 or None
+        Metres from the query to its nearest database frame (decides whether a true match
+        exists within a radius).
+    signature : str
+        Registered name of the signature that ranked.
+    timings : dict
+        Seconds spent: ``fit``, ``encode_db``, ``encode_queries``, ``match``.
+    """
+
+    query_names: tuple[str, ...]
+    indices: np.ndarray
+    scores: np.ndarray
+    db_names: np.ndarray
+    n_db: int
+    distances: np.ndarray | None = None
+    nearest_distances: np.ndarray | None = None
+    signature: str = ""
+    timings: dict[str, float] = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        nq = len(self.query_names)
+        shape = np.shape(self.indices)
+        if len(shape) != 2 or shape[0] != nq:
+            raise InputError(None, f"indices must be ({nq}, k), got {shape}")
+        for what, a in (("scores", self.scores), ("db_names", self.db_names)):
+            if np.shape(a) != shape:
+                raise InputError(None, f"{what} must be {shape}, got {np.shape(a)}")
+        if self.distances is not None and np.shape(self.distances) != shape:
+            raise InputError(None, f"distances must be {shape}, got {np.shape(self.distances)}")
+        if self.nearest_distances is not None and np.shape(self.nearest_distances) != (nq,):
+            raise InputError(None, f"nearest_distances must be ({nq},)")
+
+    def __len__(self) -> int:
+        return len(self.query_names)
+
+    @property
+    def k(self) -> int:
+        return int(self.indices.shape[1])
+
+    @property
+    def ms_per_query(self) -> float | None:
+        """Query encoding + matching time per query, in milliseconds (None: not timed)."""
+        if "encode_queries" not in self.timings or len(self) == 0:
+            return None
+        t = self.timings["encode_queries"] + self.timings.get("match", 0.0)
+        return 1000.0 * t / len(self)
+
+
+def _frames(data: FrameData | Sequence) -> FrameData:
+    return data if isinstance(data, FrameData) else FrameData(data)
+
+
+def top_k(similarity: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, the ``k`` best columns (ties by lower index) and their scores.
+
+    Examples
+    --------
+    >>> idx, sc = top_k(np.array([[0.1, 0.9, 0.9, 0.3]]), 3)
+    >>> idx.tolist(), sc.tolist()
+    ([[1, 2, 3]], [[0.9, 0.9, 0.3]])
+    """
+    s = np.asarray(similarity)
+    if s.ndim != 2:
+        raise InputError(None, f"a similarity matrix must be 2-D, got shape {s.shape}")
+    k = min(k, s.shape[1])
+    if not np.all(np.isfinite(s)):
+        raise InputError(None, "the similarity matrix has NaN or infinite entries")
+    order = np.argsort(-s, axis=1, kind="stable")[:, :k]
+    return order.astype(np.int64), np.take_along_axis(s, order, axis=1)
+
+
+def retrieve(
+    db: FrameData | Sequence,
+    queries: FrameData | Sequence,
+    signature: Signature | str,
+    k: int = 10,
+    *,
+    fit: bool = True,
+    block: int = 512,
+    **params: Any,
+) -> Matches:
+    """Rank the database frames for every query.
+
+    Parameters
+    ----------
+    db, queries : FrameData or Sequence
+    signature : Signature or str
+        An instance, or a registered name instantiated with ``params``.
+    k : int
+        Frames kept per query (at most the database size).
+    fit : bool
+        Fit the signature on ``db`` first (False: it is already fitted).
+    block : int
+        Queries scored at a time (bounds the memory of the similarity rows).
+
+    Returns
+    -------
+    Matches
+        With distances when both sequences have poses.
+
+    Examples
+    --------
+    >>> import tempfile, cv2
+    >>> from pathlib import Path
+    >>> from topomap.io.sequences import read_sequence
+    >>> d = Path(tempfile.mkdtemp())
+    >>> rng = np.random.default_rng(0)
+    >>> for i in range(3):
+    ...     _ = cv2.imwrite(str(d / f"{i}.png"), rng.integers(0, 255, (48, 64, 3), np.uint8))
+    >>> seq = read_sequence(d)
+    >>> m = retrieve(seq, seq, "thumbnail", k=2, width=16, height=8, patch=8)
+    >>> m.indices[:, 0].tolist()  # every frame finds itself first
+    [0, 1, 2]
+    """
+    if k < 1:
+        raise InputError(None, f"k must be >= 1, got {k}")
+    if isinstance(signature, str):
+        try:
+            sig = create_signature(signature, **params)
+        except TypeError as exc:  # an unknown or misspelt parameter
+            raise InputError(None, f"signature {signature!r}: {exc}") from None
+    elif params:
+        raise InputError(None, "signature parameters need a signature name, not an instance")
+    else:
+        sig = signature
+    db_data, q_data = _frames(db), _frames(queries)
+    if len(db_data) == 0:
+        raise InputError(db_data.sequence.source or None, "the database has no frames")
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    if fit:
+        sig.fit(db_data)
+    t1 = time.perf_counter()
+    db_vecs = transform_database(sig, db_data)
+    t2 = time.perf_counter()
+    q_vecs = sig.transform(q_data)
+    t3 = time.perf_counter()
+    idx_parts, score_parts = [], []
+    for s in range(0, len(q_data), block):
+        sim = np.asarray(sig.similarity(q_vecs[s : s + block], db_vecs))
+        expected = (min(block, len(q_data) - s), len(db_data))
+        if sim.shape != expected:
+            raise InputError(None, f"signature {sig.name!r} gave {sim.shape}, not {expected}")
+        i, sc = top_k(sim, k)
+        idx_parts.append(i)
+        score_parts.append(sc)
+    t4 = time.perf_counter()
+    kk = min(k, len(db_data))
+    indices = np.concatenate(idx_parts) if idx_parts else np.zeros((0, kk), np.int64)
+    scores = np.concatenate(score_parts) if score_parts else np.zeros((0, kk), np.float32)
+    timings.update(fit=t1 - t0, encode_db=t2 - t1, encode_queries=t3 - t2, match=t4 - t3)
+
+    dseq, qseq = db_data.sequence, q_data.sequence
+    distances = nearest = None
+    if dseq.positions is not None and qseq.positions is not None:
+        distances, nearest = _distances(qseq.positions, dseq.positions, indices)
+    db_names = np.asarray(dseq.names, dtype=str)[indices] if len(indices) else indices.astype(str)
+    return Matches(
+        query_names=tuple(qseq.names),
+        indices=indices,
+        scores=scores.astype(np.float32),
+        db_names=db_names.reshape(indices.shape),
+        n_db=len(db_data),
+        distances=distances,
+        nearest_distances=nearest,
+        signature=sig.name,
+        timings=timings,
+    )
+
+
+def _distances(
+    qpos: np.ndarray, dpos: np.ndarray, indices: np.ndarray, block: int = 1024
+) -> tuple[np.ndarray, np.ndarray]:
+    qpos = np.asarray(qpos, np.float64)
+    dpos = np.asarray(dpos, np.float64)
+    dist = np.linalg.norm(qpos[:, None, :] - dpos[indices], axis=2)
+    nearest = np.empty(len(qpos))
+    for s in range(0, len(qpos), block):
+        d = np.linalg.norm(qpos[s : s + block, None, :] - dpos[None, :, :], axis=2)
+        nearest[s : s + block] = d.min(axis=1)
+    return dist, nearest
+
+
+# ------------------------------------------------------------------------------ ground truth
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """Which retrieved frames are true matches.
+
+    Attributes
+    ----------
+    correct : (Nq, k) bool
+    has_match : (Nq,) bool
+        The query has at least one true match in the database (else it is excluded).
+    """
+
+    correct: np.ndarray
+    has_match: np.ndarray
+
+
+def judge_by_frames(matches: Matches, truth: Seq[Seq[int]] | Mapping[int, Seq[int]]) -> Judgement:
+    """True matches from per-query lists of database frames (a frame tolerance).
+
+    ``truth`` maps query index -> true database indices (a list indexed by query, or a dict;
+    a query missing from a dict, or with an empty list, has no true match).
+
+    Examples
+    --------
+    >>> m = Matches(("q0", "q1"), np.array([[3, 1], [0, 2]]), np.zeros((2, 2)),
+    ...             np.full((2, 2), "x"), n_db=4)
+    >>> j = judge_by_frames(m, {0: [1, 2], 1: []})
+    >>> j.correct.tolist(), j.has_match.tolist()
+    ([[False, True], [False, False]], [True, False])
+    """
+    nq = len(matches)
+    if isinstance(truth, Mapping):
+        sets = [frozenset(int(i) for i in truth.get(q, ())) for q in range(nq)]
+    else:
+        if len(truth) != nq:
+            raise InputError(None, f"ground truth for {len(truth)} queries, matches for {nq}")
+        sets = [frozenset(int(i) for i in t) for t in truth]
+    for q, s in enumerate(sets):
+        bad = [i for i in s if not 0 <= i < matches.n_db]
+        if bad:
+            raise InputError(
+                None,
+                f"query {q}: true database frame {bad[0]} is out of range "
+                f"(the database has {matches.n_db} frames)",
+            )
+    correct = np.array(
+        [[int(i) in sets[q] for i in matches.indices[q]] for q in range(nq)], dtype=bool
+    ).reshape(matches.indices.shape)
+    has = np.array([len(s) > 0 for s in sets], dtype=bool)
+    return Judgement(correct, has)
+
+
+def judge_by_distance(matches: Matches, radius: float) -> Judgement:
+    """True matches: database frames within ``radius`` metres of the query (inclusive).
+
+    Examples
+    --------
+    >>> m = Matches(("q0", "q1"), np.array([[0, 1], [1, 0]]), np.zeros((2, 2)),
+    ...             np.full((2, 2), "x"), n_db=2, distances=np.array([[3.0, 0.5], [9.0, 8.0]]),
+    ...             nearest_distances=np.array([0.5, 8.0]))
+    >>> j = judge_by_distance(m, 1.0)
+    >>> j.correct.tolist(), j.has_match.tolist()
+    ([[False, True], [False, False]], [True, False])
+    """
+    if not np.isfinite(radius) or radius < 0:
+        raise InputError(None, f"radius must be a non-negative number of metres, got {radius}")
+    if matches.distances is None or matches.nearest_distances is None:
+        raise InputError(
+            None,
+            "these matches carry no distances: the database or query sequence has no poses "
+            "(use a frame ground-truth file instead)",
+        )
+    return Judgement(matches.distances <= radius, matches.nearest_distances <= radius)
+
+
+# ----------------------------------------------------------------------------------- metrics
+
+
+@dataclass(frozen=True)
+class RetrievalReport:
+    """Retrieval scores of one signature on one query set.
+
+    Attributes
+    ----------
+    signature : str
+    n_queries, n_evaluated, n_excluded : int
+        Queries in all, scored, and left out for having no true match.
+    recall_at : dict int -> float or None
+        Recall@K over the scored queries (None: fewer than K frames were retrieved).
+    auc_pr : float
+        Area under the precision–recall curve of the top-1 score (VPR-Bench).
+    recall_at_100_precision : float
+    precision, recall, thresholds : ndarray
+        The curve (scikit-learn order: recall decreasing, last point (recall 0, precision 1)).
+    ar1_within : dict float -> float
+        AR@1 within d metres over all queries with poses (Flores; empty without poses).
+    top1_distances : (Nq,) float64 or None
+        Query -> top-1 distances (all queries), when poses exist.
+    ms_per_query : float or None
+    """
+
+    signature: str
+    n_queries: int
+    n_evaluated: int
+    n_excluded: int
+    recall_at: dict[int, float | None]
+    auc_pr: float
+    recall_at_100_precision: float
+    precision: np.ndarray
+    recall: np.ndarray
+    thresholds: np.ndarray
+    ar1_within: dict[float, float]
+    top1_distances: np.ndarray | None = None
+    ms_per_query: float | None = None
+
+    def distance_summary(self) -> dict[str, float] | None:
+        """Median, quartiles, mean and max of the query -> top-1 distances (metres)."""
+        d = self.top1_distances
+        if d is None or len(d) == 0:
+            return None
+        q1, med, q3 = np.percentile(d, [25, 50, 75])
+        return {
+            "median": float(med),
+            "q1": float(q1),
+            "q3": float(q3),
+            "mean": float(d.mean()),
+            "max": float(d.max()),
+        }
+
+    def to_dict(self, curves: bool = True) -> dict[str, Any]:
+        """JSON-ready dict (``curves=False`` drops the PR curve arrays and distances)."""
+        out: dict[str, Any] = {
+            "signature": self.signature,
+            "n_queries": self.n_queries,
+            "n_evaluated": self.n_evaluated,
+            "n_excluded": self.n_excluded,
+            "recall_at": {str(k): v for k, v in self.recall_at.items()},
+            "auc_pr": self.auc_pr,
+            "recall_at_100_precision": self.recall_at_100_precision,
+            "ar1_within": {f"{d:g}": v for d, v in self.ar1_within.items()},
+            "distances": self.distance_summary(),
+            "ms_per_query": self.ms_per_query,
+        }
+        if curves:
+            out["pr_curve"] = {
+                "precision": self.precision.tolist(),
+                "recall": self.recall.tolist(),
+                "thresholds": self.thresholds.tolist(),
+            }
+            if self.top1_distances is not None:
+                out["top1_distances"] = self.top1_distances.tolist()
+        return out
+
+    def table(self) -> str:
+        """A few plain-text lines for a terminal."""
+
+        def pct(v: float | None) -> str:
+            return "  n/a" if v is None else f"{v:.3f}"
+
+        recalls = "  ".join(f"R@{k} {pct(v)}" for k, v in self.recall_at.items())
+        lines = [
+            f"signature {self.signature or '?'}: {self.n_evaluated} of {self.n_queries} queries "
+            f"scored ({self.n_excluded} without a true match excluded)",
+            f"{recalls}  AUC-PR {self.auc_pr:.3f}  "
+            f"recall@100%precision {self.recall_at_100_precision:.3f}",
+        ]
+        if self.ar1_within:
+            lines.append(
+                "  ".join(f"AR@1 <{d:g} m {v:.3f}" for d, v in sorted(self.ar1_within.items()))
+            )
+        s = self.distance_summary()
+        if s is not None:
+            lines.append(
+                f"top-1 distance: median {s['median']:.2f} m, quartiles {s['q1']:.2f}-"
+                f"{s['q3']:.2f} m, mean {s['mean']:.2f} m, max {s['max']:.2f} m"
+            )
+        if self.ms_per_query is not None:
+            lines.append(f"{self.ms_per_query:.2f} ms/query (encoding + matching)")
+        return "\n".join(lines)
+
+
+def precision_recall(correct: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray, ...]:
+    """VPR-Bench's precision–recall of top-1 matches: (precision, recall, thresholds, auc).
+
+    ``correct`` (n,) bool says whether each query's top-1 is a true match, ``scores`` (n,)
+    its score. With no correct match at all the area is 0.
+
+    Examples
+    --------
+    >>> p, r, t, a = precision_recall(np.array([1, 0, 1, 1], bool), np.array([4, 3, 2, 1.0]))
+    >>> p.round(3).tolist(), r.round(3).tolist(), round(float(a), 4)
+    ([0.75, 0.667, 0.5, 1.0, 1.0], [1.0, 0.667, 0.333, 0.333, 0.0], 0.7639)
+    """
+    from sklearn.metrics import auc, precision_recall_curve
+
+    y = np.asarray(correct, dtype=bool)
+    s = np.asarray(scores, dtype=np.float64)
+    if y.sum() == 0:
+        return np.array([1.0]), np.array([0.0]), np.zeros(0), 0.0
+    precision, recall, thresholds = precision_recall_curve(y.astype(int), s)
+    return precision, recall, thresholds, float(auc(recall, precision))
+
+
+def recall_at_full_precision(precision: np.ndarray, recall: np.ndarray) -> float:
+    """Largest recall whose precision is 1 (0 when the best-scored match is wrong).
+
+    Examples
+    --------
+    >>> recall_at_full_precision(np.array([0.75, 0.667, 0.5, 1.0, 1.0]),
+    ...                          np.array([1.0, 0.667, 0.333, 0.333, 0.0]))
+    0.333
+    """
+    p, r = np.asarray(precision)[:-1], np.asarray(recall)[:-1]  # drop the (0, 1) end point
+    full = p >= 1.0
+    return float(r[full].max()) if full.any() else 0.0
+
+
+def evaluate_retrieval(
+    matches: Matches,
+    *,
+    truth: Seq[Seq[int]] | Mapping[int, Seq[int]] | None = None,
+    radius: float | None = None,
+    ks: Seq[int] = (1, 5, 10),
+    within: Seq[float] | None = None,
+) -> RetrievalReport:
+    """Score ``matches`` against frame ground truth (``truth``) or a pose radius (``radius``).
+
+    Parameters
+    ----------
+    matches : Matches
+    truth : per-query true database indices, or None
+    radius : float or None
+        Metres: database frames this close to the query are true matches.
+    ks : ints
+        The K of Recall@K.
+    within : floats or None
+        Distances of AR@1 (default: Flores' 20 m, and ``radius``); needs poses.
+
+    Examples
+    --------
+    >>> m = Matches(("a", "b", "c"), np.array([[0, 1], [2, 1], [0, 2]]),
+    ...             np.array([[0.9, 0.5], [0.8, 0.7], [0.3, 0.2]]), np.full((3, 2), "x"), n_db=3)
+    >>> r = evaluate_retrieval(m, truth=[[0], [1], []], ks=(1, 2))
+    >>> r.recall_at, r.n_excluded, round(r.auc_pr, 3)
+    ({1: 0.5, 2: 1.0}, 1, 1.0)
+    """
+    if (truth is None) == (radius is None):
+        raise InputError(None, "give exactly one ground truth: frame lists or a radius in metres")
+    judged = judge_by_distance(matches, radius) if radius is not None else None
+    if judged is None:
+        assert truth is not None
+        judged = judge_by_frames(matches, truth)
+    keep = judged.has_match
+    n_eval = int(keep.sum())
+    if n_eval == 0:
+        raise InputError(None, "no query has a true match in the database: nothing to score")
+    correct = judged.correct[keep]
+    recall_at: dict[int, float | None] = {}
+    for k in ks:
+        if k < 1:
+            raise InputError(None, f"Recall@K needs K >= 1, got {k}")
+        recall_at[int(k)] = None if k > matches.k else float(correct[:, :k].any(axis=1).mean())
+    precision, recall, thresholds, area = precision_recall(correct[:, 0], matches.scores[keep, 0])
+
+    ar1: dict[float, float] = {}
+    top1 = None
+    if matches.distances is not None:
+        top1 = np.asarray(matches.distances[:, 0], dtype=np.float64)
+        dists = (
+            sorted({FLORES_RADIUS, *([radius] if radius is not None else [])})
+            if within is None
+            else sorted({float(d) for d in within})
+        )
+        ar1 = {float(d): float((top1 < d).mean()) for d in dists}
+    elif within:
+        raise InputError(None, "AR@1 within a distance needs poses (these matches have none)")
+    return RetrievalReport(
+        signature=matches.signature,
+        n_queries=len(matches),
+        n_evaluated=n_eval,
+        n_excluded=len(matches) - n_eval,
+        recall_at=recall_at,
+        auc_pr=area,
+        recall_at_100_precision=recall_at_full_precision(precision, recall),
+        precision=precision,
+        recall=recall,
+        thresholds=thresholds,
+        ar1_within=ar1,
+        top1_distances=top1,
+        ms_per_query=matches.ms_per_query,
+    )
+
+
+# ------------------------------------------------------------------------------------- plots
+
+
+def plot_pr_curves(
+    reports: Mapping[str, RetrievalReport], path: str | Path, *, title: str = ""
+) -> Path:
+    """PNG of the precision–recall curves of several signatures (legend: AUC-PR)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    if not reports:
+        raise InputError(None, "no reports to plot")
+    fig, ax = plt.subplots(figsize=(5.5, 4.5), dpi=120)
+    for name, rep in reports.items():
+        ax.plot(rep.recall, rep.precision, label=f"{name} (AUC {rep.auc_pr:.3f})")
+    ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1.01), ylim=(0, 1.02))
+    ax.set_title(title or "precision-recall of the top-1 match")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower left", fontsize="small")
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def plot_distance_distributions(
+    distances: Mapping[str, np.ndarray | RetrievalReport],
+    path: str | Path,
+    *,
+    kind: str = "violin",
+    title: str = "",
+) -> Path:
+    """PNG of the query -> top-1 distance distribution per signature (violin + box, or box).
+
+    Flores Fig. 10 shows the same as rain-cloud plots: density and quartiles per signature.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    if kind not in ("violin", "box"):
+        raise InputError(None, f"kind must be 'violin' or 'box', got {kind!r}")
+    names, data = [], []
+    for name, d in distances.items():
+        values = d.top1_distances if isinstance(d, RetrievalReport) else d
+        if values is None or len(values) == 0:
+            raise InputError(None, f"{name}: no query -> retrieved distances (no poses)")
+        names.append(name)
+        data.append(np.asarray(values, np.float64))
+    if not data:
+        raise InputError(None, "no distances to plot")
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.2 * len(data) + 2), 4.5), dpi=120)
+    pos = np.arange(1, len(data) + 1)
+    if kind == "violin":
+        ax.violinplot(data, positions=pos, showextrema=False)
+    ax.boxplot(data, positions=pos, widths=0.15 if kind == "violin" else 0.5, showfliers=False)
+    ax.set_xticks(pos, names, rotation=20, ha="right")
+    ax.set_ylabel("query to top-1 distance (m)")
+    ax.set_title(title or "distance to the retrieved frame")
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out)
+    plt.close(fig)
+    return out

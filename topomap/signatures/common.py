@@ -1,0 +1,147 @@
+"""Helpers shared by the built-in signatures: features, masks and depth read once per call.
+
+Everything read from a :class:`~topomap.signatures.base.FrameData` is memoised in its
+``cache`` dict, so two signatures on the same frames (a fusion, a re-ranker) decode masks
+and extract features once.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.distance import cdist
+
+from topomap.errors import InputError
+from topomap.features import FeatureConfig, extract_features, make_detector
+from topomap.progress import progress
+from topomap.signatures.base import FrameData
+from topomap.types import FeatureSet
+
+#: Class names treated as "no label" (BoSW/BoSVW exclude them, Flores §4.1).
+UNLABELLED_NAMES = frozenset({"unlabelled", "unlabeled", "void", "unknown", "background"})
+
+
+def frame_features(
+    data: FrameData, detector: str, n_features: int, *, who: str, quiet: bool = True
+) -> FeatureSet:
+    """The local features of ``data``: the caller's when given, else extracted (and memoised).
+
+    Caller-supplied features must be of the signature's kind (binary or float), otherwise
+    a fitted vocabulary would be applied to descriptors it has never seen.
+    """
+    config = FeatureConfig(detector, n_features)
+    probe = extract_kind(config)
+    if data.features is not None:
+        fs = data.features
+        if len(fs) != len(data):
+            raise InputError(
+                data.sequence.source or None,
+                f"signature {who!r}: {len(fs)} feature frames for {len(data)} frames",
+            )
+        if fs.binary != probe[0] or fs.descriptors.shape[1] != probe[1]:
+            kind = "binary" if fs.binary else "float"
+            raise InputError(
+                data.sequence.source or None,
+                f"signature {who!r} is configured for {detector!r} descriptors but was given "
+                f"{kind} descriptors of width {fs.descriptors.shape[1]}",
+            )
+        return fs
+    key = ("features", detector, n_features)
+    if key not in data.cache:
+        data.cache[key] = extract_features(data.sequence, config, quiet=quiet)
+    return data.cache[key]
+
+
+def extract_kind(config: FeatureConfig) -> tuple[bool, int]:
+    """(binary, descriptor width) of a detector configuration."""
+    det = make_detector(config)
+    return det.binary, det.descriptor_width
+
+
+def frame_masks(data: FrameData, *, who: str, quiet: bool = True) -> list[np.ndarray]:
+    """The (H, W) int32 semantic masks of every frame (clear error when there are none)."""
+    data.require("masks", who=who)
+    if "masks" not in data.cache:
+        seq = data.sequence
+        data.cache["masks"] = [
+            seq.mask(i) for i in progress(range(len(seq)), desc="masks", quiet=quiet)
+        ]
+    return data.cache["masks"]
+
+
+def frame_depths(data: FrameData, *, who: str, quiet: bool = True) -> list[np.ndarray]:
+    """The (H, W) float32 depth maps in metres of every frame (clear error when absent)."""
+    data.require("depth", who=who)
+    if "depth" not in data.cache:
+        seq = data.sequence
+        data.cache["depth"] = [
+            seq.depth(i) for i in progress(range(len(seq)), desc="depth", quiet=quiet)
+        ]
+    return data.cache["depth"]
+
+
+def unpack_descriptors(desc: np.ndarray, binary: bool) -> np.ndarray:
+    """(M, D) float32 descriptors: binary ones unpacked to 0/1 bits (M, 8 * bytes).
+
+    Binary descriptors have no mean in Hamming space; their bit vectors do (a class mean is
+    then the per-bit frequency), which is how BoSW/BoSVW treat ORB (Flores §4).
+
+    Examples
+    --------
+    >>> unpack_descriptors(np.array([[1, 128]], np.uint8), True).astype(int).tolist()
+    [[0, 0, 0, 0, 0, 0, 0, 1, 1, 0, 0, 0, 0, 0, 0, 0]]
+    """
+    if binary:
+        return np.unpackbits(np.asarray(desc, np.uint8), axis=1).astype(np.float32)
+    return np.asarray(desc, np.float32)
+
+
+def keypoint_classes(keypoints: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(K,) int32 class id under each keypoint (x, y), rounded and clipped into the mask.
+
+    Examples
+    --------
+    >>> m = np.array([[1, 2], [3, 4]], np.int32)
+    >>> keypoint_classes(np.array([[0.2, 0.1], [1.0, 1.4], [9.0, -3.0]]), m).tolist()
+    [1, 4, 2]
+    """
+    h, w = mask.shape
+    if len(keypoints) == 0:
+        return np.zeros(0, np.int32)
+    x = np.clip(np.rint(keypoints[:, 0]).astype(np.int64), 0, w - 1)
+    y = np.clip(np.rint(keypoints[:, 1]).astype(np.int64), 0, h - 1)
+    return mask[y, x].astype(np.int32)
+
+
+def labelled_class_ids(classes: dict[int, str], present: np.ndarray) -> np.ndarray:
+    """Sorted class ids of ``present`` without the "unlabelled" ones of the class table."""
+    drop = {cid for cid, name in classes.items() if name.strip().lower() in UNLABELLED_NAMES}
+    ids = sorted({int(c) for c in np.unique(present)} - drop)
+    return np.array(ids, dtype=np.int64)
+
+
+def l1_similarity(a: np.ndarray, b: np.ndarray, *, block: int = 256) -> np.ndarray:
+    """(Na, Nb) negative mean absolute difference of rows (higher = more similar).
+
+    Computed by SciPy's C ``cityblock`` distance in row blocks (a few MB of temporaries).
+
+    Examples
+    --------
+    >>> l1_similarity(np.array([[0.0, 1.0]]), np.array([[0.0, 1.0], [1.0, 1.0]])).tolist()
+    [[-0.0, -0.5]]
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.ndim != 2 or b.ndim != 2 or a.shape[1] != b.shape[1]:
+        raise InputError(None, f"signature shapes do not match: {a.shape} vs {b.shape}")
+    out = np.empty((len(a), len(b)), dtype=np.float32)
+    width = max(1, a.shape[1])
+    for s in range(0, len(a), block):
+        out[s : s + block] = -cdist(a[s : s + block], b, metric="cityblock") / width
+    return out
+
+
+def as_dense(m: np.ndarray) -> np.ndarray:
+    """A dense float32 copy-free view when possible (sparse inputs are densified)."""
+    if hasattr(m, "toarray"):
+        m = m.toarray()
+    return np.asarray(m, dtype=np.float32)

@@ -1,0 +1,74 @@
+"""Storing any signature as plain arrays, and encoding database frames.
+
+Two conventions on top of the :class:`~topomap.signatures.base.Signature` protocol:
+
+* :func:`signature_to_arrays` / :func:`signature_from_arrays` store a fitted signature with
+  its registered name, so a map (or a combinator) can restore it without knowing its class.
+* Some signatures treat database frames differently from queries (semantic pruning drops
+  database features only, METHODS.md §10b). They define ``transform_database(data)``;
+  :func:`transform_database` calls it when present and ``transform`` otherwise. Retrieval and
+  map building encode their database (map) frames through it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from topomap.errors import InputError
+from topomap.signatures.base import SIGNATURES, FrameData, Matrix, Signature
+
+
+def transform_database(signature: Signature, data: FrameData) -> Matrix:
+    """Encode database frames (``transform_database`` when the signature has one)."""
+    fn = getattr(signature, "transform_database", None)
+    return fn(data) if callable(fn) else signature.transform(data)
+
+
+def signature_to_arrays(signature: Signature) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """``(meta, arrays)`` of ``signature`` with its registered name in ``meta["signature"]``.
+
+    Examples
+    --------
+    >>> from topomap.signatures import create_signature
+    >>> meta, arrays = signature_to_arrays(create_signature("thumbnail", width=32))
+    >>> meta["signature"], meta["width"]
+    ('thumbnail', 32)
+    """
+    meta, arrays = signature.to_arrays()
+    return {**meta, "signature": signature.name}, dict(arrays)
+
+
+def signature_from_arrays(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> Signature:
+    """Rebuild a signature stored by :func:`signature_to_arrays`.
+
+    Examples
+    --------
+    >>> from topomap.signatures import create_signature
+    >>> sig = signature_from_arrays(*signature_to_arrays(create_signature("thumbnail")))
+    >>> sig.name, sig.width
+    ('thumbnail', 64)
+    """
+    import topomap.signatures  # noqa: F401  (registers the built-in signatures)
+
+    name = meta.get("signature")
+    if not isinstance(name, str):
+        raise InputError(None, "stored signature state has no 'signature' name")
+    factory = SIGNATURES.get(name)
+    loader = getattr(factory, "from_arrays", None)
+    if not callable(loader):
+        raise InputError(None, f"signature {name!r} cannot be restored (no from_arrays)")
+    rest = {k: v for k, v in meta.items() if k != "signature"}
+    return loader(rest, arrays)
+
+
+def nest(prefix: str, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> tuple[dict, dict]:
+    """Prefix a component's arrays (``prefix/name``) so two components never collide."""
+    return meta, {f"{prefix}/{k}": v for k, v in arrays.items()}
+
+
+def unnest(prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The arrays of component ``prefix`` with the prefix removed."""
+    head = f"{prefix}/"
+    return {k[len(head) :]: v for k, v in arrays.items() if k.startswith(head)}

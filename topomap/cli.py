@@ -242,6 +242,95 @@ def cmd_evaluate_localization(args: argparse.Namespace) -> int:
     return 0
 
 
+def _params(pairs: list[str] | None) -> dict[str, object]:
+    """``key=value`` options -> dict (values parsed as JSON when they parse, else strings)."""
+    out: dict[str, object] = {}
+    for item in pairs or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise InputError(None, f"--param needs key=value, got {item!r}")
+        try:
+            out[key.replace("-", "_")] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key.replace("-", "_")] = value
+    return out
+
+
+def _accepts(signature: str, parameter: str) -> bool:
+    """Whether the registered signature's factory takes ``parameter``."""
+    import inspect
+
+    from topomap.signatures import SIGNATURES
+
+    try:
+        return parameter in inspect.signature(SIGNATURES.get(signature)).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def cmd_retrieve(args: argparse.Namespace) -> int:
+    from topomap.io.retrieval_files import write_matches
+    from topomap.io.sequences import read_sequence
+    from topomap.retrieval import retrieve
+
+    db = read_sequence(args.db, poses=args.db_poses)
+    q = read_sequence(args.query, poses=args.query_poses)
+    seq_params = None
+    if args.sequence is not None:
+        v_min, v_max, n_v = args.velocities
+        seq_params = {
+            "v_min": v_min,
+            "v_max": v_max,
+            "n_velocities": int(n_v),
+            "enhance_window": None
+            if args.enhance_window in ("none", "0")
+            else int(args.enhance_window),
+            "anchor": args.anchor,
+        }
+    params = _params(args.param)
+    if "quiet" not in params and _accepts(args.signature, "quiet"):
+        params["quiet"] = args.quiet
+    m = retrieve(
+        db,
+        q,
+        args.signature,
+        k=args.k,
+        sequence=args.sequence,
+        sequence_params=seq_params,
+        **params,
+    )
+    write_matches(args.output, m)
+    ms = m.timings
+    total = sum(ms.values()) * 1000 / max(1, len(q))
+    print(
+        f"{len(q)} queries x {len(db)} database frames ({args.signature}): "
+        f"{total:.1f} ms/query; wrote {args.output}"
+    )
+    return 0
+
+
+def cmd_evaluate_retrieval(args: argparse.Namespace) -> int:
+    from topomap.io.retrieval_files import read_frame_ground_truth, read_matches
+    from topomap.retrieval import evaluate_retrieval, plot_distance_distributions, plot_pr_curves
+
+    m = read_matches(args.matches)
+    if (args.gt is None) == (not args.poses):
+        raise InputError(None, "give exactly one ground truth: --gt FILE or --poses --radius M")
+    if args.gt is not None:
+        truth = read_frame_ground_truth(args.gt, n_queries=len(m.query_names), n_db=m.n_db)
+        rep = evaluate_retrieval(m, truth=truth, within=args.within)
+    else:
+        if args.radius is None:
+            raise InputError(None, "--poses needs --radius METRES")
+        rep = evaluate_retrieval(m, radius=args.radius, within=args.within)
+    if args.plot_pr:
+        plot_pr_curves({m.signature or "signature": rep}, args.plot_pr)
+    if args.plot_distances:
+        plot_distance_distributions({m.signature or "signature": rep}, args.plot_distances)
+    print(json.dumps(rep.to_dict(curves=False), indent=1) if args.json else rep.table())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     import topomap
 
@@ -316,6 +405,32 @@ def build_parser() -> argparse.ArgumentParser:
     el.add_argument("--map", type=Path, help="map (when the results carry no places)")
     el.add_argument("--map-labels", type=Path, help="labels of the map frames")
     el.add_argument("--json", action="store_true")
+
+    rt = add("retrieve", cmd_retrieve, "rank database frames for every query frame")
+    rt.add_argument("db", type=Path, help="database sequence")
+    rt.add_argument("query", type=Path, help="query sequence")
+    rt.add_argument("--signature", default="tfidf-bow", help="a registered signature")
+    rt.add_argument("-k", type=int, default=10, help="matches kept per query")
+    rt.add_argument("-o", "--output", type=Path, required=True, help="matches CSV")
+    rt.add_argument("--param", action="append", metavar="KEY=VALUE", help="signature parameter")
+    rt.add_argument("--db-poses", type=Path, help="poses of the database (e.g. gt_poses.csv)")
+    rt.add_argument("--query-poses", type=Path, help="poses of the queries")
+    rt.add_argument("--sequence", type=int, metavar="D_S", help="SeqSLAM sequence length d_s")
+    rt.add_argument(
+        "--velocities", type=float, nargs=3, default=(0.8, 1.2, 5), metavar=("VMIN", "VMAX", "N")
+    )
+    rt.add_argument("--enhance-window", default="10", help="contrast window (frames) or none")
+    rt.add_argument("--anchor", choices=["end", "centre"], default="end")
+
+    er = add("evaluate-retrieval", cmd_evaluate_retrieval, "Recall@K, PR curve, AR@1 within d")
+    er.add_argument("matches", type=Path)
+    er.add_argument("--gt", type=Path, help="query_index,matching_ref_indices file")
+    er.add_argument("--poses", action="store_true", help="ground truth from poses (--radius)")
+    er.add_argument("--radius", type=float, help="metres")
+    er.add_argument("--within", type=float, nargs="+", help="AR@1 within these metres")
+    er.add_argument("--plot-pr", type=Path, help="PR curve PNG")
+    er.add_argument("--plot-distances", type=Path, help="distance distribution PNG")
+    er.add_argument("--json", action="store_true")
 
     for extra in _EXTRA_COMMANDS:
         extra(add)

@@ -135,9 +135,11 @@ def retrieve(
     *,
     fit: bool = True,
     block: int = 512,
+    sequence: int | None = None,
+    sequence_params: dict[str, Any] | None = None,
     **params: Any,
 ) -> Matches:
-    """Rank the database frames for every query.
+    """Rank the database frames for every query (single images, or sequences SeqSLAM-style).
 
     Parameters
     ----------
@@ -150,6 +152,13 @@ def retrieve(
         Fit the signature on ``db`` first (False: it is already fitted).
     block : int
         Queries scored at a time (bounds the memory of the similarity rows).
+    sequence : int or None
+        d_s: match sequences of this many frames (:func:`topomap.sequence.seqslam` over the
+        difference matrix of the signature) instead of single images. Frames of both
+        sequences must be in traverse order.
+    sequence_params : dict or None
+        Passed to :func:`topomap.sequence.seqslam` (``v_min``, ``v_max``, ``n_velocities``,
+        ``enhance_window``, ``anchor``).
 
     Returns
     -------
@@ -194,7 +203,17 @@ def retrieve(
     q_vecs = sig.transform(q_data)
     t3 = time.perf_counter()
     idx_parts, score_parts = [], []
-    for s in range(0, len(q_data), block):
+    if sequence is not None:
+        from topomap.sequence import sequence_retrieve
+
+        m = sequence_retrieve(
+            db_vecs, q_vecs, sig, ds=sequence, top_k=min(k, len(db_data)), **(sequence_params or {})
+        )
+        idx_parts.append(np.asarray(m.ranked_db, dtype=np.int64).reshape(len(q_data), -1))
+        score_parts.append(
+            np.asarray(m.ranked_similarity, dtype=np.float32).reshape(len(q_data), -1)
+        )
+    for s in range(0, len(q_data) if sequence is None else 0, block):
         sim = np.asarray(sig.similarity(q_vecs[s : s + block], db_vecs))
         expected = (min(block, len(q_data) - s), len(db_data))
         if sim.shape != expected:

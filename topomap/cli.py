@@ -35,6 +35,7 @@ _CONFIG_HELP = {
     "merge_distance": "distance cut in metres for --merge distance",
     "region_vocabulary_alpha": "alpha of the per-region vocabularies k = alpha*N (0: none)",
     "keep_features": "store map features (feature-voting localization needs them)",
+    "signature": "node descriptor: tfidf-bow (default) or any registered signature",
     "seed": "seed of every random choice",
 }
 
@@ -48,7 +49,14 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
     for f in fields(MapConfig):
         flag = "--" + f.name.replace("_", "-")
         default = f.default
-        if isinstance(default, bool):
+        if f.name == "signature_params":
+            p.add_argument(
+                "--signature-param",
+                action="append",
+                metavar="KEY=VALUE",
+                help="parameter of --signature (repeatable)",
+            )
+        elif isinstance(default, bool):
             p.add_argument(
                 flag, action=argparse.BooleanOptionalAction, default=None, help=_CONFIG_HELP[f.name]
             )
@@ -65,7 +73,9 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
 def _config_from_args(args: argparse.Namespace):
     from topomap.mapping import PRESETS, MapConfig, with_overrides
 
-    overrides = {f.name: getattr(args, f.name) for f in fields(MapConfig)}
+    overrides = {f.name: getattr(args, f.name, None) for f in fields(MapConfig)}
+    if args.signature_param:
+        overrides["signature_params"] = tuple(sorted(_params(args.signature_param).items()))
     return with_overrides(PRESETS[args.preset], **overrides)
 
 

@@ -20,7 +20,7 @@ from topomap.communities import detect_communities
 from topomap.errors import InputError
 from topomap.features import FeatureConfig, extract_features
 from topomap.merge import back_merge, merge_pieces
-from topomap.similarity import dense_graph, knn_graph, similarity_matrix
+from topomap.similarity import dense_graph, knn_graph, positive_weights, similarity_matrix
 from topomap.temporal import temporal_split
 from topomap.types import FeatureSet, Sequence, TopoMap
 from topomap.vocabulary import VocabularyTree
@@ -64,6 +64,12 @@ class MapConfig:
         alpha of the per-region vocabularies (k = alpha N_r, §8); 0 = do not build them.
     keep_features : bool
         Store the map's local features (needed for feature-voting localization).
+    signature : str
+        Node descriptor: ``tfidf-bow`` (default: the vocabulary tree above, Balaska's S) or
+        any registered signature (``topomap.signatures.SIGNATURES``), whose similarity is
+        mapped onto (0, 1] for the graph weights.
+    signature_params : tuple of (str, value)
+        Parameters of a non-default signature, as ``(name, value)`` pairs.
     seed : int
         Every random choice of the build flows from it.
     """
@@ -84,6 +90,8 @@ class MapConfig:
     merge_distance: float = 2.0
     region_vocabulary_alpha: float = 0.3
     keep_features: bool = True
+    signature: str = "tfidf-bow"
+    signature_params: tuple = ()
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -97,7 +105,10 @@ class MapConfig:
             raise InputError(None, "region_vocabulary_alpha must be in [0, 1]")
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """JSON-native dict (what maps store); :meth:`from_dict` inverts it."""
+        d = asdict(self)
+        d["signature_params"] = [list(p) for p in self.signature_params]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> MapConfig:
@@ -105,6 +116,9 @@ class MapConfig:
         unknown = set(d) - known
         if unknown:
             raise InputError(None, f"unknown map config keys: {sorted(unknown)}")
+        d = dict(d)
+        if "signature_params" in d:
+            d["signature_params"] = tuple(tuple(p) for p in d["signature_params"])
         return cls(**d)
 
     @property
@@ -187,6 +201,28 @@ def region_keyframes(regions: np.ndarray, signatures: sp.csr_matrix | np.ndarray
     return out
 
 
+def _plugin_signature(
+    seq: Sequence, features: FeatureSet, config: MapConfig, quiet: bool
+) -> tuple[Any, Any, tuple[dict, dict]]:
+    """Fit a registered signature on the mapping frames: (vectors, score fn, stored state)."""
+    from topomap.signatures import (
+        FrameData,
+        create_signature,
+        signature_to_arrays,
+        transform_database,
+    )
+
+    params = dict(config.signature_params)
+    try:
+        sig = create_signature(config.signature, **params)
+    except TypeError as exc:
+        raise InputError(None, f"signature {config.signature!r}: {exc}") from None
+    data = FrameData(seq, features)
+    sig.fit(data)
+    vectors = transform_database(sig, data)
+    return vectors, sig.similarity, signature_to_arrays(sig)
+
+
 def _check_sequence(seq: Sequence, config: MapConfig) -> None:
     if len(seq) == 0:
         raise InputError(seq.source or None, "the sequence has no frames")
@@ -226,23 +262,36 @@ def build_map_timed(
         raise InputError(None, f"{len(features)} feature frames for {len(seq)} sequence frames")
     lap("features")
 
-    vocab = VocabularyTree(
-        config.branching,
-        config.levels,
-        seed=config.seed,
-        max_descriptors=config.vocabulary_descriptors,
-        quiet=quiet,
-    ).fit(features.descriptors, features.offsets)
-    lap("vocabulary")
-    signatures = vocab.transform(features.descriptors, features.offsets)
-    lap("bow")
-
     similarity = None
-    if config.graph == "dense":
-        similarity = similarity_matrix(signatures)
-        graph = dense_graph(similarity)
+    vocab = None
+    signature_state = None
+    if config.signature == "tfidf-bow" and not config.signature_params:
+        vocab = VocabularyTree(
+            config.branching,
+            config.levels,
+            seed=config.seed,
+            max_descriptors=config.vocabulary_descriptors,
+            quiet=quiet,
+        ).fit(features.descriptors, features.offsets)
+        lap("vocabulary")
+        signatures = vocab.transform(features.descriptors, features.offsets)
+        lap("bow")
+        if config.graph == "dense":
+            similarity = similarity_matrix(signatures)
+            graph = dense_graph(similarity)
+        else:
+            graph = knn_graph(signatures, k=config.knn)
     else:
-        graph = knn_graph(signatures, k=config.knn)
+        signatures, score, signature_state = _plugin_signature(seq, features, config, quiet)
+        lap("signature")
+        if config.graph == "dense":
+            s = score(signatures, signatures)
+            off = ~np.eye(len(s), dtype=bool)
+            similarity = np.zeros_like(s, dtype=np.float32)
+            similarity[off] = positive_weights(s[off])
+            graph = dense_graph(similarity)
+        else:
+            graph = knn_graph(signatures, k=config.knn, similarity=score)
     lap("graph")
 
     comm = detect_communities(
@@ -301,6 +350,7 @@ def build_map_timed(
         versions=library_versions(),
         labels=seq.labels,
         source=seq.source,
+        signature_state=signature_state,
     )
     return BuildResult(topo, t)
 

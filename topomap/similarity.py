@@ -7,6 +7,7 @@ in [1 - sqrt(2)/2, 1] ~ [0.293, 1]. Inner products come from one sparse matrix p
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -134,12 +135,17 @@ def dense_graph(similarity: np.ndarray) -> WeightedGraph:
 
 
 def knn_graph(
-    vectors: sp.csr_matrix | np.ndarray, k: int = 20, *, block: int = 1024
+    vectors: sp.csr_matrix | np.ndarray,
+    k: int = 20,
+    *,
+    block: int = 1024,
+    similarity: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
 ) -> WeightedGraph:
     """Sparse graph: each frame keeps its ``k`` most similar frames, symmetrised (union).
 
     Memory is O(N k + block N): the N x N matrix is never held, so long sequences fit.
-    Edge weight = Balaska similarity S. Ties are broken by frame index.
+    Edge weight = Balaska similarity S, or ``similarity(a, b)`` (any signature's score,
+    made positive by :func:`positive_weights`). Ties are broken by frame index.
 
     Examples
     --------
@@ -156,9 +162,13 @@ def knn_graph(
         return WeightedGraph(n, np.zeros((0, 2), np.int64), np.zeros(0))
     rows, cols, vals = [], [], []
     csr = sp.csr_matrix(vectors) if not sp.issparse(vectors) else vectors.tocsr()
+    rows_of = csr if similarity is None else vectors
     for start in range(0, n, block):
         stop = min(start + block, n)
-        s = distance_to_similarity(_gram(csr[start:stop], csr))
+        if similarity is None:
+            s = distance_to_similarity(_gram(csr[start:stop], csr))
+        else:
+            s = np.array(similarity(rows_of[start:stop], rows_of), dtype=np.float32)
         s[np.arange(stop - start), np.arange(start, stop)] = -np.inf  # no self-loops
         # stable top-k: sort by (-S, index)
         idx = np.argsort(-s, axis=1, kind="stable")[:, :k]
@@ -170,4 +180,29 @@ def knn_graph(
     key = lo * n + hi
     key, first = np.unique(key, return_index=True)
     edges = np.stack([key // n, key % n], axis=1).astype(np.int64)
-    return WeightedGraph(n, edges, w[first])
+    w = w[first]
+    if similarity is not None:
+        w = positive_weights(w)
+    return WeightedGraph(n, edges, w)
+
+
+def positive_weights(scores: np.ndarray) -> np.ndarray:
+    """Scores of any signature mapped affinely onto (0, 1] for graph weights.
+
+    Louvain needs positive weights; signatures such as SAD thumbnails score in negative
+    ranges. The map keeps the order of the scores: lowest -> 1e-3, highest -> 1.
+
+    Examples
+    --------
+    >>> positive_weights(np.array([-3.0, -1.0, 1.0])).round(3).tolist()
+    [0.001, 0.5, 1.0]
+    """
+    scores = np.asarray(scores, dtype=np.float64)
+    if scores.size == 0:
+        return scores
+    lo, hi = float(np.min(scores)), float(np.max(scores))
+    if not np.isfinite(lo) or not np.isfinite(hi):
+        raise InputError(None, "signature similarities have NaN or infinite values")
+    if hi - lo < 1e-12:
+        return np.ones_like(scores)
+    return 1e-3 + (1 - 1e-3) * (scores - lo) / (hi - lo)

@@ -211,6 +211,9 @@ class TopoMap:
         Ground-truth labels carried from the sequence, for evaluation and display only.
     source : str
         The sequence the map was built from.
+    signature_state : (dict, dict of ndarray) or None
+        Fitted state of a non-default node signature (``signature_to_arrays``); None for the
+        default TF-IDF BoW, whose state is ``vocabulary``.
     """
 
     names: tuple[str, ...]
@@ -232,6 +235,7 @@ class TopoMap:
     versions: dict
     labels: tuple[str, ...] | None = None
     source: str = ""
+    signature_state: tuple[dict, dict] | None = None
 
     def __len__(self) -> int:
         return len(self.names)

@@ -70,6 +70,10 @@ def save_map(topo: TopoMap, path: str | Path) -> Path:
         arrays.update({f"vocab_{k}": v for k, v in vocab_arrays.items()})
     if topo.region_vocabularies is not None:
         arrays.update({f"rv_{k}": v for k, v in topo.region_vocabularies.items()})
+    state_meta = None
+    if topo.signature_state is not None:
+        state_meta, state_arrays = topo.signature_state
+        arrays.update({f"sigstate_{k}": np.asarray(v) for k, v in state_arrays.items()})
     meta: dict[str, Any] = {
         "names": list(topo.names),
         "labels": None if topo.labels is None else list(topo.labels),
@@ -79,6 +83,7 @@ def save_map(topo: TopoMap, path: str | Path) -> Path:
         "source": topo.source,
         "features_binary": None if topo.features is None else topo.features.binary,
         "vocabulary": vocab_meta,
+        "signature_state": state_meta,
     }
     save_bundle(path, kind=MAP_KIND, version=MAP_VERSION, meta=meta, arrays=arrays)
     return path
@@ -149,6 +154,10 @@ def load_map(path: str | Path) -> TopoMap:
             vocab_arrays = {k[6:]: v for k, v in a.items() if k.startswith("vocab_")}
             vocabulary = VocabularyTree.from_arrays(meta["vocabulary"], vocab_arrays)
         region_vocabularies = {k[3:]: v for k, v in a.items() if k.startswith("rv_")} or None
+        signature_state = None
+        if meta.get("signature_state") is not None:
+            state = {k[9:]: v for k, v in a.items() if k.startswith("sigstate_")}
+            signature_state = (dict(meta["signature_state"]), state)
         labels = meta.get("labels")
         if labels is not None and len(labels) != n:
             raise _fail(path, f"{len(labels)} labels for {n} frames")
@@ -172,6 +181,7 @@ def load_map(path: str | Path) -> TopoMap:
             versions=dict(meta["versions"]),
             labels=None if labels is None else tuple(str(x) for x in labels),
             source=str(meta.get("source", "")),
+            signature_state=signature_state,
         )
     except MapFileError:
         raise

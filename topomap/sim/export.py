@@ -1,0 +1,173 @@
+"""Write a simulated run as a topomap sequence folder (the format ``topomap build`` reads).
+
+The folder is assembled in a temporary sibling directory and renamed into place at the end,
+so an interrupted run never leaves a half-written sequence under the requested name. Every
+file is a deterministic function of the arguments: same arguments, same bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from topomap import __version__
+from topomap.errors import InputError
+from topomap.progress import progress
+from topomap.sim.conditions import get_condition
+from topomap.sim.render import Camera, Renderer
+from topomap.sim.textures import CLASSES
+from topomap.sim.trajectory import ROUTE, Motion, OdometryNoise, Trajectory, plan_trajectory
+from topomap.sim.world import build_world
+
+FORMAT = "topomap-sequence"
+VERSION = 1
+DEPTH_SCALE = 1000  # depth PNG units per metre (millimetres)
+
+
+def _csv(names: list[str], ts: np.ndarray, poses: np.ndarray) -> bytes:
+    rows = ["name,timestamp,x,y,heading"]
+    rows += [
+        f"{n},{t:.6f},{x:.6f},{y:.6f},{h:.6f}"
+        for n, t, (x, y, h) in zip(names, ts, poses, strict=True)
+    ]
+    return ("\n".join(rows) + "\n").encode()
+
+
+def _png(path: Path, img: np.ndarray, level: int) -> None:
+    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, level])
+    if not ok:
+        raise OSError(f"cannot encode {path.name}")
+    path.write_bytes(buf.tobytes())
+
+
+def _check_target(out: Path, overwrite: bool) -> bool:
+    """True when ``out`` exists and will be replaced; raises when it must not be touched."""
+    if not out.exists():
+        return False
+    if not out.is_dir():
+        raise InputError(out, "exists and is not a folder")
+    if not any(out.iterdir()):
+        return True
+    manifest = out / "manifest.json"
+    ours = False
+    if manifest.is_file():
+        try:
+            ours = json.loads(manifest.read_text()).get("format") == FORMAT
+        except (OSError, ValueError):
+            ours = False
+    if not overwrite:
+        raise InputError(out, "folder exists and is not empty (pass overwrite / --overwrite)")
+    if not ours:
+        raise InputError(out, "folder is not a topomap sequence; refusing to overwrite it")
+    return True
+
+
+def write_sequence(
+    out_dir: str | Path,
+    *,
+    frames: int = 1600,
+    condition: str = "cloudy",
+    traverse: int = 0,
+    seed: int = 0,
+    world_seed: int = 0,
+    width: int = 320,
+    height: int = 240,
+    motion: Motion | None = None,
+    odometry: OdometryNoise | None = None,
+    overwrite: bool = False,
+    quiet: bool = False,
+) -> Path:
+    """Render run (``seed``, ``traverse``) of world ``world_seed`` under ``condition`` to disk.
+
+    See :func:`topomap.sim.simulate` (the public entry point) for the parameters.
+    """
+    if frames < 2:
+        raise InputError(None, f"--frames must be at least 2, got {frames}")
+    if width < 16 or height < 16:
+        raise InputError(None, f"image size must be at least 16 x 16, got {width} x {height}")
+    if traverse < 0 or seed < 0 or world_seed < 0:
+        raise InputError(None, "seed, world seed and traverse must be non-negative")
+    cond = get_condition(condition)
+    motion = motion or Motion()
+    odometry = odometry or OdometryNoise()
+    out = Path(out_dir)
+    replace = _check_target(out, overwrite)
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    world = build_world(world_seed)
+    camera = Camera(width=width, height=height)
+    renderer = Renderer(world, camera)
+    traj: Trajectory = plan_trajectory(
+        world.plan,
+        frames,
+        seed=seed,
+        traverse=traverse,
+        motion=motion,
+        odometry=odometry,
+        clearance_fn=world.clearance,
+    )
+    digits = max(6, len(str(frames - 1)))
+    names = [f"{i:0{digits}d}" for i in range(frames)]
+
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    tmp.chmod(0o755)  # mkdtemp makes it private; the result is an ordinary folder
+    try:
+        for sub in ("images", "masks", "depth"):
+            (tmp / sub).mkdir()
+        for i in progress(range(frames), desc="simulate", total=frames, quiet=quiet):
+            view = renderer.render(traj.poses[i], cond, noise_seed=(seed, traverse, i))
+            # sensor noise makes frames incompressible: fast level; masks and depth shrink well
+            bgr = cv2.cvtColor(view.rgb, cv2.COLOR_RGB2BGR)
+            _png(tmp / "images" / f"{names[i]}.png", bgr, 1)
+            _png(tmp / "masks" / f"{names[i]}.png", view.mask, 3)
+            mm = np.clip(np.round(view.depth * DEPTH_SCALE), 0, 65535).astype(np.uint16)
+            _png(tmp / "depth" / f"{names[i]}.png", mm, 3)
+        (tmp / "poses.csv").write_bytes(_csv(names, traj.timestamps, traj.odometry))
+        (tmp / "gt_poses.csv").write_bytes(_csv(names, traj.timestamps, traj.poses))
+        labels = "".join(f"{n} {lab}\n" for n, lab in zip(names, traj.labels, strict=True))
+        (tmp / "labels.txt").write_bytes(labels.encode())
+        classes = {str(k): v for k, v in CLASSES.items()}
+        (tmp / "classes.json").write_bytes(json.dumps(classes, sort_keys=True, indent=1).encode())
+        manifest = {
+            "format": FORMAT,
+            "version": VERSION,
+            "depth_scale": DEPTH_SCALE,
+            "seed": seed,
+            "world_seed": world_seed,
+            "condition": cond.name,
+            "traverse": traverse,
+            "frames": frames,
+            "generator": f"topomap.sim {__version__}",
+            "params": {
+                "camera": camera.as_dict(),
+                "condition": cond.as_dict(),
+                "motion": motion.as_dict(),
+                "odometry_noise": odometry.as_dict(),
+                "world": world.params,
+                "route": list(ROUTE),
+                "places": {r.label: r.name for r in world.plan.rooms},
+                "duration_s": round(traj.duration, 6),
+                "path_length_m": round(traj.length, 6),
+                "frame_rate_hz": round(frames / traj.duration, 6),
+            },
+        }
+        (tmp / "manifest.json").write_bytes(
+            (json.dumps(manifest, sort_keys=True, indent=2) + "\n").encode()
+        )
+        if replace:
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
+            os.replace(out, old / "seq")
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out

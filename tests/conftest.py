@@ -26,10 +26,12 @@ def rng() -> np.random.Generator:
 
 @pytest.fixture(scope="session")
 def small_world(tmp_path_factory) -> Path:
-    """A short synthetic traverse (cloudy), rendered once per test session."""
+    """A small synthetic traverse (cloudy, 600 frames of 160 x 120), rendered once per session."""
     from topomap.sim import simulate
 
-    return simulate(tmp_path_factory.mktemp("world") / "w", frames=240, seed=0, quiet=True)
+    return simulate(
+        tmp_path_factory.mktemp("world") / "w", frames=600, width=160, height=120, quiet=True
+    )
 
 
 @pytest.fixture(scope="session")

@@ -88,12 +88,13 @@ def run(
     method: str,
     *,
     tolerance: int = 0,
+    share: float = 0.0,
     **params: float,
 ) -> Score:
-    """§5–§7 on given communities, scored against the room labels."""
+    """§5–§7 on given communities, scored against the room labels (``share``: back-merge)."""
     pieces = temporal_split(communities, tolerance=tolerance)
     groups = merge_pieces(pieces, traj.positions, method=method, **params).groups
-    regions = back_merge(communities, pieces, groups)
+    regions = back_merge(communities, pieces, groups, share=share)
     mis = misclustered(traj.labels, regions)
     return Score(
         adjusted_rand_score(traj.labels, regions),
@@ -154,6 +155,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--fraction", type=float, default=0.05, help="share of frames perturbed")
     ap.add_argument("--seeds", type=int, default=5, help="noise draws per sequence")
     ap.add_argument("--tolerance", type=int, default=0, help="temporal_split tolerance (frames)")
+    ap.add_argument("--share", type=float, default=0.0, help="back-merge share (robust column)")
     ap.add_argument("--threshold", type=float, default=0.78, help="paper inconsistency cut")
     ap.add_argument(
         "--param",
@@ -195,7 +197,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             (
                 t.name,
                 run(t, c, "paper", tolerance=args.tolerance, threshold=args.threshold),
-                run(t, c, "robust", tolerance=args.tolerance, **robust),
+                run(t, c, "robust", tolerance=args.tolerance, share=args.share, **robust),
             )
         )
     _table(rows, "clean communities")
@@ -215,7 +217,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 res["paper"].append(
                     run(t, noisy, "paper", tolerance=args.tolerance, threshold=args.threshold).ari
                 )
-                s = run(t, noisy, "robust", tolerance=args.tolerance, **robust)
+                s = run(t, noisy, "robust", tolerance=args.tolerance, share=args.share, **robust)
                 res["robust"].append(s.ari)
                 mis.append(s.mis_max)
             p, r = np.array(res["paper"]), np.array(res["robust"])

@@ -370,3 +370,52 @@ def test_perturb_communities() -> None:
     # the original community, which cannot happen here since a run takes another one).
     assert set(np.unique(runs)) <= set(np.unique(c))
     assert perturb_communities(c, fraction=0.0, seed=0).tolist() == c.tolist()
+
+
+# ------------------------------------------------------------------ back-merge share
+
+
+def test_back_merge_share_zero_is_the_union() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        c = rng.integers(0, 4, 60)
+        p = temporal_split(c)
+        g = rng.integers(0, 5, int(p.max()) + 1)
+        np.testing.assert_array_equal(back_merge(c, p, g, share=0.0), back_merge(c, p, g))
+
+
+def test_back_merge_share_drops_stray_bridges() -> None:
+    # Room A = community 0 / group 0; room B = community 1 / group 1; one stray frame of
+    # community 0 sits in room B (piece 2, grouped with B). The union joins A and B. With
+    # share 0.3 the stray overlap is 1/5 of community 0 and 1/4 of group 1, so that edge goes;
+    # the stray piece follows its group into B.
+    c = np.array([0, 0, 0, 0, 1, 1, 0, 1])
+    p = np.array([0, 0, 0, 0, 1, 1, 2, 3])
+    g = np.array([0, 1, 1, 1])
+    assert back_merge(c, p, g).tolist() == [0] * 8
+    assert back_merge(c, p, g, share=0.3).tolist() == [0, 0, 0, 0, 1, 1, 1, 1]
+    # A piece that no merge linked (its own group) still joins its community.
+    assert back_merge(c, p, np.array([0, 1, 2, 1]), share=0.3).tolist() == [0] * 4 + [1] * 2 + [
+        0,
+        1,
+    ]
+    with pytest.raises(InputError, match="share"):
+        back_merge(c, p, g, share=1.5)
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    c=st.lists(st.integers(0, 3), min_size=1, max_size=40),
+    seed=st.integers(0, 1000),
+    share=st.floats(0.0, 1.0),
+)
+def test_back_merge_share_properties(c: list[int], seed: int, share: float) -> None:
+    comm = np.array(c)
+    p = temporal_split(comm)
+    g = np.random.default_rng(seed).integers(0, 4, int(p.max()) + 1)
+    r = back_merge(comm, p, g, share=share)
+    union = back_merge(comm, p, g)
+    # Same group => same region, always; regions refine the paper's union.
+    for k in np.unique(g):
+        assert np.unique(r[np.isin(p, np.flatnonzero(g == k))]).size == 1
+    assert len({(a, b) for a, b in zip(union.tolist(), r.tolist(), strict=True)}) == r.max() + 1

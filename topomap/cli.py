@@ -33,6 +33,8 @@ _CONFIG_HELP = {
     "threshold": "inconsistency coefficient threshold r (paper: 0.78)",
     "linkage": "agglomerative linkage of the paper/distance merges",
     "merge_distance": "distance cut in metres for --merge distance",
+    "back_merge_share": "back-merge joins a community and a merge group only where they share "
+    "at least this fraction of either (0 = the paper's plain union)",
     "region_vocabulary_alpha": "alpha of the per-region vocabularies k = alpha*N (0: none)",
     "keep_features": "store map features (feature-voting localization needs them)",
     "signature": "node descriptor: tfidf-bow (default) or any registered signature",
@@ -58,7 +60,10 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
             )
         elif isinstance(default, bool):
             p.add_argument(
-                flag, action=argparse.BooleanOptionalAction, default=None, help=_CONFIG_HELP[f.name]
+                flag,
+                action=argparse.BooleanOptionalAction,
+                default=None,
+                help=_CONFIG_HELP.get(f.name, f.name),
             )
         else:
             p.add_argument(
@@ -66,7 +71,7 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
                 type=type(default),
                 default=None,
                 metavar=f.name.upper(),
-                help=f"{_CONFIG_HELP[f.name]} (default {default})",
+                help=f"{_CONFIG_HELP.get(f.name, f.name)} (default {default})",
             )
 
 

@@ -60,6 +60,12 @@ class MapConfig:
         Agglomerative linkage for ``paper``/``distance``.
     merge_distance : float
         Cut in metres for ``merge="distance"``.
+    back_merge_share : float
+        Back-merge (§7) overlap share s in [0, 1]: 0 is the paper's union of "same group" and
+        "same community" (preset ``paper``); s > 0 joins a community and a group only where
+        their overlap is at least s of either, so a few stray frames of a community cannot
+        join two rooms (``topomap.merge.back_merge``). Default 0.3: the largest share that
+        leaves the clean COLD trajectories unchanged; synthetic world ARI 0.20 -> 0.59.
     region_vocabulary_alpha : float
         alpha of the per-region vocabularies (k = alpha N_r, §8); 0 = do not build them.
     keep_features : bool
@@ -88,6 +94,7 @@ class MapConfig:
     threshold: float = 0.78
     linkage: str = "single"
     merge_distance: float = 2.0
+    back_merge_share: float = 0.3
     region_vocabulary_alpha: float = 0.3
     keep_features: bool = True
     signature: str = "tfidf-bow"
@@ -101,6 +108,10 @@ class MapConfig:
             raise InputError(None, f"merge must be one of {MERGE_METHODS}, got {self.merge!r}")
         if self.knn < 1:
             raise InputError(None, f"knn must be >= 1, got {self.knn}")
+        if not 0.0 <= self.back_merge_share <= 1.0:
+            raise InputError(
+                None, f"back_merge_share must be in [0, 1], got {self.back_merge_share}"
+            )
         if not 0.0 <= self.region_vocabulary_alpha <= 1.0:
             raise InputError(None, "region_vocabulary_alpha must be in [0, 1]")
 
@@ -129,7 +140,9 @@ class MapConfig:
 #: Named presets; ``paper`` is Balaska's procedure exactly (python-louvain, paper merge).
 PRESETS: dict[str, MapConfig] = {
     "default": MapConfig(),
-    "paper": MapConfig(backend="python-louvain", merge="paper", threshold=0.78),
+    "paper": MapConfig(
+        backend="python-louvain", merge="paper", threshold=0.78, back_merge_share=0.0
+    ),
     "fast": MapConfig(graph="knn", knn=20),
 }
 
@@ -314,7 +327,7 @@ def build_map_timed(
             similarity=similarity,
         )
         piece_groups = np.asarray(merged.groups, dtype=np.int64)
-    regions = back_merge(comm.labels, pieces, piece_groups)
+    regions = back_merge(comm.labels, pieces, piece_groups, share=config.back_merge_share)
     lap("merge")
 
     keyframes = region_keyframes(regions, signatures)

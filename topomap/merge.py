@@ -474,7 +474,13 @@ def _merge_robust(
 # --------------------------------------------------------------------------------------------
 
 
-def back_merge(communities: np.ndarray, pieces: np.ndarray, groups: np.ndarray) -> np.ndarray:
+def back_merge(
+    communities: np.ndarray,
+    pieces: np.ndarray,
+    groups: np.ndarray,
+    *,
+    share: float = 0.0,
+) -> np.ndarray:
     """Final regions: pieces join when in one agglomerative group or one Louvain community.
 
     Balaska §3.1.5: the union of the two relations, closed transitively (connected components
@@ -489,6 +495,15 @@ def back_merge(communities: np.ndarray, pieces: np.ndarray, groups: np.ndarray) 
         Piece of each frame, ids 0..P-1, each piece within one community.
     groups : (P,) int
         Agglomerative group of each piece (``merge_pieces(...).groups``).
+    share : float in [0, 1], default 0.0
+        0 is the paper's union (above). With s > 0 a community and a group are joined only
+        where their overlap (frames in both) is at least s times the community's frames *or*
+        s times the group's frames: a group joins the community it mostly consists of, a
+        community joins the group holding most of it, and a community's few stray pieces in
+        another room no longer bridge the two rooms. Regions are then the connected components
+        of the community--group graph with those edges; every piece goes with its group, so
+        "same group => same region" still holds, "same community => same region" only for
+        edges kept. See Notes.
 
     Returns
     -------
@@ -500,6 +515,20 @@ def back_merge(communities: np.ndarray, pieces: np.ndarray, groups: np.ndarray) 
     InputError
         Length mismatches, or a piece whose frames belong to different communities.
 
+    Notes
+    -----
+    Why ``share``: Louvain on a nearly uniform complete graph (METHODS.md §3: S >= 0.293 for
+    every pair) returns communities that are mostly one place but hold a few pieces of other
+    places (on the default synthetic world a "doorway" community gathers the door passages of
+    five rooms; on COLD, runs of mislabelled frames). Under the union each such piece joins its
+    whole room to the community's room. Requiring the overlap to be a large share of one side
+    keeps the useful joins (a group that is one community's piece; a community that is mostly
+    one retraced group) and drops the bridges (a few frames that are a small share of both).
+    s = 0.3 is the measured choice (``benchmarks/bench_synthetic_map.py``,
+    ``benchmarks/bench_cold_merge.py --share``): clean COLD over-segmentations are unchanged at
+    0.1-0.3 and degrade from 0.5, where a community spread over three or more retraced groups
+    no longer joins any of them.
+
     Examples
     --------
     >>> import numpy as np
@@ -507,12 +536,25 @@ def back_merge(communities: np.ndarray, pieces: np.ndarray, groups: np.ndarray) 
     >>> pieces = np.array([0, 0, 1, 1, 2, 3, 3])
     >>> back_merge(communities, pieces, np.array([0, 1, 2, 1])).tolist()
     [0, 0, 1, 1, 0, 1, 1]
+
+    One stray frame of community 0 inside room B (group 1) bridges A and B under the union,
+    not with ``share``:
+
+    >>> communities = np.array([0, 0, 0, 0, 1, 1, 0, 1])
+    >>> pieces = np.array([0, 0, 0, 0, 1, 1, 2, 3])
+    >>> groups = np.array([0, 1, 1, 1])
+    >>> back_merge(communities, pieces, groups).tolist()
+    [0, 0, 0, 0, 0, 0, 0, 0]
+    >>> back_merge(communities, pieces, groups, share=0.3).tolist()
+    [0, 0, 0, 0, 1, 1, 1, 1]
     """
     c = _as_labels(communities, "communities")
     p, n_pieces = _check_pieces(pieces)
     if p.size != c.size:
         raise InputError(None, f"pieces has {p.size} entries for {c.size} communities")
     g = _as_labels(groups, "groups", n_pieces)
+    if not (np.isfinite(share) and 0.0 <= share <= 1.0):
+        raise InputError(None, f"share must be in [0, 1], got {share}")
     if n_pieces == 0:
         return np.zeros(0, dtype=np.int64)
 
@@ -529,10 +571,24 @@ def back_merge(communities: np.ndarray, pieces: np.ndarray, groups: np.ndarray) 
     # Bipartite graph: piece nodes 0..P-1, then one node per group, then one per community.
     _, gi = np.unique(g, return_inverse=True)
     _, ci = np.unique(piece_comm, return_inverse=True)
+    gi, ci = gi.ravel(), ci.ravel()
     n_g = int(gi.max()) + 1
-    size = n_pieces + n_g + int(ci.max()) + 1
-    rows = np.r_[np.arange(n_pieces), np.arange(n_pieces)]
-    cols = np.r_[n_pieces + gi, n_pieces + n_g + ci]
+    n_c = int(ci.max()) + 1
+    size = n_pieces + n_g + n_c
+    if share == 0.0:  # the paper: every piece ties its group to its community
+        rows = np.r_[np.arange(n_pieces), np.arange(n_pieces)]
+        cols = np.r_[n_pieces + gi, n_pieces + n_g + ci]
+    else:
+        # Overlap in frames of every (community, group) pair; an edge where it is a large share
+        # of either side. A piece always ties to its group, never directly to its community.
+        frames = np.bincount(p, minlength=n_pieces).astype(np.float64)
+        overlap = coo_matrix((frames, (ci, gi)), shape=(n_c, n_g)).toarray()
+        of_comm = overlap.sum(axis=1, keepdims=True)
+        of_group = overlap.sum(axis=0, keepdims=True)
+        keep = (overlap > 0) & ((overlap >= share * of_comm) | (overlap >= share * of_group))
+        kc, kg = np.nonzero(keep)
+        rows = np.r_[np.arange(n_pieces), n_pieces + kg]
+        cols = np.r_[n_pieces + gi, n_pieces + n_g + kc]
     graph = coo_matrix((np.ones(rows.size), (rows, cols)), shape=(size, size))
     _, component = connected_components(graph, directed=False)
     return _number_by_first(component[:n_pieces][p])

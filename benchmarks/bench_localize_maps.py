@@ -36,16 +36,21 @@ def _world(work: Path, name: str, frames: int, **kw) -> Path:
     return out
 
 
-def synthetic(work: Path, frames: int) -> None:
+def synthetic(work: Path, frames: int, step: int) -> None:
     seq = read_sequence(_world(work, "map_cloudy", frames))
     t = time.perf_counter()
     topo = build_map(seq, MapConfig(), quiet=True)
     print(f"map: {len(seq)} frames -> {topo.n_regions} regions ({time.perf_counter() - t:.0f} s)")
     places = regions_to_places(topo.regions, seq.labels)
+    every = np.arange(0, frames, step)
     queries = {
-        "own frames": seq,
-        "sunny t1": read_sequence(_world(work, "q_sunny", frames, traverse=1, condition="sunny")),
-        "night t1": read_sequence(_world(work, "q_night", frames, traverse=1, condition="night")),
+        "own frames": seq.subset(every),
+        "sunny t1": read_sequence(
+            _world(work, "q_sunny", frames, traverse=1, condition="sunny")
+        ).subset(every),
+        "night t1": read_sequence(
+            _world(work, "q_night", frames, traverse=1, condition="night")
+        ).subset(every),
     }
     for method in ("feature", "bow"):
         loc = MapLocalizer(topo, method=method)
@@ -95,9 +100,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--frames", type=int, default=1600)
     ap.add_argument("--work", type=Path, help="keep rendered worlds here (default: temp dir)")
+    ap.add_argument("--query-step", type=int, default=4, help="localize every k-th frame")
     args = ap.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="topomap-loc-"))
-    synthetic(work, args.frames)
+    synthetic(work, args.frames, args.query_step)
     corridor()
 
 

@@ -2,7 +2,8 @@
 
 Executed with nbclient in a fresh ``python3`` kernel, working directory ``notebooks/``, with
 matplotlib's Agg backend. The notebooks write only to temporary folders (here under pytest's
-``tmp_path``) and are never saved back. Skips cleanly when the ``test`` extra (nbclient, nbformat, ipykernel) is not installed.
+``tmp_path``) and are never saved back. Skips cleanly when the ``test`` extra (nbclient,
+nbformat, ipykernel) is not installed.
 """
 
 from __future__ import annotations

@@ -9,13 +9,17 @@ from pathlib import Path
 def shared_data_dir() -> Path | None:
     """The real-data folder, or None when it is absent (fresh user machines).
 
-    ``$TOPOMAP_DATA`` wins; otherwise ``../shared/data`` next to the project checkout,
-    then next to the current directory.
+    ``$TOPOMAP_DATA`` wins; otherwise ``shared/data`` beside the project checkout, then
+    beside the current directory or any of its parents (so notebooks run from
+    ``notebooks/`` of a non-editable install find it too).
     """
     env = os.environ.get("TOPOMAP_DATA")
-    candidates = [Path(env)] if env else []
+    if env:
+        return Path(env) if Path(env).is_dir() else None
     here = Path(__file__).resolve().parent.parent
-    candidates += [here.parent / "shared" / "data", Path.cwd().parent / "shared" / "data"]
+    cwd = Path.cwd().resolve()
+    candidates = [here.parent / "shared" / "data"]
+    candidates += [d.parent / "shared" / "data" for d in (cwd, *cwd.parents)]
     for c in candidates:
         if c.is_dir():
             return c

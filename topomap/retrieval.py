@@ -560,14 +560,13 @@ def plot_pr_curves(
     reports: Mapping[str, RetrievalReport], path: str | Path, *, title: str = ""
 ) -> Path:
     """PNG of the precision–recall curves of several signatures (legend: AUC-PR)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    # a bare Figure: no pyplot state, no backend switch (notebooks keep their inline backend)
+    from matplotlib.figure import Figure
 
     if not reports:
         raise InputError(None, "no reports to plot")
-    fig, ax = plt.subplots(figsize=(5.5, 4.5), dpi=120)
+    fig = Figure(figsize=(5.5, 4.5), dpi=120)
+    ax = fig.subplots()
     for name, rep in reports.items():
         ax.plot(rep.recall, rep.precision, label=f"{name} (AUC {rep.auc_pr:.3f})")
     ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1.01), ylim=(0, 1.02))
@@ -577,7 +576,6 @@ def plot_pr_curves(
     fig.tight_layout()
     out = Path(path)
     fig.savefig(out)
-    plt.close(fig)
     return out
 
 
@@ -592,10 +590,7 @@ def plot_distance_distributions(
 
     Flores Fig. 10 shows the same as rain-cloud plots: density and quartiles per signature.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     if kind not in ("violin", "box"):
         raise InputError(None, f"kind must be 'violin' or 'box', got {kind!r}")
@@ -608,7 +603,8 @@ def plot_distance_distributions(
         data.append(np.asarray(values, np.float64))
     if not data:
         raise InputError(None, "no distances to plot")
-    fig, ax = plt.subplots(figsize=(max(4.0, 1.2 * len(data) + 2), 4.5), dpi=120)
+    fig = Figure(figsize=(max(4.0, 1.2 * len(data) + 2), 4.5), dpi=120)
+    ax = fig.subplots()
     pos = np.arange(1, len(data) + 1)
     if kind == "violin":
         ax.violinplot(data, positions=pos, showextrema=False)
@@ -620,5 +616,4 @@ def plot_distance_distributions(
     fig.tight_layout()
     out = Path(path)
     fig.savefig(out)
-    plt.close(fig)
     return out

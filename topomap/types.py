@@ -237,6 +237,15 @@ class TopoMap:
     source: str = ""
     signature_state: tuple[dict, dict] | None = None
 
+    def __repr__(self) -> str:
+        # a summary: the default dataclass repr would print every array (~100 kB)
+        return (
+            f"TopoMap({len(self)} frames, {self.n_regions} regions, "
+            f"{int(self.communities.max(initial=-1)) + 1} communities, "
+            f"{int(self.pieces.max(initial=-1)) + 1} pieces, {len(self.transitions)} edges, "
+            f"modularity {self.modularity:.4f}, source={self.source!r})"
+        )
+
     def __len__(self) -> int:
         return len(self.names)
 

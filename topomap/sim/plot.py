@@ -5,11 +5,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")  # headless: figures are only ever saved
-
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
@@ -52,7 +47,7 @@ def plot_world(
     6
     """
     n = len(conditions) + (2 if truth else 0)
-    fig = plt.figure(figsize=(13, 7.2), dpi=110)
+    fig = Figure(figsize=(13, 7.2), dpi=110)
     grid = fig.add_gridspec(2, n, height_ratios=[2.5, 1.0], hspace=0.3, wspace=0.04)
     ax = fig.add_subplot(grid[0, :])
     plan = world.plan
@@ -145,7 +140,8 @@ def plot_places(
     """
     renderer = Renderer(world, camera or Camera())
     labels = list(run.labels)
-    fig, axes = plt.subplots(1, len(world.labels), figsize=(2.2 * len(world.labels), 2.0), dpi=110)
+    fig = Figure(figsize=(2.2 * len(world.labels), 2.0), dpi=110)
+    axes = fig.subplots(1, len(world.labels))
     for a, lab in zip(np.atleast_1d(axes), world.labels, strict=True):
         best, start = (0, 0), None
         for i in range(len(labels) + 1):

@@ -57,15 +57,16 @@ def _grid(lo: float, hi: float) -> tuple[float, int]:
     0..255 for every ``x`` in [lo, hi]."""
     # a power of two makes x / h exact and puts the grid points on the lattice h * Z whatever
     # the origin, so a value always rounds to the same point whatever else is in the batch.
-    # k starts at h >= (hi - lo) / 255; the retry only happens when h < (hi - lo) / 254.5, so
-    # the final h < (hi - lo) / 127 (the documented bound)
-    k = int(np.ceil(np.log2((hi - lo) / 255.0))) if hi > lo else 0
+    # no step below (hi - lo) / 256 can fit 256 levels, so start there and coarsen until it
+    # fits: the first fit is the finest. Any step >= (hi - lo) / 254 fits (at most
+    # span / h + 1.5 levels), so the result is < 2 (hi - lo) / 254 = (hi - lo) / 127.
+    k = int(np.ceil(np.log2((hi - lo) / 256.0))) if hi > lo else 0
     while True:
         h = float(np.ldexp(1.0, k))
         o = int(np.floor(lo / h))
         if np.rint(hi / h) - o <= 255:
             return h, o
-        k += 1  # the origin's alignment cost the last step; at most one retry
+        k += 1
 
 
 def _quantise(x: np.ndarray, h: float, o: int, block: int) -> np.ndarray:

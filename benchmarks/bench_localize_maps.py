@@ -42,6 +42,7 @@ def synthetic(work: Path, frames: int, step: int) -> None:
     topo = build_map(seq, MapConfig(), quiet=True)
     print(f"map: {len(seq)} frames -> {topo.n_regions} regions ({time.perf_counter() - t:.0f} s)")
     places = regions_to_places(topo.regions, seq.labels)
+    map_true = read_sequence(work / "map_cloudy", poses=work / "map_cloudy" / "gt_poses.csv")
     every = np.arange(0, frames, step)
     queries = {
         "own frames": seq.subset(every),
@@ -62,7 +63,16 @@ def synthetic(work: Path, frames: int, step: int) -> None:
             pred = np.array([r.region for r in res])
             score = localization_accuracy(pred, q.labels, places)
             per = "  ".join(f"{p} {v:.0f}" for p, v in score.per_place.items())
-            print(f"{method:<8}{name:<12}{score.overall:6.1f}% ({ms:.1f} ms/query)  {per}")
+            # independent of how well the map's regions match the places: the region of the
+            # map frame nearest to the query's true position
+            qtrue = read_sequence(Path(q.source), poses=Path(q.source) / "gt_poses.csv")
+            qpos = qtrue.positions[np.isin(qtrue.names, q.names)][:, :2]
+            d = np.linalg.norm(qpos[:, None] - map_true.positions[None, :, :2], axis=2)
+            agree = 100 * np.mean(pred == topo.regions[np.argmin(d, axis=1)])
+            print(
+                f"{method:<8}{name:<12}{score.overall:6.1f}% of places, {agree:5.1f}% region of "
+                f"the nearest map frame ({ms:.1f} ms/query)  {per}"
+            )
 
 
 def corridor() -> None:

@@ -67,7 +67,7 @@ def main() -> None:
     ratio = "x " + rows[0][0]
     print(f"{'backend':<16}{'seconds':>10}{ratio:>14}{'modularity':>12}{'communities':>13}")
     for name, dt, q, k in rows:
-        print(f"{name:<16}{dt:>10.2f}{dt / base:>14.1f}{q:>12.4f}{k:>13}")
+        print(f"{name:<16}{dt:>10.2f}{dt / base:>14.1f}{q:>12.6f}{k:>13}")
     qs = [r[2] for r in rows]
     print(f"modularity spread: {100 * (max(qs) - min(qs)) / max(qs):.2f}% of the best")
 

@@ -114,6 +114,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         seed=args.seed,
         width=args.width,
         height=args.height,
+        world_seed=args.world_seed,
+        overwrite=args.overwrite,
         quiet=args.quiet,
     )
     print(f"wrote {out}")
@@ -370,6 +372,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--width", type=int, default=320)
     s.add_argument("--height", type=int, default=240)
+    s.add_argument("--world-seed", type=int, default=0, help="textures of the building")
+    s.add_argument("--overwrite", action="store_true", help="replace a previous sequence there")
 
     b = add("build", cmd_build, "build a topological map from an image sequence")
     b.add_argument("sequence", type=Path, help="sequence folder, video or image folder")

@@ -1,8 +1,8 @@
 """Louvain community detection (METHODS.md §4; Blondel et al. 2008) with pluggable backends.
 
 Every backend returns the dendrogram level of highest modularity, labels renumbered in order
-of first frame, and the modularity measured by one function (igraph's, with the same
-resolution) so backends can be compared on the same graph.
+of first frame, and the modularity measured by one function (Newman's weighted
+modularity at the same resolution) so backends can be compared on the same graph.
 
 Determinism: node ids are frame indices and every backend gets ``seed``. python-louvain is
 reported not to be reproducible even with a seed; its randomness is node-order shuffling
@@ -34,7 +34,7 @@ class Communities:
     labels : (N,) int64
         Community per frame, numbered 0.. in order of first frame.
     modularity : float
-        Newman modularity of ``labels`` at the resolution used (igraph's implementation).
+        Newman modularity of ``labels`` at the resolution used (:func:`modularity`).
     n_levels : int
         Levels in the backend's dendrogram (1 for non-hierarchical backends).
     backend : str
@@ -110,8 +110,15 @@ def modularity(graph: WeightedGraph, labels: np.ndarray, resolution: float = 1.0
     """
     if graph.weights.size == 0:
         return 0.0
-    g = _igraph(graph)
-    return float(g.modularity(labels.tolist(), weights="weight", resolution=resolution))
+    # straight from the edge arrays: rebuilding an igraph per dendrogram level cost seconds
+    # on dense graphs (4.5 M edges at 3000 frames); same formula as igraph's
+    labels = np.asarray(labels)
+    i, j, w = graph.edges[:, 0], graph.edges[:, 1], graph.weights
+    m = w.sum()
+    inside = w[labels[i] == labels[j]].sum()
+    _, comm = np.unique(labels, return_inverse=True)
+    degree = np.bincount(comm[i], w, comm.max() + 1) + np.bincount(comm[j], w, comm.max() + 1)
+    return float(inside / m - resolution * np.sum((degree / (2 * m)) ** 2))
 
 
 @BACKENDS.register("igraph")

@@ -4,7 +4,11 @@ The graph is the complete Balaska-similarity graph of N frames. With the real de
 ``../shared/data/bow_bench`` (ORB-300 of 3000 real images and variants) the BoW signatures come
 from topomap's vocabulary tree; without them, from the synthetic world.
 
-    python benchmarks/bench_louvain.py [--frames 2000] [--backends igraph python-louvain]
+    python benchmarks/bench_louvain.py [--frames 2000] [--backends igraph dense python-louvain]
+
+Times and modularities are relative to the first backend listed (``igraph`` by default);
+``dense`` is topomap's NumPy Louvain on the dense matrix, the others are the reference
+libraries. Timings include building each library's graph from the edge arrays.
 """
 
 from __future__ import annotations
@@ -46,7 +50,9 @@ def signatures(n_frames: int):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--frames", type=int, default=2000)
-    ap.add_argument("--backends", nargs="+", default=["igraph", "python-louvain", "leiden"])
+    ap.add_argument(
+        "--backends", nargs="+", default=["igraph", "dense", "python-louvain", "leiden"]
+    )
     args = ap.parse_args()
     sig, source = signatures(args.frames)
     t = time.perf_counter()
@@ -63,11 +69,15 @@ def main() -> None:
         c = detect_communities(graph, backend=name, seed=0)
         dt = time.perf_counter() - t
         rows.append((name, dt, c.modularity, int(c.labels.max()) + 1))
-    base = rows[0][1]
-    ratio = "x " + rows[0][0]
-    print(f"{'backend':<16}{'seconds':>10}{ratio:>14}{'modularity':>12}{'communities':>13}")
+    base_t, base_q = rows[0][1], rows[0][2]
+    first = rows[0][0]
+    print(
+        f"{'backend':<16}{'seconds':>10}{'x ' + first:>14}{'modularity':>12}"
+        f"{'dQ vs ' + first:>14}{'communities':>13}"
+    )
     for name, dt, q, k in rows:
-        print(f"{name:<16}{dt:>10.2f}{dt / base:>14.1f}{q:>12.6f}{k:>13}")
+        dq = 100 * (q - base_q) / abs(base_q) if base_q else 0.0
+        print(f"{name:<16}{dt:>10.2f}{dt / base_t:>14.2f}{q:>12.6f}{dq:>13.2f}%{k:>13}")
     qs = [r[2] for r in rows]
     print(f"modularity spread: {100 * (max(qs) - min(qs)) / max(qs):.2f}% of the best")
 

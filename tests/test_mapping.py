@@ -130,10 +130,11 @@ def test_knn_mode_and_backends(small_world):
 def test_default_world_end_to_end(tmp_path):
     """Default world (>= 1500 frames, >= 5 places, cloudy), dense graph, igraph Louvain.
 
-    Issue 3's target is mean mis-clustered <= 10%, no place above 25%, ARI >= 0.8; NOT
-    reached yet. Measured on this world with the default config: ARI 0.589, mean
-    mis-clustered 18.8%, worst place 54.1% (KT), 7 regions. This test guards that level
-    (and the paper back-merge's 0.20) against regressions.
+    Issue 3's target is mean mis-clustered <= 10%, no place above 25%, ARI >= 0.8. Measured
+    on this world with the default config (temporal context 6 frames, boundary refinement
+    1.25 m, robust merge with loop links): ARI 0.805, mean mis-clustered 3.0%, worst place
+    20.5% (CR), 7 regions. The guard leaves a little margin on ARI for float differences
+    between machines; the targets on mis-clustering are asserted as they are.
     """
     from topomap.sim import simulate
 
@@ -142,6 +143,7 @@ def test_default_world_end_to_end(tmp_path):
     m = build_map(seq, MapConfig(graph="dense", backend="igraph"), quiet=True)
     r = clustering_report(m.regions, seq.labels)
     print(r.table())
-    assert r.ari >= 0.55
-    assert r.mean_misclustered_pct <= 22.0
+    assert r.ari >= 0.78
+    assert r.mean_misclustered_pct <= 10.0
+    assert r.max_misclustered_pct <= 25.0
     assert r.n_regions >= 5

@@ -101,7 +101,8 @@ def test_robust_touching_at_an_end_is_not_a_link_crossing_is() -> None:
     touch_p, touch_x = _pieces_from_paths(_line(0, 0, 0, 3), corridor)
     assert merge_pieces(touch_p, touch_x).groups.tolist() == [0, 1]
     # Offsets beyond max_offset are not measured (inf); lift the cap to see the value.
-    assert merge_pieces(touch_p, touch_x).dissimilarity[0, 1] == np.inf
+    retrace_only = merge_pieces(touch_p, touch_x, centroid_fraction=0.0)
+    assert retrace_only.dissimilarity[0, 1] == np.inf
     res = merge_pieces(touch_p, touch_x, max_offset=5.0)
     np.testing.assert_allclose(res.dissimilarity[0, 1], 1.5 / 1.0, atol=1e-9)
     assert res.groups.tolist() == [0, 1]
@@ -115,7 +116,7 @@ def test_robust_weighs_path_not_frames() -> None:
     # median offset would be 0 (a link); by path length it is still 1.5.
     room = np.vstack([np.zeros((100, 2)), _line(0, 0, 0, 3)])
     pieces, pos = _pieces_from_paths(room, _line(-5, 0, 5, 0))
-    res = merge_pieces(pieces, pos, max_offset=5.0)
+    res = merge_pieces(pieces, pos, max_offset=5.0, centroid_fraction=0.0)
     np.testing.assert_allclose(res.dissimilarity[0, 1], 1.5, atol=1e-9)
     assert res.groups.tolist() == [0, 1]
 
@@ -146,6 +147,24 @@ def test_robust_does_not_join_a_room_through_its_doorway() -> None:
     assert merge_pieces(pieces, pos, method="distance", distance=3.0).n_groups == 1
 
 
+def test_robust_joins_the_two_halves_of_a_loop_round_a_room() -> None:
+    # Corridor, then a loop round a 3 x 2 m room that Louvain split by heading into two
+    # L-shaped halves, then back along the corridor. The halves lie side by side (neither
+    # retraces the other) and follow one another in time: the loop link joins them (centroid
+    # gap 1.70 m and closure 0 <= 0.5 x extent 3.61 m). The corridor pieces before and after
+    # are a room depth away from either half: no link.
+    half1 = np.vstack([_line(4, 1, 7, 1), _line(7, 1.1, 7, 3)])
+    half2 = np.vstack([_line(7, 3, 4, 3), _line(4, 2.9, 4, 1)])
+    corridor_in, corridor_out = _line(0, 0, 4, 0), _line(4, 0.3, 0, 0.3)
+    pieces, pos = _pieces_from_paths(corridor_in, half1, half2, corridor_out)
+    assert merge_pieces(pieces, pos).groups.tolist() == [0, 1, 1, 0]
+    off = merge_pieces(pieces, pos, centroid_fraction=0.0)
+    assert off.groups.tolist() == [0, 1, 2, 0]
+    # not consecutive in time (a corridor pass in between): no centroid link
+    p2, x2 = _pieces_from_paths(half1, corridor_in, half2)
+    assert merge_pieces(p2, x2).n_groups == 3
+
+
 def test_robust_matches_brute_force() -> None:
     # Independent O(N^2) computation of the retrace dissimilarity on random walks.
     from scipy.spatial.distance import cdist, pdist
@@ -157,7 +176,7 @@ def test_robust_matches_brute_force() -> None:
     )
     p = temporal_split(c)
     n = int(p.max()) + 1
-    res = merge_pieces(p, pos, min_extent=0.0, max_offset=100.0)
+    res = merge_pieces(p, pos, min_extent=0.0, max_offset=100.0, centroid_fraction=0.0)
     frames = [pos[p == k] for k in range(n)]
     ext = np.array([pdist(x).max() if len(x) > 1 else 0.0 for x in frames])
     expected = np.full((n, n), np.inf)
@@ -332,7 +351,12 @@ def test_similarity_is_accepted() -> None:
 
 
 def test_robust_defaults_are_documented_values() -> None:
-    assert ROBUST_DEFAULTS == {"offset_fraction": 1 / 3, "max_offset": 1.0, "min_extent": 0.5}
+    assert ROBUST_DEFAULTS == {
+        "offset_fraction": 1 / 3,
+        "max_offset": 1.0,
+        "min_extent": 0.5,
+        "centroid_fraction": 0.5,
+    }
 
 
 # ------------------------------------------------------------------ evaluation helpers

@@ -3,11 +3,19 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from topomap.similarity import S_MIN, dense_graph, knn_graph, similarity_matrix
+from topomap.errors import InputError
+from topomap.similarity import (
+    S_MIN,
+    dense_graph,
+    knn_graph,
+    similarity_matrix,
+    temporal_context,
+)
 
 
 def _unit_rows(rng, n, w, density=0.3):
@@ -65,3 +73,44 @@ def test_knn_with_all_neighbours_equals_dense(rng):
     d = dense_graph(similarity_matrix(v))
     assert np.array_equal(g.edges, d.edges)
     assert np.allclose(g.weights, d.weights, atol=1e-6)
+
+
+# ------------------------------------------------------------------ temporal context
+
+
+def test_temporal_context_exact_and_identity(rng):
+    v = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 1.0], [0.0, 0.0]])
+    out = temporal_context(v, 1)
+    r = 1 / np.sqrt(2)
+    np.testing.assert_allclose(out[0], [r, r])  # frames 0, 1
+    np.testing.assert_allclose(out[1], [1 / np.sqrt(5), 2 / np.sqrt(5)])  # frames 0, 1, 2
+    np.testing.assert_allclose(out[3], [0.0, 1.0])  # frames 2, 3 (3 is empty)
+    assert temporal_context(v, 0) is v
+    # the window mean keeps histograms histograms
+    np.testing.assert_allclose(temporal_context(v, 1, normalise=False)[1], [1 / 3, 2 / 3])
+    # an empty signature in an empty neighbourhood stays empty
+    z = np.zeros((3, 2))
+    np.testing.assert_array_equal(temporal_context(z, 1), z)
+
+
+def test_temporal_context_sparse_equals_dense_and_unit_rows(rng):
+    v = _unit_rows(rng, 40, 25)
+    v[7] = 0.0
+    dense = temporal_context(v, 3)
+    sparse = temporal_context(sp.csr_matrix(v), 3)
+    assert sp.issparse(sparse)
+    np.testing.assert_allclose(sparse.toarray(), dense, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(dense, axis=1), 1.0)
+    # the similarity of windows is the normalised sum of frame-pair inner products
+    g = v @ v.T
+    w = np.abs(np.subtract.outer(np.arange(40), np.arange(40))) <= 3
+    k = w.astype(float)
+    gg = k @ g @ k
+    expect = gg / np.sqrt(np.outer(np.diag(gg), np.diag(gg)))
+    np.testing.assert_allclose(dense @ dense.T, expect, atol=1e-9)
+
+
+@pytest.mark.parametrize("frames", [-1, 1.5, True])
+def test_temporal_context_bad_window(frames):
+    with pytest.raises(InputError, match="context"):
+        temporal_context(np.eye(3), frames)

@@ -1,4 +1,4 @@
-"""temporal_split (METHODS.md §5): exact cases, edge cases, properties."""
+"""temporal_split (METHODS.md §5) and refine_boundaries: exact cases, edge cases, properties."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from topomap.errors import InputError
-from topomap.temporal import temporal_split
+from topomap.temporal import refine_boundaries, temporal_split
 
 
 def test_paper_example() -> None:
@@ -105,3 +105,71 @@ def test_more_tolerance_never_more_pieces(c: np.ndarray, t: int) -> None:
     # Coarsening: every piece at tolerance t lies inside one piece at tolerance t + 1.
     for k in range(int(more.max()) + 1):
         assert np.unique(fewer[more == k]).size == 1
+
+
+# ------------------------------------------------------------------ refine_boundaries
+
+
+def _in_and_out() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Corridor x < 5, door at x = 5, room beyond; driven in and back out in 0.5 m steps."""
+    x = np.r_[np.linspace(0, 10, 21), np.linspace(10, 0, 21)]
+    positions = np.column_stack([x, np.r_[np.zeros(21), np.full(21, 0.2)]])
+    return x, positions, (x >= 5).astype(np.int64)
+
+
+def test_refine_moves_early_switches_to_the_door() -> None:
+    x, positions, truth = _in_and_out()
+    # Louvain switched 1 m early both ways (room seen from x = 4, corridor seen from x = 6)
+    louvain = np.r_[x[:21] >= 4, x[21:] > 6].astype(np.int64)
+    refined = refine_boundaries(louvain, positions, distance=1.0)
+    assert (louvain != truth).sum() == 5
+    # frames at 4 and 4.5 going in and 5.5, 6 coming out are unsettled; each takes the nearest
+    # settled frame (x <= 3.5 -> corridor, x >= 6.5 -> room): only the frames at the door
+    # itself (x = 5, equidistant) may stay on either side
+    wrong = refined != truth
+    assert wrong.sum() <= 1 and np.all(np.abs(x[wrong] - 5.0) < 1e-9)
+
+
+def test_refine_distance_zero_and_no_switch_are_identity() -> None:
+    _, positions, truth = _in_and_out()
+    np.testing.assert_array_equal(refine_boundaries(truth, positions, distance=0.0), truth)
+    same = np.zeros(42, dtype=np.int64)
+    np.testing.assert_array_equal(refine_boundaries(same, positions), same)
+    # everything within the zone of some switch: nothing settled, nothing changes
+    alternating = np.arange(42) % 2
+    np.testing.assert_array_equal(refine_boundaries(alternating, positions), alternating)
+
+
+@pytest.mark.parametrize(
+    ("communities", "positions", "distance", "match"),
+    [
+        (np.zeros(3, int), np.zeros((4, 2)), 1.0, "positions must be"),
+        (np.zeros(3, int), np.zeros((3, 4)), 1.0, "positions must be"),
+        (np.zeros(3), np.zeros((3, 2)), 1.0, "integer"),
+        (np.zeros(3, int), np.array([[0, 0], [np.nan, 0], [1, 0]]), 1.0, "NaN"),
+        (np.zeros(3, int), np.zeros((3, 2)), -1.0, "distance"),
+    ],
+)
+def test_refine_bad_input(communities, positions, distance, match) -> None:
+    with pytest.raises(InputError, match=match):
+        refine_boundaries(communities, positions, distance=distance)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    c=arrays(np.int64, st.integers(2, 80), elements=st.integers(0, 4)),
+    seed=st.integers(0, 2**16),
+    distance=st.floats(0.0, 3.0),
+)
+def test_refine_properties(c: np.ndarray, seed: int, distance: float) -> None:
+    rng = np.random.default_rng(seed)
+    positions = np.cumsum(rng.normal(0, 0.3, (c.size, 2)), axis=0)
+    out = refine_boundaries(c, positions, distance=distance)
+    assert out.shape == c.shape and out.dtype == np.int64
+    assert set(out.tolist()) <= set(c.tolist())  # ids come from the input
+    # frames farther than `distance` of path from every switch keep their community
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(positions, axis=0), axis=1))]
+    sw = np.flatnonzero(c[1:] != c[:-1])
+    at = 0.5 * (s[sw] + s[sw + 1])
+    settled = np.all(np.abs(s[:, None] - at[None, :]) > distance, axis=1)
+    np.testing.assert_array_equal(out[settled], c[settled])

@@ -26,6 +26,10 @@ _CONFIG_HELP = {
     "vocabulary_descriptors": "descriptors sampled to train the vocabulary",
     "graph": "similarity graph: dense (complete, paper parity) or knn (sparse)",
     "knn": "neighbours per frame in knn mode",
+    "context": "temporal context: sum each frame's signature over this many frames either side "
+    "before the similarity (0 = paper)",
+    "boundary": "metres of path around each community switch whose frames take the community "
+    "of the nearest settled frame by odometry (0 = paper)",
     "backend": "Louvain backend: igraph, python-louvain, networkx, leiden",
     "resolution": "Louvain resolution gamma",
     "temporal_tolerance": "interruptions of at most this many frames do not split a community",

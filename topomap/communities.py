@@ -9,6 +9,7 @@ reported not to be reproducible even with a seed; its randomness is node-order s
 driven by ``random_state``, and with Python's insertion-ordered dicts and a graph built in
 frame order, the same graph + seed gives the same partition here (tested). igraph's C code
 draws from igraph's global RNG, which we swap for a seeded ``random.Random`` for the call.
+The NumPy ``dense`` backend draws its node orders from ``np.random.default_rng(seed)``.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+import scipy.sparse as sp
 
 from topomap.errors import InputError
 from topomap.registry import Registry
@@ -74,10 +76,26 @@ def renumber(labels: np.ndarray) -> np.ndarray:
     return rank[inv.ravel()]
 
 
+def _is_complete(graph: WeightedGraph) -> bool:
+    """Whether ``graph`` holds every pair i < j once, in row-major (``np.triu_indices``) order."""
+    n, e = graph.n_nodes, graph.edges
+    if len(e) != n * (n - 1) // 2 or len(e) == 0:
+        return False
+    i, j = e[:, 0], e[:, 1]
+    return bool(np.all(i < j) and np.all(np.diff(i * n + j) > 0))
+
+
 def _igraph(graph: WeightedGraph):
     import igraph as ig
 
-    g = ig.Graph(n=graph.n_nodes, edges=graph.edges.tolist(), directed=False)
+    # building from Python lists dominated the backend on dense graphs (3000 frames: ~3 s of
+    # edges.tolist() + ~1 s of Graph(); multilevel itself ~4 s); a complete graph in
+    # triu order is exactly Graph.Full's edge order, made in C
+    if _is_complete(graph):
+        g = ig.Graph.Full(graph.n_nodes)
+    else:
+        i, j = graph.edges[:, 0].tolist(), graph.edges[:, 1].tolist()
+        g = ig.Graph(n=graph.n_nodes, edges=list(zip(i, j, strict=True)), directed=False)
     g.es["weight"] = graph.weights.tolist()
     return g
 
@@ -110,14 +128,25 @@ def modularity(graph: WeightedGraph, labels: np.ndarray, resolution: float = 1.0
     """
     if graph.weights.size == 0:
         return 0.0
+    return _modularity(graph, np.asarray(labels), resolution, _strength(graph))
+
+
+def _strength(graph: WeightedGraph) -> np.ndarray:
+    """(N,) weighted degree of every node (computed once for all dendrogram levels)."""
+    n, i, j, w = graph.n_nodes, graph.edges[:, 0], graph.edges[:, 1], graph.weights
+    return np.bincount(i, w, n) + np.bincount(j, w, n)
+
+
+def _modularity(
+    graph: WeightedGraph, labels: np.ndarray, resolution: float, strength: np.ndarray
+) -> float:
     # straight from the edge arrays: rebuilding an igraph per dendrogram level cost seconds
     # on dense graphs (4.5 M edges at 3000 frames); same formula as igraph's
-    labels = np.asarray(labels)
     i, j, w = graph.edges[:, 0], graph.edges[:, 1], graph.weights
     m = w.sum()
     inside = w[labels[i] == labels[j]].sum()
     _, comm = np.unique(labels, return_inverse=True)
-    degree = np.bincount(comm[i], w, comm.max() + 1) + np.bincount(comm[j], w, comm.max() + 1)
+    degree = np.bincount(comm.ravel(), strength)
     return float(inside / m - resolution * np.sum((degree / (2 * m)) ** 2))
 
 
@@ -128,6 +157,145 @@ def igraph_multilevel(graph: WeightedGraph, *, resolution: float, seed: int) -> 
     with _SeededIgraphRNG(seed):
         levels = g.community_multilevel(weights="weight", return_levels=True, resolution=resolution)
     return [np.asarray(lv.membership, dtype=np.int64) for lv in levels]
+
+
+#: The ``dense`` backend refuses larger graphs: its N x N float64 matrix needs 8 N^2 bytes
+#: (20000 nodes: 3.2 GB). Use a kNN graph and the ``igraph`` backend for longer sequences.
+DENSE_MAX_NODES = 20_000
+
+
+def _dense_adjacency(graph: WeightedGraph) -> np.ndarray:
+    """Symmetric (N, N) float64 adjacency; a self-loop (i, i) of weight w gives A[i, i] = 2 w."""
+    n = graph.n_nodes
+    if n > DENSE_MAX_NODES:
+        raise InputError(
+            None,
+            f"the dense backend holds an N x N matrix; {n} nodes > {DENSE_MAX_NODES} "
+            f"({8 * n * n / 1e9:.1f} GB): use a kNN graph and the igraph backend",
+        )
+    i, j = graph.edges[:, 0], graph.edges[:, 1]
+    w = np.asarray(graph.weights, dtype=np.float64)
+    # bincount sums parallel edges, as igraph's modularity does
+    flat = np.bincount(np.concatenate([i * n + j, j * n + i]), np.concatenate([w, w]), n * n)
+    return flat.reshape(n, n)
+
+
+def _move_nodes(
+    a: np.ndarray, two_m: float, resolution: float, rng: np.random.Generator
+) -> np.ndarray | None:
+    """Louvain's local moving phase on adjacency ``a``: (n,) labels 0.., or None if no move.
+
+    Nodes are visited in one random order per level (as igraph does), each moved to the
+    neighbouring community of largest gain, in passes until a pass moves nothing.
+    """
+    n = a.shape[0]
+    k = a.sum(axis=1)  # degree, a self-loop counted twice (it is 2 w on the diagonal)
+    if np.any(np.diagonal(a)):
+        # k_i,in excludes i's own self-loop
+        a = a.copy()
+        np.fill_diagonal(a, 0.0)
+    comm = np.arange(n)
+    tot = k.copy()  # total degree per community
+    scale = resolution / two_m
+    order = rng.permutation(n).tolist()
+    moved = False
+    while True:
+        n_moves = 0
+        n_comm = len(tot)
+        for i in order:
+            c = comm[i]
+            ki = k[i]
+            # weight from i to every community: one O(n) pass over its dense row
+            k_in = np.bincount(comm, weights=a[i], minlength=n_comm)
+            tot[c] -= ki
+            # modularity gain of joining each community (times m), i taken out of its own;
+            # Blondel et al.'s formula with the resolution on the null-model term
+            gain = k_in - tot * (ki * scale)
+            stay = gain[c]
+            best = int(gain.argmax())
+            if k_in[best] <= 0:
+                # only neighbouring communities are candidates (masked only when it matters:
+                # in a complete graph every community is a neighbour)
+                gain[k_in <= 0] = -np.inf
+                best = int(gain.argmax())
+            # a relative margin: float noise must not move a node back and forth forever
+            if best != c and gain[best] > stay + 1e-10 * ki:
+                comm[i] = best
+                tot[best] += ki
+                n_moves += 1
+            else:
+                tot[c] += ki
+        if n_moves == 0:
+            break
+        moved = True
+        # communities emptied in this pass are dropped so later passes scan fewer
+        _, comm = np.unique(comm, return_inverse=True)
+        tot = np.bincount(comm, k, comm.max() + 1)
+    return comm if moved else None
+
+
+@BACKENDS.register("dense")
+def dense_louvain(graph: WeightedGraph, *, resolution: float, seed: int) -> list[np.ndarray]:
+    """Blondel et al.'s multilevel Louvain in NumPy on the dense adjacency matrix.
+
+    Made for the complete similarity graph of dense mode (METHODS.md §3), where building an
+    igraph of N (N - 1) / 2 edges costs as much as igraph's Louvain: at 3000 frames this
+    backend is 5-10x faster than ``igraph`` (graph construction included) at the same
+    modularity (within 0.1% on the synthetic world, +0.5% on the real ``bow_bench`` frames;
+    ``benchmarks/bench_louvain.py``). Each node costs O(N) whatever its degree, so on sparse
+    (kNN) graphs ``igraph`` is the faster choice; memory is O(N^2): graphs above
+    :data:`DENSE_MAX_NODES` nodes are refused.
+
+    Each level: the local moving phase (per node, its weight to every community from one
+    ``np.bincount`` over its matrix row; the gain k_i,C - resolution * Sigma_C k_i / 2m; a
+    random node order from ``np.random.default_rng(seed)``; passes until no node moves),
+    then aggregation A' = P^T A P of the communities into nodes (internal weight on the
+    diagonal). Stops when a level moves nothing. Deterministic for a seed.
+
+    Parameters
+    ----------
+    graph : WeightedGraph
+        At most :data:`DENSE_MAX_NODES` nodes.
+    resolution : float
+    seed : int
+
+    Returns
+    -------
+    list of (N,) int64
+        The dendrogram levels, finest first, as labels of the original nodes.
+
+    Raises
+    ------
+    InputError
+        If the graph has more than :data:`DENSE_MAX_NODES` nodes.
+
+    Examples
+    --------
+    >>> e = np.array([[0, 1], [1, 2], [0, 2], [3, 4], [4, 5], [3, 5], [2, 3]])
+    >>> g = WeightedGraph(6, e, np.array([1, 1, 1, 1, 1, 1, 0.1]))
+    >>> [lv.tolist() for lv in dense_louvain(g, resolution=1.0, seed=0)]
+    [[0, 0, 0, 1, 1, 1]]
+    """
+    a = _dense_adjacency(graph)
+    two_m = float(a.sum())
+    if two_m <= 0:
+        return []
+    rng = np.random.default_rng(seed)
+    node = np.arange(graph.n_nodes)
+    levels: list[np.ndarray] = []
+    while len(a) > 1:
+        comm = _move_nodes(a, two_m, resolution, rng)
+        if comm is None:
+            break
+        node = comm[node]
+        levels.append(node.astype(np.int64))
+        n_comm = int(comm.max()) + 1
+        p = sp.csr_matrix(
+            (np.ones(len(comm)), (comm, np.arange(len(comm)))), shape=(n_comm, len(comm))
+        )
+        a = np.asarray(p @ (p @ a).T)  # P^T A P in the docstring's notation (P = p.T)
+        a = 0.5 * (a + a.T)  # exactly symmetric despite the two summation orders
+    return levels
 
 
 @BACKENDS.register("python-louvain")
@@ -186,8 +354,9 @@ def detect_communities(
     ----------
     graph : WeightedGraph
     backend : str
-        A name in :data:`BACKENDS`: ``igraph`` (default, fast C), ``python-louvain``,
-        ``networkx``, ``leiden``.
+        A name in :data:`BACKENDS`: ``igraph`` (default, fast C), ``dense`` (NumPy on the
+        dense matrix; fastest on complete graphs), ``python-louvain``, ``networkx``,
+        ``leiden``.
     resolution : float
         Modularity resolution gamma (1 = Newman modularity).
     seed : int
@@ -210,7 +379,10 @@ def detect_communities(
     fn: Callable[..., list[np.ndarray]] = BACKENDS.get(backend)
     # a backend that finds no improving move returns no level: every frame stays alone
     levels = fn(graph, resolution=resolution, seed=seed) or [np.arange(n, dtype=np.int64)]
-    scored = [(modularity(graph, lv, resolution), i) for i, lv in enumerate(levels)]
+    strength = _strength(graph)
+    scored = [
+        (_modularity(graph, np.asarray(lv), resolution, strength), i) for i, lv in enumerate(levels)
+    ]
     # highest modularity; on a tie the coarser (later) level
     best_q, best_i = max(scored, key=lambda t: (round(t[0], 12), t[1]))
     return Communities(renumber(levels[best_i]), best_q, len(levels), backend)

@@ -20,8 +20,14 @@ from topomap.communities import detect_communities
 from topomap.errors import InputError
 from topomap.features import FeatureConfig, extract_features
 from topomap.merge import back_merge, merge_pieces
-from topomap.similarity import dense_graph, knn_graph, positive_weights, similarity_matrix
-from topomap.temporal import temporal_split
+from topomap.similarity import (
+    dense_graph,
+    knn_graph,
+    positive_weights,
+    similarity_matrix,
+    temporal_context,
+)
+from topomap.temporal import refine_boundaries, temporal_split
 from topomap.types import FeatureSet, Sequence, TopoMap
 from topomap.vocabulary import VocabularyTree
 
@@ -44,10 +50,20 @@ class MapConfig:
         ``dense`` (complete graph, paper parity) or ``knn`` (each frame keeps its ``knn``
         most similar frames, symmetrised) (§3).
     knn : int
+    context : int
+        Temporal context (not in the paper; 0 = paper): each frame's signature is summed over
+        the ``context`` frames either side before the similarity, so one frame's few visual
+        words are joined by its neighbours' (``topomap.similarity.temporal_context``). The
+        stored signatures stay per frame. Default 6.
     backend : str
         Community backend: ``igraph`` (default), ``python-louvain``, ``networkx``, ``leiden`` (§4).
     resolution : float
         Louvain resolution gamma.
+    boundary : float
+        Door-passage refinement (not in the paper; 0 = paper), metres of travelled path:
+        frames this close to a community switch take the community of the nearest settled
+        frame in odometry (``topomap.temporal.refine_boundaries``), so pieces stop straddling
+        doors. Needs poses; skipped with ``merge="none"``. Default 1.25.
     temporal_tolerance : int
         Interruptions of at most this many frames do not split a community (§5; 0 = paper).
     merge : str
@@ -87,8 +103,10 @@ class MapConfig:
     vocabulary_descriptors: int = 200_000
     graph: str = "dense"
     knn: int = 20
+    context: int = 6
     backend: str = "igraph"
     resolution: float = 1.0
+    boundary: float = 1.25
     temporal_tolerance: int = 0
     merge: str = "robust"
     threshold: float = 0.78
@@ -106,6 +124,10 @@ class MapConfig:
             raise InputError(None, f"graph must be 'dense' or 'knn', got {self.graph!r}")
         if self.merge not in MERGE_METHODS:
             raise InputError(None, f"merge must be one of {MERGE_METHODS}, got {self.merge!r}")
+        if isinstance(self.context, bool) or int(self.context) != self.context or self.context < 0:
+            raise InputError(None, f"context must be a whole number >= 0, got {self.context}")
+        if not (np.isfinite(self.boundary) and self.boundary >= 0):
+            raise InputError(None, f"boundary must be >= 0 metres, got {self.boundary}")
         if self.knn < 1:
             raise InputError(None, f"knn must be >= 1, got {self.knn}")
         if not 0.0 <= self.back_merge_share <= 1.0:
@@ -141,7 +163,12 @@ class MapConfig:
 PRESETS: dict[str, MapConfig] = {
     "default": MapConfig(),
     "paper": MapConfig(
-        backend="python-louvain", merge="paper", threshold=0.78, back_merge_share=0.0
+        backend="python-louvain",
+        context=0,
+        boundary=0.0,
+        merge="paper",
+        threshold=0.78,
+        back_merge_share=0.0,
     ),
     "fast": MapConfig(graph="knn", knn=20),
 }
@@ -236,6 +263,21 @@ def _plugin_signature(
     return vectors, sig.similarity, signature_to_arrays(sig)
 
 
+def _plugin_context(signatures: Any, config: MapConfig) -> Any:
+    """A plugin signature's vectors averaged over the temporal context window."""
+    if config.context == 0:
+        return signatures
+    kind = getattr(signatures, "dtype", None)
+    if getattr(signatures, "ndim", 0) != 2 or kind is None or kind.kind not in "fiub":
+        raise InputError(
+            None,
+            f"signature {config.signature!r} gives no (N, D) numeric vectors to average over a "
+            "temporal context; build with context=0 (--context 0)",
+        )
+    # the window mean keeps each signature's own normalisation (histograms stay histograms)
+    return temporal_context(signatures, config.context, normalise=False)
+
+
 def _check_sequence(seq: Sequence, config: MapConfig) -> None:
     if len(seq) == 0:
         raise InputError(seq.source or None, "the sequence has no frames")
@@ -289,29 +331,34 @@ def build_map_timed(
         lap("vocabulary")
         signatures = vocab.transform(features.descriptors, features.offsets)
         lap("bow")
+        in_context = temporal_context(signatures, config.context)
         if config.graph == "dense":
-            similarity = similarity_matrix(signatures)
+            similarity = similarity_matrix(in_context)
             graph = dense_graph(similarity)
         else:
-            graph = knn_graph(signatures, k=config.knn)
+            graph = knn_graph(in_context, k=config.knn)
     else:
         signatures, score, signature_state = _plugin_signature(seq, features, config, quiet)
         lap("signature")
+        in_context = _plugin_context(signatures, config)
         if config.graph == "dense":
-            s = score(signatures, signatures)
+            s = score(in_context, in_context)
             off = ~np.eye(len(s), dtype=bool)
             similarity = np.zeros_like(s, dtype=np.float32)
             similarity[off] = positive_weights(s[off])
             graph = dense_graph(similarity)
         else:
-            graph = knn_graph(signatures, k=config.knn, similarity=score)
+            graph = knn_graph(in_context, k=config.knn, similarity=score)
     lap("graph")
 
     comm = detect_communities(
         graph, backend=config.backend, resolution=config.resolution, seed=config.seed
     )
+    communities = comm.labels
+    if config.boundary > 0 and config.merge != "none" and seq.positions is not None:
+        communities = refine_boundaries(communities, seq.positions, distance=config.boundary)
     lap("communities")
-    pieces = temporal_split(comm.labels, tolerance=config.temporal_tolerance)
+    pieces = temporal_split(communities, tolerance=config.temporal_tolerance)
     lap("temporal")
     if config.merge == "none":
         piece_groups = np.arange(int(pieces.max()) + 1, dtype=np.int64)
@@ -327,7 +374,7 @@ def build_map_timed(
             similarity=similarity,
         )
         piece_groups = np.asarray(merged.groups, dtype=np.int64)
-    regions = back_merge(comm.labels, pieces, piece_groups, share=config.back_merge_share)
+    regions = back_merge(communities, pieces, piece_groups, share=config.back_merge_share)
     lap("merge")
 
     keyframes = region_keyframes(regions, signatures)
@@ -348,7 +395,7 @@ def build_map_timed(
         timestamps=np.asarray(seq.timestamps, dtype=np.float64),
         positions=seq.positions,
         headings=seq.headings,
-        communities=comm.labels,
+        communities=communities,
         pieces=pieces,
         piece_groups=piece_groups,
         regions=regions,

@@ -61,6 +61,12 @@ ROBUST_DEFAULTS: dict[str, float] = {
     # second of mislabelled frames says nothing reliable about which room it is in. They still
     # join a region through their community.
     "min_extent": 0.5,
+    # Loop link: the two halves of a loop driven round a room (Louvain splits it by heading)
+    # sit side by side without retracing each other. A piece that follows another in time,
+    # ends where the other started and has its centroid near the other's, both within this
+    # fraction of the smaller extent, is linked. A room piece and the corridor piece before
+    # it (an L or T at the door) are at least half the smaller extent apart. 0 disables.
+    "centroid_fraction": 0.5,
 }
 
 _METHODS = ("robust", "paper", "distance")
@@ -230,7 +236,8 @@ def merge_pieces(
         cannot tell a good join from a bad one here.
     **robust_params
         ``offset_fraction`` (default 1/3), ``max_offset`` (metres, default 1.0),
-        ``min_extent`` (metres, default 0.5): see Notes and :data:`ROBUST_DEFAULTS`.
+        ``min_extent`` (metres, default 0.5), ``centroid_fraction`` (default 0.5): see Notes
+        and :data:`ROBUST_DEFAULTS`.
 
     Returns
     -------
@@ -263,6 +270,14 @@ def merge_pieces(
     room); the test is scale-free, so it works for a 1 m turn and a 20 m corridor alike, and
     ``max_offset`` caps it for long pieces (parallel corridors). Groups are the clusters of
     ``linkage`` over D / allowed offset cut at 1 (with single linkage: connected components).
+
+    A *loop link* joins a piece b that directly follows a in time when b ends near where a
+    started and their mean positions are close, both within ``centroid_fraction`` times the
+    smaller extent: a loop driven round a room, which Louvain splits by heading into two
+    halves side by side that do not retrace each other. A room piece and the corridor piece
+    before it (an L or a T at the door) fail the centroid test. On the COLD trajectories (which
+    retrace) this link changes nothing (``bench_cold_merge.py --family``, same ARI to 3 digits);
+    on the synthetic world it keeps the kitchen's loop in one region.
 
     Compared with ``"paper"``, a group can no longer form from one pair of centroids that
     happen to be close (a room's centroid next to a corridor piece's centroid): it needs half
@@ -408,6 +423,35 @@ def _weighted_medians(d: np.ndarray, w: np.ndarray, owner: np.ndarray, n: int) -
     return out
 
 
+def _loop_links(
+    p: np.ndarray,
+    x: np.ndarray,
+    members: list[np.ndarray],
+    extents: np.ndarray,
+    casts: np.ndarray,
+    centroids: np.ndarray,
+    prm: dict[str, float],
+) -> np.ndarray:
+    """Dissimilarity (<= 1: linked) of piece b following piece a round one loop, else inf.
+
+    b must start where a ends (consecutive in time), end near where a started (the loop
+    closes) and have its centroid near a's, both within ``centroid_fraction`` of the smaller
+    extent.
+    """
+    n = len(members)
+    out = np.full((n, n), np.inf)
+    step = np.flatnonzero(p[1:] != p[:-1])
+    for a, b in zip(p[step], p[step + 1], strict=True):
+        if not (casts[a] and casts[b]):
+            continue
+        allowed = prm["centroid_fraction"] * min(extents[a], extents[b])
+        gap = float(np.linalg.norm(centroids[a] - centroids[b]))
+        closure = float(np.linalg.norm(x[members[a][0]] - x[members[b][-1]]))
+        d = max(gap, closure)
+        out[a, b] = out[b, a] = min(out[a, b], d / allowed)
+    return out
+
+
 def _merge_robust(
     p: np.ndarray,
     x: np.ndarray,
@@ -450,6 +494,8 @@ def _merge_robust(
         ratio = np.where(casts[:, None], median / allowed[:, None], np.inf)
     # The smaller piece decides (both directions were computed only for equal extents).
     dissim = np.minimum(ratio, ratio.T)
+    if prm["centroid_fraction"] > 0 and n_pieces > 1:
+        dissim = np.minimum(dissim, _loop_links(p, x, members, extents, casts, centroids, prm))
     np.fill_diagonal(dissim, 0.0)
 
     if n_pieces < 2:

@@ -31,6 +31,68 @@ def distance_to_similarity(dot: np.ndarray) -> np.ndarray:
     return (1.0 - 0.5 * np.sqrt(d2)).astype(dot.dtype if dot.dtype.kind == "f" else np.float64)
 
 
+def temporal_context(
+    vectors: sp.csr_matrix | np.ndarray, frames: int, *, normalise: bool = True
+) -> sp.csr_matrix | np.ndarray:
+    """Each frame's signature summed over the ``frames`` frames either side, L2-normalised.
+
+    Two views of one room taken a few metres apart share few visual words (on the default
+    synthetic world the mean TF-IDF dot product of frames 50 apart in one place is at the
+    between-place level), so Louvain on single frames groups door views and shared textures
+    rather than rooms. A short window of consecutive frames sees more of the place and its
+    summed signature overlaps with every other window in it. Not in the paper (``frames=0``).
+    Empty rows stay empty; windows are cut at the sequence ends.
+
+    Parameters
+    ----------
+    vectors : (N, W) sparse or dense
+        Frame signatures in sequence order (e.g. TF-IDF BoW).
+    frames : int
+        Half-width w of the window [i - w, i + w]; 0 returns ``vectors`` unchanged.
+    normalise : bool, default True
+        L2-normalise the sums (what Balaska's S needs). False: the window *mean*, for
+        signatures with their own normalisation (histograms stay histograms).
+
+    Returns
+    -------
+    (N, W) float, same kind as ``vectors`` (CSR for sparse input).
+
+    Examples
+    --------
+    >>> v = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 1.0]])
+    >>> temporal_context(v, 1).round(3).tolist()
+    [[0.707, 0.707], [0.447, 0.894], [0.0, 1.0]]
+    """
+    _check_vectors(vectors, "vectors")
+    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 0:
+        raise InputError(None, f"context must be a whole number of frames >= 0, got {frames!r}")
+    if frames == 0 or vectors.shape[0] < 2:
+        return vectors
+    n = vectors.shape[0]
+    # banded 0/1 matrix: row i sums frames max(0, i - w) .. min(N - 1, i + w)
+    window = sp.diags(
+        [np.ones(n - abs(d)) for d in range(-frames, frames + 1)],
+        list(range(-frames, frames + 1)),
+        shape=(n, n),
+        format="csr",
+    )
+    summed = window @ vectors
+    if not normalise:
+        counts = np.asarray(window.sum(axis=1)).ravel()
+        mean = sp.diags(1.0 / counts) @ summed
+        return sp.csr_matrix(mean) if sp.issparse(mean) else np.asarray(mean, dtype=np.float64)
+    if sp.issparse(summed):
+        summed = sp.csr_matrix(summed)
+        norm = np.sqrt(np.asarray(summed.multiply(summed).sum(axis=1)).ravel())
+        scale = np.divide(1.0, norm, out=np.zeros_like(norm), where=norm > 0)
+        return sp.csr_matrix(sp.diags(scale) @ summed).astype(vectors.dtype)
+    summed = np.asarray(summed)
+    norm = np.linalg.norm(summed, axis=1, keepdims=True)
+    return np.divide(summed, norm, out=np.zeros_like(summed), where=norm > 0).astype(
+        vectors.dtype, copy=False
+    )
+
+
 def _gram(a: sp.csr_matrix | np.ndarray, b: sp.csr_matrix | np.ndarray) -> np.ndarray:
     out = a @ b.T
     if sp.issparse(out):

@@ -12,7 +12,7 @@ import numpy as np
 
 from topomap.errors import InputError
 
-__all__ = ["temporal_split"]
+__all__ = ["refine_boundaries", "temporal_split"]
 
 
 def temporal_split(communities: np.ndarray, *, tolerance: int = 0) -> np.ndarray:
@@ -81,3 +81,86 @@ def temporal_split(communities: np.ndarray, *, tolerance: int = 0) -> np.ndarray
     pieces = np.empty(n, dtype=np.int64)
     pieces[order] = rank[piece_sorted]
     return pieces
+
+
+def refine_boundaries(
+    communities: np.ndarray, positions: np.ndarray, *, distance: float = 1.25
+) -> np.ndarray:
+    """Give the frames next to a community switch the community of the nearest settled frame.
+
+        Appearance changes a few metres before the robot crosses a door: approaching a door from
+        the corridor the camera already sees the room, leaving a room it already sees the corridor.
+        Louvain follows the appearance, so every community switch lies off the real crossing, by up
+        to a door-approach on either side, and the temporal pieces straddle two places. Frames
+        within ``distance`` metres of path from a switch are *unsettled*; each takes the community
+        of the settled frame nearest to it in space (odometry), which is on the side of the door it
+        is really on. Settled frames keep their community. Not in the paper (``distance=0`` turns
+        it off); topomap's default, see ``benchmarks/bench_synthetic_map.py``.
+
+        Parameters
+        ----------
+        communities : (N,) integer array
+            Louvain community of each frame, in sequence order.
+        positions : (N, 2) or (N, 3) float
+            Odometry positions in metres.
+        distance : float, default 1.25
+            Half-width, in metres of travelled path, of the unsettled zone around each switch.
+            1.25 m is about a door approach at indoor speeds; 0 returns ``communities`` unchanged.
+
+        Returns
+        -------
+        communities : (N,) int64
+            Refined communities (a subset of the input ids). Unchanged when no frame is settled.
+
+        Raises
+        ------
+        InputError
+            Shape mismatches, non-finite positions, negative ``distance``.
+
+        Examples
+        --------
+        A corridor (x < 5, community 0) and a room beyond a door at x = 5, driven in and back out.
+    Louvain switched 1 m early going in (the room is in view at x = 4) and 1 m early coming out
+    (the corridor is in view at x = 6):
+
+        >>> import numpy as np
+        >>> x = np.r_[np.linspace(0, 10, 21), np.linspace(10, 0, 21)]  # 0.5 m steps
+        >>> positions = np.column_stack([x, np.r_[np.zeros(21), np.full(21, 0.2)]])
+        >>> communities = np.r_[x[:21] >= 4, x[21:] > 6].astype(int)
+        >>> refined = refine_boundaries(communities, positions, distance=1.0)
+        >>> float(x[:21][refined[:21] == 1].min()), float(x[21:][refined[21:] == 1].min())
+        (5.0, 5.5)
+    """
+    c = np.asarray(communities)
+    if c.ndim != 1 or (c.size and not np.issubdtype(c.dtype, np.integer)):
+        raise InputError(None, f"communities must be a 1-D integer array, got {c.dtype} {c.shape}")
+    x = np.asarray(positions, dtype=np.float64)
+    if x.ndim != 2 or x.shape[0] != c.size or x.shape[1] not in (2, 3):
+        raise InputError(None, f"positions must be (N, 2|3) with N = {c.size}, got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise InputError(None, "positions hold NaN or inf values")
+    if not (np.isfinite(distance) and distance >= 0):
+        raise InputError(None, f"distance must be a finite number >= 0 metres, got {distance}")
+    c = c.astype(np.int64)
+    if distance == 0 or c.size < 2:
+        return c
+    from scipy.spatial import cKDTree
+
+    # travelled path length at each frame, and at each switch (half-way between two frames)
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))]
+    switch = np.flatnonzero(c[1:] != c[:-1])
+    if switch.size == 0:
+        return c
+    at = 0.5 * (s[switch] + s[switch + 1])
+    k = np.searchsorted(at, s)
+    gap = np.full(c.size, np.inf)
+    gap[k > 0] = s[k > 0] - at[k[k > 0] - 1]
+    has_next = k < at.size
+    gap[has_next] = np.minimum(gap[has_next], at[k[has_next]] - s[has_next])
+    settled = gap > distance
+    if not settled.any() or settled.all():
+        return c
+    _, nearest = cKDTree(x[settled]).query(x[~settled])
+    out = c.copy()
+    out[~settled] = c[settled][nearest]
+    return out

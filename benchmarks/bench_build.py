@@ -35,12 +35,13 @@ def _world(frames: int, world: Path | None) -> Path:
 
 
 def run_mode(world: Path, mode: str) -> dict:
-    """Build once in this process; return timings and peak memory."""
+    """Build once in this process (``mode`` = "graph/backend"); timings and peak memory."""
     from topomap.io.sequences import read_sequence
     from topomap.mapping import MapConfig, build_map_timed
 
     seq = read_sequence(world)
-    config = MapConfig(graph=mode)
+    graph, backend = mode.split("/")
+    config = MapConfig(graph=graph, backend=backend)
     res = build_map_timed(seq, config, cache_dir=None, quiet=True)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return {
@@ -78,14 +79,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--frames", type=int, default=3000)
     ap.add_argument("--world", type=Path, help="an existing synthetic sequence folder")
-    ap.add_argument("--mode", choices=["dense", "knn"], help=argparse.SUPPRESS)
+    ap.add_argument("--mode", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.mode:  # child process
         print(json.dumps(run_mode(args.world, args.mode)))
         return
     world = _world(args.frames, args.world)
     results = []
-    for mode in ("dense", "knn"):
+    # igraph is the paper-parity backend; "dense" is topomap's NumPy Louvain for complete graphs
+    for mode in ("dense/igraph", "dense/dense", "knn/igraph"):
         out = subprocess.run(
             [sys.executable, __file__, "--world", str(world), "--mode", mode],
             check=True,
@@ -94,9 +96,9 @@ def main() -> None:
         ).stdout
         results.append(json.loads(out.strip().splitlines()[-1]))
     stages = list(results[0]["timings"])
-    print(f"\n{'stage':<22}" + "".join(f"{r['mode']:>10}" for r in results))
+    print(f"\n{'stage':<22}" + "".join(f"{r['mode']:>14}" for r in results))
     for s in stages:
-        print(f"{s:<22}" + "".join(f"{r['timings'].get(s, 0):>10.2f}" for r in results))
+        print(f"{s:<22}" + "".join(f"{r['timings'].get(s, 0):>14.2f}" for r in results))
     goals = {"dense": 0.5, "knn": 0.25}
     for r in results:
         t = r["timings"]
@@ -104,7 +106,8 @@ def main() -> None:
         ratio = after / t["features"]
         after_core = after - t.get("region_vocabularies", 0.0)
         print(
-            f"{r['mode']}: after/extraction = {ratio:.2f} (goal <= {goals[r['mode']]}); "
+            f"{r['mode']}: after/extraction = {ratio:.2f} "
+            f"(goal <= {goals[r['mode'].split('/')[0]]}); "
             f"without per-region vocabularies {after_core / t['features']:.2f}; "
             f"peak memory {r['peak_mb']:.0f} MB; {r['regions']} regions"
         )

@@ -43,14 +43,13 @@ def test_stage_properties(small_map):
     assert set(np.unique(m.regions)) == set(range(m.n_regions))
     firsts = [np.flatnonzero(m.regions == r)[0] for r in range(m.n_regions)]
     assert firsts == sorted(firsts)
-    # default back-merge (share > 0): same group -> same region, and the regions refine
-    # the join of "same group" and "same community"
+    # default back-merge (the paper's): the regions are exactly the join of "same
+    # agglomerative group" and "same (refined) Louvain community"
     groups = m.piece_groups[m.pieces]
     for gid in np.unique(groups):
         assert len(np.unique(m.regions[groups == gid])) == 1
     ref = _join(m.communities, m.pieces, m.piece_groups)
-    for r in range(m.n_regions):
-        assert len(np.unique(ref[m.regions == r])) == 1
+    np.testing.assert_array_equal(ref, m.regions)
     # keyframes belong to their region; transitions match the sequence
     assert np.array_equal(m.regions[m.keyframes], np.arange(m.n_regions))
     assert np.array_equal(m.transitions, region_transitions(m.regions))

@@ -56,7 +56,8 @@ class MapConfig:
         words are joined by its neighbours' (``topomap.similarity.temporal_context``). The
         stored signatures stay per frame. Default 6.
     backend : str
-        Community backend: ``igraph`` (default), ``python-louvain``, ``networkx``, ``leiden`` (§4).
+        Community backend: ``igraph`` (default), ``python-louvain``, ``networkx``, ``leiden``,
+        ``dense`` (NumPy Louvain for complete graphs) (§4).
     resolution : float
         Louvain resolution gamma.
     boundary : float
@@ -77,11 +78,12 @@ class MapConfig:
     merge_distance : float
         Cut in metres for ``merge="distance"``.
     back_merge_share : float
-        Back-merge (§7) overlap share s in [0, 1]: 0 is the paper's union of "same group" and
-        "same community" (preset ``paper``); s > 0 joins a community and a group only where
-        their overlap is at least s of either, so a few stray frames of a community cannot
-        join two rooms (``topomap.merge.back_merge``). Default 0.3: the largest share that
-        leaves the clean COLD trajectories unchanged; synthetic world ARI 0.20 -> 0.59.
+        Back-merge (§7) overlap share s in [0, 1]. Default 0: the paper's union of "same
+        group" and "same community" (the regions are exactly that join). s > 0 joins a
+        community and a group only where their overlap is at least s of either, so a few stray
+        frames of a community cannot join two rooms (``topomap.merge.back_merge``); it lifted
+        the synthetic world's ARI 0.20 -> 0.59 before the temporal context and boundary
+        refinement, with which it no longer changes the default world's map.
     region_vocabulary_alpha : float
         alpha of the per-region vocabularies (k = alpha N_r, §8); 0 = do not build them.
     keep_features : bool
@@ -112,7 +114,7 @@ class MapConfig:
     threshold: float = 0.78
     linkage: str = "single"
     merge_distance: float = 2.0
-    back_merge_share: float = 0.3
+    back_merge_share: float = 0.0
     region_vocabulary_alpha: float = 0.3
     keep_features: bool = True
     signature: str = "tfidf-bow"

@@ -181,7 +181,8 @@ class TopoMap:
         Odometry used for merging (None: similarity-only map).
     headings : (N,) float64 or None
     communities : (N,) int64
-        (a) Louvain communities.
+        (a) Louvain communities, with the frames next to each switch refined by odometry
+        (``MapConfig.boundary``; exactly Louvain's output when it is 0).
     pieces : (N,) int64
         (b) temporally contiguous pieces of the communities.
     piece_groups : (P,) int64

@@ -114,3 +114,15 @@ def test_temporal_context_sparse_equals_dense_and_unit_rows(rng):
 def test_temporal_context_bad_window(frames):
     with pytest.raises(InputError, match="context"):
         temporal_context(np.eye(3), frames)
+
+
+def test_context_similarity_matrix_equals_windows_then_similarity(rng):
+    from topomap.similarity import context_similarity_matrix
+
+    v = _unit_rows(rng, 50, 30)
+    v[[3, 4]] = 0.0  # empty frames
+    for frames in (0, 1, 4):
+        expect = similarity_matrix(temporal_context(sp.csr_matrix(v), frames))
+        got = context_similarity_matrix(sp.csr_matrix(v), frames)
+        assert got.dtype == np.float32 and got.shape == (50, 50)
+        np.testing.assert_allclose(got, expect, atol=2e-6)

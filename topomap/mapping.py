@@ -21,10 +21,10 @@ from topomap.errors import InputError
 from topomap.features import FeatureConfig, extract_features
 from topomap.merge import back_merge, merge_pieces
 from topomap.similarity import (
+    context_similarity_matrix,
     dense_graph,
     knn_graph,
     positive_weights,
-    similarity_matrix,
     temporal_context,
 )
 from topomap.temporal import refine_boundaries, temporal_split
@@ -333,12 +333,11 @@ def build_map_timed(
         lap("vocabulary")
         signatures = vocab.transform(features.descriptors, features.offsets)
         lap("bow")
-        in_context = temporal_context(signatures, config.context)
         if config.graph == "dense":
-            similarity = similarity_matrix(in_context)
+            similarity = context_similarity_matrix(signatures, config.context)
             graph = dense_graph(similarity)
         else:
-            graph = knn_graph(in_context, k=config.knn)
+            graph = knn_graph(temporal_context(signatures, config.context), k=config.knn)
     else:
         signatures, score, signature_state = _plugin_signature(seq, features, config, quiet)
         lap("signature")

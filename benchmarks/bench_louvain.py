@@ -4,7 +4,11 @@ The graph is the complete Balaska-similarity graph of N frames. With the real de
 ``../shared/data/bow_bench`` (ORB-300 of 3000 real images and variants) the BoW signatures come
 from topomap's vocabulary tree; without them, from the synthetic world.
 
-    python benchmarks/bench_louvain.py [--frames 2000] [--backends igraph dense python-louvain]
+    python benchmarks/bench_louvain.py [--frames 2000] [--context 6]
+        [--backends igraph dense python-louvain]
+
+``--context`` is the temporal context of the default build (``MapConfig.context``; 0 = the
+paper's single-frame signatures, a nearly uniform graph).
 
 Times and modularities are relative to the first backend listed (``igraph`` by default);
 ``dense`` is topomap's NumPy Louvain on the dense matrix, the others are the reference
@@ -20,7 +24,8 @@ import numpy as np
 
 from topomap.communities import BACKENDS, detect_communities
 from topomap.datasets import shared_data_dir
-from topomap.similarity import dense_graph, similarity_matrix
+from topomap.mapping import MapConfig
+from topomap.similarity import context_similarity_matrix, dense_graph
 from topomap.vocabulary import VocabularyTree
 
 
@@ -53,10 +58,12 @@ def main() -> None:
     ap.add_argument(
         "--backends", nargs="+", default=["igraph", "dense", "python-louvain", "leiden"]
     )
+    ap.add_argument("--context", type=int, default=MapConfig().context)
     args = ap.parse_args()
     sig, source = signatures(args.frames)
     t = time.perf_counter()
-    graph = dense_graph(similarity_matrix(sig))
+    graph = dense_graph(context_similarity_matrix(sig, args.context))
+    source += f", temporal context {args.context}"
     print(
         f"graph: {source}; {graph.n_nodes} nodes, {len(graph.weights)} edges "
         f"({time.perf_counter() - t:.1f} s to build)"

@@ -1,18 +1,20 @@
-"""Mapping stages §4–§7 on the synthetic world, per place (METHODS.md §9; issue 3).
+"""Mapping on the synthetic world, per place (METHODS.md §9; issue 3): default and ablations.
 
-Runs features (cached) -> TF-IDF BoW -> dense similarity -> Louvain once, then compares, for
-the best-modularity level (the paper) and every other dendrogram level, the merge methods
-(``paper``, ``robust``) and back-merges (the paper's union, ``share`` s > 0), scored against
-the world's place labels: per-place mis-clustered % (Balaska Table 2), mean and max, ARI,
-NMI, number of regions.
+Builds the map of each world with the default configuration, the paper preset, and the default
+with each of topomap's additions switched off (temporal context, boundary refinement, loop
+links of the robust merge), for a few Louvain seeds, and scores the regions against the
+world's place labels: per-place mis-clustered % (Balaska Table 2), mean and max, ARI, NMI and
+the number of regions. Features are cached, so a second run takes seconds per build.
 
 Usage (from the project root)::
 
-    python benchmarks/bench_synthetic_map.py [WORLD] [--backend igraph|python-louvain]
-        [--shares 0 0.3 0.5] [--cache /tmp/fcache]
+    python benchmarks/bench_synthetic_map.py [WORLD ...] [--seeds 0 1 2 3]
+        [--backend igraph] [--cache /tmp/fcache]
 
 ``WORLD`` defaults to /tmp/wf when it exists, else a world rendered with
-``topomap.sim.simulate`` into a temporary folder (default parameters).
+``topomap.sim.simulate`` into a temporary folder (default parameters: 1600 frames, cloudy,
+traverse 0). Other traverses and conditions: ``topomap simulate DIR --traverse 1`` or
+``--condition sunny``.
 """
 
 from __future__ import annotations
@@ -22,28 +24,16 @@ import sys
 import tempfile
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from sklearn.metrics import adjusted_rand_score, normalized_mutual_info_score
 
-from topomap.communities import BACKENDS, modularity, renumber
-from topomap.features import FeatureConfig, extract_features
+from topomap.evaluation import clustering_report
+from topomap.features import extract_features
 from topomap.io.sequences import read_sequence
-from topomap.mapping import MapConfig
-from topomap.merge import back_merge, merge_pieces
-from topomap.similarity import dense_graph, similarity_matrix
-from topomap.temporal import temporal_split
-from topomap.vocabulary import VocabularyTree
-
-
-def misclustered(labels: np.ndarray, regions: np.ndarray) -> dict[str, float]:
-    """Balaska Table 2: % of each place's frames not in the region holding most of them."""
-    out = {}
-    for place in np.unique(labels):
-        _, counts = np.unique(regions[labels == place], return_counts=True)
-        out[str(place)] = 100.0 * (1.0 - counts.max() / counts.sum())
-    return out
+from topomap.mapping import PRESETS, MapConfig, build_map_timed
+from topomap.merge import ROBUST_DEFAULTS
 
 
 def _world(arg: str | None) -> Path:
@@ -57,57 +47,64 @@ def _world(arg: str | None) -> Path:
     return Path(simulate(Path(tempfile.mkdtemp()) / "w", quiet=True))
 
 
+def _variants(backend: str) -> dict[str, MapConfig]:
+    base = MapConfig(backend=backend, region_vocabulary_alpha=0.0)
+    return {
+        "default": base,
+        "no context": replace(base, context=0),
+        "no boundary": replace(base, boundary=0.0),
+        "no loop link": base,  # run with centroid_fraction = 0 (see below)
+        "paper preset": replace(PRESETS["paper"], backend=backend, region_vocabulary_alpha=0.0),
+    }
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("world", nargs="?", help="rendered world folder (default /tmp/wf)")
-    ap.add_argument("--backend", default="igraph", choices=("igraph", "python-louvain"))
-    ap.add_argument("--shares", type=float, nargs="+", default=[0.0, 0.3, 0.5])
+    ap.add_argument("worlds", nargs="*", help="rendered world folders (default /tmp/wf)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
+    ap.add_argument("--backend", default="igraph")
     ap.add_argument("--cache", default="/tmp/fcache", help="feature cache folder")
     args = ap.parse_args(argv)
 
+    import topomap.merge as merge_module
+
     t0 = time.perf_counter()
-    seq = read_sequence(_world(args.world))
-    if seq.labels is None or seq.positions is None:
-        raise SystemExit("the world needs labels and poses")
-    labels = np.asarray(seq.labels)
-    cfg = MapConfig()
-    feats = extract_features(
-        seq,
-        FeatureConfig(detector=cfg.detector, n_features=cfg.n_features),
-        cache_dir=Path(args.cache),
-        quiet=True,
-    )
-    vocab = VocabularyTree(
-        cfg.branching,
-        cfg.levels,
-        seed=cfg.seed,
-        max_descriptors=cfg.vocabulary_descriptors,
-        quiet=True,
-    ).fit(feats.descriptors, feats.offsets)
-    graph = dense_graph(similarity_matrix(vocab.transform(feats.descriptors, feats.offsets)))
-    levels = [renumber(lv) for lv in BACKENDS.get(args.backend)(graph, resolution=1.0, seed=0)]
-    q = [modularity(graph, lv) for lv in levels]
-    best = max(range(len(levels)), key=lambda i: (round(q[i], 12), i))
-    places = sorted(np.unique(labels).tolist())
-    print(f"{len(labels)} frames, places {places}; backend {args.backend}, dense graph")
-    head = f"{'level':>9s} {'merge':>6s} {'share':>5s} {'reg':>4s} {'ARI':>6s} {'NMI':>6s}"
-    print(head + f" {'mis%':>5s} {'max%':>5s} | " + " ".join(f"{p:>5s}" for p in places))
-    for i, comm in enumerate(levels):
-        pieces = temporal_split(comm)
-        tag = f"{i}{'*' if i == best else ' '}({comm.max() + 1:d})"
-        for method in ("paper", "robust"):
-            groups = merge_pieces(pieces, seq.positions, method=method).groups
-            for share in args.shares:
-                regions = back_merge(comm, pieces, groups, share=share)
-                mis = misclustered(labels, regions)
+    for world in args.worlds or [None]:
+        path = _world(world)
+        seq = read_sequence(path)
+        if seq.labels is None or seq.positions is None:
+            raise SystemExit(f"{path}: the world needs labels and poses")
+        feats = extract_features(
+            seq, MapConfig().feature_config, cache_dir=Path(args.cache), quiet=True
+        )
+        places = sorted(set(seq.labels))
+        print(f"\n{path}: {len(seq)} frames, places {places}; backend {args.backend}")
+        print(
+            f"{'variant':<14}{'seed':>5}{'reg':>5}{'ARI':>7}{'NMI':>7}{'mean%':>7}{'max%':>6} | "
+            + " ".join(f"{p:>5s}" for p in places)
+        )
+        for name, config in _variants(args.backend).items():
+            aris = []
+            for seed in args.seeds:
+                saved = dict(ROBUST_DEFAULTS)
+                if name == "no loop link":
+                    merge_module.ROBUST_DEFAULTS["centroid_fraction"] = 0.0
+                try:
+                    m = build_map_timed(
+                        seq, replace(config, seed=seed), features=feats, quiet=True
+                    ).map
+                finally:
+                    merge_module.ROBUST_DEFAULTS.update(saved)
+                r = clustering_report(m.regions, seq.labels)
+                mis = {row.place: row.misclustered_pct for row in r.places}
+                aris.append(r.ari)
                 print(
-                    f"{tag:>9s} {method:>6s} {share:5.2f} {regions.max() + 1:4d}"
-                    f" {adjusted_rand_score(labels, regions):6.3f}"
-                    f" {normalized_mutual_info_score(labels, regions):6.3f}"
-                    f" {np.mean(list(mis.values())):5.1f} {max(mis.values()):5.1f} | "
-                    + " ".join(f"{mis[p]:5.1f}" for p in places)
+                    f"{name:<14}{seed:>5}{r.n_regions:>5}{r.ari:>7.3f}{r.nmi:>7.3f}"
+                    f"{r.mean_misclustered_pct:>7.1f}{r.max_misclustered_pct:>6.1f} | "
+                    + " ".join(f"{mis[p]:>5.1f}" for p in places)
                 )
-    print(f"(* = best-modularity level, the paper's choice; {time.perf_counter() - t0:.0f} s)")
+            print(f"{'':<14}mean ARI {np.mean(aris):.3f}, min {np.min(aris):.3f}")
+    print(f"({time.perf_counter() - t0:.0f} s)")
     return 0
 
 

@@ -130,9 +130,9 @@ def test_default_world_end_to_end(tmp_path):
     """Default world (>= 1500 frames, >= 5 places, cloudy), dense graph, igraph Louvain.
 
     Issue 3's target is mean mis-clustered <= 10%, no place above 25%, ARI >= 0.8. Measured
-    on this world with the default config (temporal context 6 frames, boundary refinement
-    1.25 m, robust merge with loop links): ARI 0.805, mean mis-clustered 3.0%, worst place
-    20.5% (CR), 7 regions. The guard leaves a little margin on ARI for float differences
+    on this world with the default config (temporal context 2 frames, boundary refinement
+    1.25 m, robust merge with loop links): ARI 0.843, mean mis-clustered 2.7%, worst place
+    16.5% (CR), 8 regions. The guard leaves a little margin on ARI for float differences
     between machines; the targets on mis-clustering are asserted as they are.
     """
     from topomap.sim import simulate
@@ -142,7 +142,7 @@ def test_default_world_end_to_end(tmp_path):
     m = build_map(seq, MapConfig(graph="dense", backend="igraph"), quiet=True)
     r = clustering_report(m.regions, seq.labels)
     print(r.table())
-    assert r.ari >= 0.78
+    assert r.ari >= 0.8
     assert r.mean_misclustered_pct <= 10.0
     assert r.max_misclustered_pct <= 25.0
     assert r.n_regions >= 5

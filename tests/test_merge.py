@@ -151,7 +151,7 @@ def test_robust_joins_the_two_halves_of_a_loop_round_a_room() -> None:
     # Corridor, then a loop round a 3 x 2 m room that Louvain split by heading into two
     # L-shaped halves, then back along the corridor. The halves lie side by side (neither
     # retraces the other) and follow one another in time: the loop link joins them (centroid
-    # gap 1.70 m and closure 0 <= 0.5 x extent 3.61 m). The corridor pieces before and after
+    # gap 1.70 m and closure 0 <= 0.6 x extent 3.61 m). The corridor pieces before and after
     # are a room depth away from either half: no link.
     half1 = np.vstack([_line(4, 1, 7, 1), _line(7, 1.1, 7, 3)])
     half2 = np.vstack([_line(7, 3, 4, 3), _line(4, 2.9, 4, 1)])
@@ -355,7 +355,7 @@ def test_robust_defaults_are_documented_values() -> None:
         "offset_fraction": 1 / 3,
         "max_offset": 1.0,
         "min_extent": 0.5,
-        "centroid_fraction": 0.5,
+        "centroid_fraction": 0.6,
     }
 
 

@@ -54,7 +54,8 @@ class MapConfig:
         Temporal context (not in the paper; 0 = paper): each frame's signature is summed over
         the ``context`` frames either side before the similarity, so one frame's few visual
         words are joined by its neighbours' (``topomap.similarity.temporal_context``). The
-        stored signatures stay per frame. Default 6.
+        stored signatures stay per frame. Default 2 (chosen over 2, 3, 4, 6 on three synthetic
+        runs x 4 seeds, ``benchmarks/bench_synthetic_map.py``).
     backend : str
         Community backend: ``igraph`` (default), ``python-louvain``, ``networkx``, ``leiden``,
         ``dense`` (NumPy Louvain for complete graphs) (§4).
@@ -105,7 +106,7 @@ class MapConfig:
     vocabulary_descriptors: int = 200_000
     graph: str = "dense"
     knn: int = 20
-    context: int = 6
+    context: int = 2
     backend: str = "igraph"
     resolution: float = 1.0
     boundary: float = 1.25

@@ -64,9 +64,12 @@ ROBUST_DEFAULTS: dict[str, float] = {
     # Loop link: the two halves of a loop driven round a room (Louvain splits it by heading)
     # sit side by side without retracing each other. A piece that follows another in time,
     # ends where the other started and has its centroid near the other's, both within this
-    # fraction of the smaller extent, is linked. A room piece and the corridor piece before
-    # it (an L or T at the door) are at least half the smaller extent apart. 0 disables.
-    "centroid_fraction": 0.5,
+    # fraction of the smaller extent, is linked. Halves of a loop round a rectangular room:
+    # centroid gap ~0.47 of the extent (semicircles 0.64); a corridor piece and the room piece
+    # after it (an L at the door): >= 0.71, and the loop does not close. 0.6 sits between;
+    # it leaves the COLD family unchanged, 0.7 does not (bench_cold_merge.py --family).
+    # 0 disables.
+    "centroid_fraction": 0.6,
 }
 
 _METHODS = ("robust", "paper", "distance")
@@ -236,7 +239,7 @@ def merge_pieces(
         cannot tell a good join from a bad one here.
     **robust_params
         ``offset_fraction`` (default 1/3), ``max_offset`` (metres, default 1.0),
-        ``min_extent`` (metres, default 0.5), ``centroid_fraction`` (default 0.5): see Notes
+        ``min_extent`` (metres, default 0.5), ``centroid_fraction`` (default 0.6): see Notes
         and :data:`ROBUST_DEFAULTS`.
 
     Returns

@@ -164,7 +164,7 @@ def test_refine_bad_input(communities, positions, distance, match) -> None:
 def test_refine_properties(c: np.ndarray, seed: int, distance: float) -> None:
     rng = np.random.default_rng(seed)
     positions = np.cumsum(rng.normal(0, 0.3, (c.size, 2)), axis=0)
-    out = refine_boundaries(c, positions, distance=distance)
+    out = refine_boundaries(c, positions, distance=distance, passes=1)
     assert out.shape == c.shape and out.dtype == np.int64
     assert set(out.tolist()) <= set(c.tolist())  # ids come from the input
     # frames farther than `distance` of path from every switch keep their community
@@ -173,3 +173,20 @@ def test_refine_properties(c: np.ndarray, seed: int, distance: float) -> None:
     at = 0.5 * (s[sw] + s[sw + 1])
     settled = np.all(np.abs(s[:, None] - at[None, :]) > distance, axis=1)
     np.testing.assert_array_equal(out[settled], c[settled])
+    many = refine_boundaries(c, positions, distance=distance, passes=10)
+    assert set(many.tolist()) <= set(c.tolist())
+
+
+def test_refine_later_passes_absorb_remnants() -> None:
+    # Two passes along one corridor (0.2 m apart); on the way back Louvain labelled 4 m as
+    # community 1. Pass 1 gives both 1.25 m ends of that run to the parallel settled frames of
+    # community 0 and leaves a remnant of about 2 m of 1; the next passes absorb it.
+    x = np.r_[np.linspace(0, 10, 101), np.linspace(10, 0, 101)]
+    positions = np.column_stack([x, np.r_[np.zeros(101), np.full(101, 0.2)]])
+    c = np.zeros(202, dtype=np.int64)
+    c[101:][(x[101:] >= 3) & (x[101:] <= 7)] = 1
+    once = refine_boundaries(c, positions, distance=1.25, passes=1)
+    left = x[once == 1]
+    assert 0 < left.size < (c == 1).sum() and left.min() > 3.5 and left.max() < 6.5
+    absorbed = refine_boundaries(c, positions, distance=1.25, passes=3)
+    np.testing.assert_array_equal(absorbed, np.zeros(202))

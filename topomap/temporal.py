@@ -84,7 +84,7 @@ def temporal_split(communities: np.ndarray, *, tolerance: int = 0) -> np.ndarray
 
 
 def refine_boundaries(
-    communities: np.ndarray, positions: np.ndarray, *, distance: float = 1.25
+    communities: np.ndarray, positions: np.ndarray, *, distance: float = 1.25, passes: int = 1
 ) -> np.ndarray:
     """Give the frames next to a community switch the community of the nearest settled frame.
 
@@ -106,6 +106,12 @@ def refine_boundaries(
         distance : float, default 1.25
             Half-width, in metres of travelled path, of the unsettled zone around each switch.
             1.25 m is about a door approach at indoor speeds; 0 returns ``communities`` unchanged.
+    passes : int, default 1
+        Repeat while anything changes, at most this often: a short run left between two
+        reassigned stretches is itself next to switches and is absorbed on the next pass
+        (otherwise it may become a region of a few frames). More passes also erode long
+        communities from both ends: on the synthetic world 3 passes split the corridor
+        (ARI 0.80 -> 0.65), so the default is one.
 
         Returns
         -------
@@ -141,17 +147,28 @@ def refine_boundaries(
         raise InputError(None, "positions hold NaN or inf values")
     if not (np.isfinite(distance) and distance >= 0):
         raise InputError(None, f"distance must be a finite number >= 0 metres, got {distance}")
+    if isinstance(passes, bool) or not isinstance(passes, (int, np.integer)) or passes < 1:
+        raise InputError(None, f"passes must be an integer >= 1, got {passes!r}")
     c = c.astype(np.int64)
     if distance == 0 or c.size < 2:
         return c
     from scipy.spatial import cKDTree
 
-    # travelled path length at each frame, and at each switch (half-way between two frames)
+    # travelled path length at each frame
     s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))]
+    for _ in range(passes):
+        out = _refine_once(c, x, s, distance, cKDTree)
+        if np.array_equal(out, c):
+            break
+        c = out
+    return c
+
+
+def _refine_once(c: np.ndarray, x: np.ndarray, s: np.ndarray, distance: float, tree) -> np.ndarray:
     switch = np.flatnonzero(c[1:] != c[:-1])
     if switch.size == 0:
         return c
-    at = 0.5 * (s[switch] + s[switch + 1])
+    at = 0.5 * (s[switch] + s[switch + 1])  # path length at each switch
     k = np.searchsorted(at, s)
     gap = np.full(c.size, np.inf)
     gap[k > 0] = s[k > 0] - at[k[k > 0] - 1]
@@ -160,7 +177,7 @@ def refine_boundaries(
     settled = gap > distance
     if not settled.any() or settled.all():
         return c
-    _, nearest = cKDTree(x[settled]).query(x[~settled])
+    _, nearest = tree(x[settled]).query(x[~settled])
     out = c.copy()
     out[~settled] = c[settled][nearest]
     return out

@@ -215,20 +215,22 @@ def main(argv: list[str] | None = None) -> int:
         for name, loc in {
             "feature exact": FeatureVotingLocalizer(seed=args.seed),
             "feature approx": FeatureVotingLocalizer(search="approx", seed=args.seed),
-            "bow exact": RegionBowLocalizer(seed=args.seed),
+            "bow exact": RegionBowLocalizer(search="exact", seed=args.seed, workers=args.threads),
         }.items():
             t = time.perf_counter()
-            fitted[name] = loc.fit(x, row_regions, True)
+            fitted[name] = loc.fit(x, row_regions, True).build_index()
             fit_s[name] = time.perf_counter() - t
-        # the approximate BoW variant reuses the stored vocabularies, as a map load would
+        # BoW with its default search reuses the stored vocabularies, as a map load would
         t = time.perf_counter()
         bow = fitted["bow exact"]
         assert isinstance(bow, RegionBowLocalizer)
-        fitted["bow approx"] = RegionBowLocalizer.from_arrays(
-            bow.to_arrays(), search="approx", seed=args.seed
+        default = RegionBowLocalizer.from_arrays(bow.to_arrays(), seed=args.seed).build_index()
+        fitted[f"bow {default.search} (default)"] = default
+        fit_s[f"bow {default.search} (default)"] = fit_s["bow exact"] + time.perf_counter() - t
+        print(
+            f"BoW words: {len(bow.words_)} ({len(bow.words_) / m:.3f} of the map descriptors); "
+            f"vocabularies {fit_s['bow exact']:.1f} s ({args.threads} thread(s))"
         )
-        fit_s["bow approx"] = fit_s["bow exact"] + time.perf_counter() - t
-        print(f"BoW words: {len(bow.words_)} ({len(bow.words_) / m:.3f} of the map descriptors)")
 
         results, seconds = timed_rounds(fitted, queries, rounds=4)
         streamed = queries[: args.streamed]
@@ -243,9 +245,10 @@ def main(argv: list[str] | None = None) -> int:
 
     exact_pred = rows[0][4]
     exact_ms = rows[0][2]
+    exact_acc = 100.0 * np.mean(exact_pred == truth)
     print()
     print(
-        f"{'method':<16}{'fit s':>8}{'ms/query':>10}{'one-at-a-time':>15}"
+        f"{'method':<23}{'fit s':>7}{'ms/query':>10}{'one-at-a-time':>15}"
         f"{'accuracy %':>12}{'agree % w/ exact':>18}{'mean conf':>11}"
     )
     for name, fit, batch_ms, one_ms, pred in rows:
@@ -253,15 +256,16 @@ def main(argv: list[str] | None = None) -> int:
         agree = 100.0 * np.mean(pred == exact_pred)
         conf = np.mean([r.confidence for r in results[name]])
         print(
-            f"{name:<16}{fit:>8.1f}{batch_ms:>10.1f}{one_ms:>15.1f}"
+            f"{name:<23}{fit:>7.1f}{batch_ms:>10.1f}{one_ms:>15.1f}"
             f"{acc:>12.1f}{agree:>18.1f}{conf:>11.2f}"
         )
-    print()
-    exact_acc = max(np.mean(exact_pred == truth), 1e-9)
+    print("\nagainst exact feature voting (acceptance for BoW: >= 5x faster, >= 98% of accuracy)")
     for name, _, batch_ms, _, pred in rows[1:]:
+        acc = 100.0 * np.mean(pred == truth)
         print(
-            f"{name} vs feature exact: {exact_ms / batch_ms:.1f}x faster, keeps "
-            f"{100 * np.mean(pred == truth) / exact_acc:.1f}% of its accuracy"
+            f"{name:<23} {batch_ms:6.1f} vs {exact_ms:6.1f} ms/query = {exact_ms / batch_ms:5.1f}x "
+            f"faster; accuracy {acc:5.1f}% vs {exact_acc:5.1f}% = keeps "
+            f"{100 * acc / max(exact_acc, 1e-9):5.1f}%"
         )
     return 0
 

@@ -22,10 +22,8 @@ from topomap.types import FeatureSet
 LOCALIZERS = [
     pytest.param(lambda **kw: FeatureVotingLocalizer(**kw), id="feature"),
     pytest.param(lambda **kw: FeatureVotingLocalizer(search="approx", **kw), id="feature-approx"),
-    pytest.param(lambda **kw: RegionBowLocalizer(alpha=1.0, **kw), id="bow"),
-    pytest.param(
-        lambda **kw: RegionBowLocalizer(alpha=1.0, search="approx", **kw), id="bow-approx"
-    ),
+    pytest.param(lambda **kw: RegionBowLocalizer(alpha=1.0, **kw), id="bow"),  # approx
+    pytest.param(lambda **kw: RegionBowLocalizer(alpha=1.0, search="exact", **kw), id="bow-exact"),
 ]
 
 
@@ -322,7 +320,7 @@ def test_approx_recall_on_random_descriptors():
 
 def test_vocabulary_sizes_per_region():
     rng = np.random.default_rng(5)
-    sizes = {0: 1, 4: 5, 5: 7, 9: 40, 12: 2600}  # 2600 > 2 * 512: the cell-split path
+    sizes = {0: 1, 4: 5, 5: 7, 9: 40, 12: 2600}  # 2600 > _LEAF: the partition path
     x = rng.integers(0, 256, (sum(sizes.values()), 32), dtype=np.uint8)
     regions = np.repeat(list(sizes), list(sizes.values()))
     perm = rng.permutation(len(x))  # region order in the input must not matter
@@ -341,6 +339,93 @@ def test_allocation_of_words_to_cells():
     assert k.sum() == 10 and (k >= 1).all() and (k <= [1, 3, 30, 6]).all()
     assert k.tolist() == [1, 1, 7, 1]
     assert L._allocate(4, np.array([1, 1, 1, 100])).tolist() == [1, 1, 1, 1]
+
+
+def test_allocation_properties():
+    rng = np.random.default_rng(14)
+    for _ in range(20):
+        sizes = rng.integers(1, 300, rng.integers(1, 200))
+        total = int(rng.integers(len(sizes), sizes.sum() + 1))
+        k = L._allocate(total, sizes)
+        assert k.sum() == total and (k >= 1).all() and (k <= sizes).all()
+        share = total * sizes / sizes.sum()
+        assert (k <= np.maximum(np.ceil(share), 1)).all()  # never more than rounded up
+        assert (k >= np.floor(share) - 1).all()
+
+
+@pytest.mark.parametrize("binary", [True, False])
+@pytest.mark.parametrize("leaf", [7, 64])
+def test_partition_is_a_partition_into_small_leaves(binary, leaf):
+    rng = np.random.default_rng(15)
+    x, _, _ = clustered(rng, 5, 120, binary, 32 if binary else 8)
+    x = np.vstack([x, np.repeat(x[:1], 50, axis=0)])  # 50 duplicates: splits must still end
+    leaves = L._partition(x, binary, np.random.default_rng(0), leaf)
+    rows = np.concatenate(leaves)
+    assert np.array_equal(np.sort(rows), np.arange(len(x)))
+    assert all(0 < len(c) <= leaf for c in leaves)
+
+
+def test_partition_keeps_tight_clusters_together():
+    rng = np.random.default_rng(16)
+    x, _, _ = clustered(rng, 8, 30, True, 32)  # 8 clusters of 30, far apart
+    leaves = L._partition(x, True, np.random.default_rng(1), 30)
+    assert sorted(len(c) for c in leaves) == [30] * 8
+    assert all(len(np.unique(c // 30)) == 1 for c in leaves)
+
+
+@pytest.mark.parametrize("binary", [True, False])
+def test_grouped_nearest_matches_brute_force(binary, monkeypatch):
+    rng = np.random.default_rng(17)
+    x = rng.integers(0, 256, (500, 32), dtype=np.uint8) if binary else rng.normal(size=(500, 8))
+    x = x.astype(np.uint8 if binary else np.float32)
+    groups = np.array_split(rng.permutation(500), [3, 100, 101, 350])
+    ks = np.array([1, 5, 1, 12, 3])
+    centres = x[rng.choice(500, ks.sum(), replace=False)]
+    centres[1] = centres[2]  # a tie inside group 1: the lowest index wins
+    monkeypatch.setattr(L, "_GROUP_BATCH", 256)  # several batches, groups cut into pieces
+    got = L._grouped_nearest(L._prep_queries(x, binary), groups, centres, ks, binary)
+    starts = np.r_[0, np.cumsum(ks)]
+    for g, rows in enumerate(groups):
+        ref = brute_force(x[rows], centres[starts[g] : starts[g + 1]], binary)
+        if binary:
+            np.testing.assert_array_equal(got[g], ref.argmin(axis=1))
+        else:
+            np.testing.assert_allclose(
+                ref[np.arange(len(rows)), got[g]], ref.min(axis=1), rtol=1e-5, atol=1e-4
+            )
+
+
+@pytest.mark.parametrize("binary", [True, False])
+def test_grouped_plusplus_draws_distinct_rows_of_each_group(binary):
+    rng = np.random.default_rng(18)
+    x = rng.integers(0, 256, (3, 10, 32), dtype=np.uint8) if binary else rng.normal(size=(3, 10, 4))
+    x = x.astype(np.uint8 if binary else np.float32)
+    x[2, :6] = x[2, 0]  # duplicates: once they are all chosen, any unchosen row is drawn
+    valid = np.ones((3, 10), bool)
+    valid[0, 4:] = False  # a group of 4 rows (the rest is padding)
+    ks = np.array([4, 3, 9])
+    prepared = L._prep_queries(x.reshape(30, -1), binary).reshape(3, 10, -1)
+    seeds = L._grouped_plusplus(prepared, valid, ks, binary, np.random.default_rng(0))
+    assert seeds.shape == (3, 9)
+    for g in range(3):
+        s = seeds[g, : ks[g]]
+        assert len(set(s.tolist())) == ks[g] and valid[g, s].all()
+        assert (seeds[g, ks[g] :] == -1).all()
+    assert sorted(seeds[0, :4].tolist()) == [0, 1, 2, 3]
+
+
+def test_grouped_kmeans_finds_the_majorities_of_separate_clusters():
+    # two groups, each made of tight, far-apart clusters: one word per cluster
+    g1 = [np.stack([with_bits(0), with_bits(2), with_bits(4)]), ~np.stack([with_bits(6)] * 2)]
+    g2 = [np.stack([with_bits(100), with_bits(104)]), np.stack([with_bits(200)] * 3)]
+    x = np.vstack(g1 + g2)
+    groups = [np.arange(5), np.arange(5, 10)]
+    words = L._grouped_kmeans(
+        x, groups, np.array([2, 2]), True, np.random.default_rng(3), 10, plusplus=True
+    )
+    majority = [np.packbits(np.unpackbits(c, axis=1).sum(0) * 2 >= len(c)) for c in g1 + g2]
+    assert {w.tobytes() for w in words[:2]} == {m.tobytes() for m in majority[:2]}
+    assert {w.tobytes() for w in words[2:]} == {m.tobytes() for m in majority[2:]}
 
 
 def test_k_majority_centres_are_bitwise_majorities():
@@ -437,12 +522,18 @@ def test_from_arrays_errors():
 @pytest.mark.parametrize("binary", [True, False])
 def test_seeded_determinism(binary):
     rng = np.random.default_rng(9)
-    x, regions, _ = clustered(rng, 2, 1200, binary, 32 if binary else 8)
-    a = RegionBowLocalizer(seed=5).fit(x, regions, binary)
-    b = RegionBowLocalizer(seed=5).fit(x, regions, binary)
+    x, regions, _ = clustered(rng, 3, 1200, binary, 32 if binary else 8)
+    a = RegionBowLocalizer(seed=5, workers=1).fit(x, regions, binary)
+    b = RegionBowLocalizer(seed=5, workers=3).fit(x, regions, binary)  # regions in threads
     c = RegionBowLocalizer(seed=6).fit(x, regions, binary)
     np.testing.assert_array_equal(a.words_, b.words_)
     assert not np.array_equal(a.words_, c.words_)
+    # the descriptors of other regions do not change a region's words
+    d = RegionBowLocalizer(seed=5).fit(x[regions != 21], regions[regions != 21], binary)
+    for r in (1, 11):
+        np.testing.assert_array_equal(
+            d.words_[d.word_regions_ == r], a.words_[a.word_regions_ == r]
+        )
     q = x[::7]
     fa = FeatureVotingLocalizer(search="approx", seed=5).fit(x, regions, binary)
     fb = FeatureVotingLocalizer(search="approx", seed=5).fit(x, regions, binary)
@@ -542,14 +633,33 @@ def test_bad_alpha(alpha):
         RegionBowLocalizer(alpha=alpha).fit(x, regions, True)
 
 
+def test_default_searches_and_lazy_index():
+    from topomap.cli import build_parser
+
+    assert FeatureVotingLocalizer().search == "exact"  # the reference method
+    assert RegionBowLocalizer().search == "approx"  # measured >= 5x faster than feature exact
+    args = build_parser().parse_args(["localize", "m", "q", "-o", "out.csv"])
+    assert args.search is None  # MapLocalizer: each method's own default
+    x, regions = two_region_binary_map()
+    bow = RegionBowLocalizer().fit(x, regions, True)
+    assert bow._built is None  # a map build stores vocabularies and never pays for an index
+    assert bow.build_index() is bow and isinstance(bow._built, L._IVFIndex)
+    assert isinstance(
+        FeatureVotingLocalizer().fit(x, regions, True).build_index()._built, L._ExactIndex
+    )
+
+
 def test_params_stored_unchanged():
-    loc = RegionBowLocalizer(alpha=0.2, min_confidence=0.1, seed=4, n_iter=3, search="approx")
-    assert (loc.alpha, loc.min_confidence, loc.seed, loc.n_iter, loc.search) == (
+    loc = RegionBowLocalizer(
+        alpha=0.2, min_confidence=0.1, seed=4, n_iter=3, search="exact", workers=2
+    )
+    assert (loc.alpha, loc.min_confidence, loc.seed, loc.n_iter, loc.search, loc.workers) == (
         0.2,
         0.1,
         4,
         3,
-        "approx",
+        "exact",
+        2,
     )
     x, regions = two_region_binary_map()
     assert loc.fit(x, regions, True) is loc

@@ -409,7 +409,12 @@ def build_parser() -> argparse.ArgumentParser:
     lo.add_argument("query", type=Path, help="query sequence (folder, video, ...)")
     lo.add_argument("-o", "--output", type=Path, required=True, help="results CSV")
     lo.add_argument("--method", choices=["feature", "bow"], default="feature")
-    lo.add_argument("--search", choices=["exact", "approx"], default="exact")
+    lo.add_argument(
+        "--search",
+        choices=["exact", "approx"],
+        default=None,
+        help="nearest-neighbour search (default: exact for feature voting, approx for BoW)",
+    )
     lo.add_argument("--ratio", type=float, help="Lowe ratio test (feature voting)")
     lo.add_argument(
         "--min-confidence", type=float, default=0.0, help="vote share below which: unknown"

@@ -27,18 +27,25 @@ cells (k-majority / k-means, seeded), and each query is compared with the rows o
 reproducible from ``seed``. FLANN's LSH was measured on the same ORB data and was only 2x
 faster than brute force at 95% recall (its hash tables are drawn from the C library's
 ``rand()``, which cannot be seeded from Python), so it is not used.
+
+Defaults: feature voting searches exactly (the reference method), BoW voting approximately
+(see :class:`RegionBowLocalizer`). Indexes are built on first use (or by ``build_index``),
+so fitting vocabularies during a map build costs no index.
 """
 
 from __future__ import annotations
 
 import itertools
+import os
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from scipy import sparse
+from threadpoolctl import threadpool_limits
 
 from topomap.errors import InputError
 from topomap.progress import progress
@@ -58,9 +65,17 @@ _SEARCHES = ("exact", "approx")
 _BLOCK = 1 << 18
 # Query descriptors searched together by localize_many (bounds memory, amortises overheads).
 _BATCH = 8192
-# Per-region vocabularies: regions larger than this are first split into cells of about
-# this many descriptors, and k-means runs inside each cell (see RegionBowLocalizer).
-_CELL = 512
+# Per-region vocabularies (see RegionBowLocalizer): regions are cut into leaves of at most
+# _LEAF descriptors (_BRANCHING children per tree node), with >= _MIN_LEAF_WORDS words each.
+_LEAF = 256
+_BRANCHING = 16
+_MIN_LEAF_WORDS = 16
+_SPLIT_SAMPLE = 32
+_SPLIT_ITER = 4
+# Elements of one padded (groups x rows x centres) distance array in grouped k-means.
+_GROUP_BATCH = 1 << 18
+
+_Loc = TypeVar("_Loc", bound="_VotingLocalizer")
 
 
 # ----------------------------------------------------------------------------- results
@@ -372,9 +387,9 @@ def _plusplus(data: np.ndarray, k: int, binary: bool, rng: np.random.Generator) 
     q = _prep_queries(data, binary)
     rows = _Rows(data, binary)
     n = len(data)
-    # vocabulary cells are small: one (n, n) matrix of sampling weights (<= 8 MB) turns
-    # each of the k sequential steps into a few cheap vector operations
-    table = n <= 2 * _CELL
+    # small sets: one (n, n) matrix of sampling weights (<= 8 MB) turns each of the k
+    # sequential steps into a few cheap vector operations
+    table = n <= 1024
 
     def weights(index: np.ndarray | slice) -> np.ndarray:
         d = _distances(q[index], rows).astype(np.float64)
@@ -409,25 +424,40 @@ def _plusplus(data: np.ndarray, k: int, binary: bool, rng: np.random.Generator) 
     return chosen
 
 
+def _update_values(data: np.ndarray, binary: bool) -> np.ndarray:
+    """What :func:`_centre_update` sums: unpacked bits (float32) or the rows (float64)."""
+    if binary:
+        return np.unpackbits(data, axis=1).astype(np.float32)
+    return data.astype(np.float64)
+
+
 def _centre_update(
-    data: np.ndarray, labels: np.ndarray, centres: np.ndarray, binary: bool
+    data: np.ndarray,
+    labels: np.ndarray,
+    centres: np.ndarray,
+    binary: bool,
+    values: np.ndarray | None = None,
 ) -> np.ndarray:
-    """New centres: means (float) or bitwise majorities (binary); empty clusters keep theirs."""
+    """New centres: means (float) or bitwise majorities (binary); empty clusters keep theirs.
+
+    ``values``: ``_update_values(data, binary)``, when the caller already has it.
+    """
     k = len(centres)
+    n = len(labels)
+    if values is None:
+        values = _update_values(data, binary)
     counts = np.bincount(labels, minlength=k)
     present = counts > 0
-    # one-hot (k, n) sparse product: ~4x faster than sorting + np.add.reduceat on the bits
-    onehot = sparse.csr_matrix(
-        (np.ones(len(labels), np.float32), (labels, np.arange(len(labels)))), shape=(k, len(data))
-    )
+    # one-hot sparse product (built as the (n, k) CSR transposed: no sort, no conversion):
+    # ~4x faster than sorting + np.add.reduceat on the bits
+    onehot = sparse.csr_matrix((np.ones(n, values.dtype), labels, np.arange(n + 1)), shape=(n, k)).T
+    sums = np.asarray(onehot @ values)
     new = centres.copy()  # empty clusters keep their centre
     if binary:
-        ones = np.asarray(onehot @ np.unpackbits(data, axis=1).astype(np.float32))
         # majority as DBoW2: a bit is set when at least half of the members have it
-        major = (2 * ones[present] >= counts[present, None]).astype(np.uint8)
+        major = (2 * sums[present] >= counts[present, None]).astype(np.uint8)
         new[present] = np.packbits(major, axis=1)[:, : data.shape[1]]
     else:
-        sums = np.asarray(onehot.astype(np.float64) @ data.astype(np.float64))
         new[present] = (sums[present] / counts[present, None]).astype(np.float32)
     return new
 
@@ -465,46 +495,24 @@ def _kmeans(
     return centres
 
 
-def _split_cells(
-    data: np.ndarray, binary: bool, rng: np.random.Generator, target: int
-) -> list[np.ndarray]:
-    """Partition rows into cells of about ``target`` rows by coarse k-means, recursively.
-
-    Cells larger than ``2 * target`` are split again; a split that fails (duplicates) falls
-    back to halving by row order, so the recursion always ends.
-    """
-    out: list[np.ndarray] = []
-    stack = [np.arange(len(data))]
-    while stack:
-        idx = stack.pop()
-        if len(idx) <= 2 * target:
-            out.append(idx)
-            continue
-        c = -(-len(idx) // target)
-        sub = data[idx]
-        centres = _kmeans(sub, c, binary, rng, n_iter=4, plusplus=False)
-        labels = _assign(_prep_queries(sub, binary), _Rows(centres, binary))
-        parts = [idx[labels == j] for j in range(len(centres))]
-        parts = [p for p in parts if len(p)]
-        if len(parts) == 1:
-            parts = [idx[: len(idx) // 2], idx[len(idx) // 2 :]]
-        stack.extend(reversed(parts))
-    return out
-
-
 def _allocate(total: int, sizes: np.ndarray) -> np.ndarray:
-    """Split ``total`` words over cells of ``sizes`` rows: proportional, 1 <= k_c <= n_c."""
+    """Split ``total`` words over cells of ``sizes`` rows: proportional, 1 <= k_c <= n_c.
+
+    Largest remainders first (ties: the first cell); needs ``len(sizes) <= total <= sum``.
+    """
     share = total * sizes / sizes.sum()
     k = np.clip(np.floor(share).astype(np.int64), 1, sizes)
-    rest = share - np.floor(share)
+    # cells the clip raised to 1 already got their share rounded up
+    rest = np.where(k > np.floor(share), -1.0, share - np.floor(share))
     while k.sum() < total:  # largest remainders first, only where a cell has room
-        room = k < sizes
-        i = int(np.argmax(np.where(room, rest, -np.inf)))
-        k[i] += 1
-        rest[i] = -1.0
-    while k.sum() > total:  # the clip to >= 1 overshot: take from the largest allocations
-        i = int(np.argmax(np.where(k > 1, k - share, -np.inf)))
-        k[i] -= 1
+        room = np.flatnonzero(k < sizes)
+        top = room[np.argsort(-rest[room], kind="stable")][: total - int(k.sum())]
+        k[top] += 1
+        rest[top] = -1.0
+    while k.sum() > total:  # the clip to >= 1 overshot: take from the largest excesses
+        can = np.flatnonzero(k > 1)
+        top = can[np.argsort(share[can] - k[can], kind="stable")][: int(k.sum()) - total]
+        k[top] -= 1
     return k
 
 
@@ -513,26 +521,248 @@ def _n_words(alpha: float, n: int) -> int:
     return max(1, int(np.floor(alpha * n + 0.5)))
 
 
+def _group_distances(x: np.ndarray, c: np.ndarray, binary: bool) -> np.ndarray:
+    """(L, n, k) distances between the rows and the centres of L groups at once.
+
+    ``x``: (L, n, W) uint64 words or (L, n, D) float32; ``c`` likewise (L, k, .). Hamming
+    as int32, or squared L2 minus ``|x|^2`` (a per-row constant) as float32.
+    """
+    if binary:
+        acc = np.bitwise_count(x[:, :, None, 0] ^ c[:, None, :, 0]).astype(np.int32)
+        for j in range(1, x.shape[2]):
+            acc += np.bitwise_count(x[:, :, None, j] ^ c[:, None, :, j])
+        return acc
+    sq = np.einsum("lkd,lkd->lk", c, c)
+    if c.shape[1] == 1:
+        # one centre per group (k-means++ steps): OpenBLAS's threaded GEMM with k = 1 costs
+        # milliseconds per call on a busy machine, numpy's own loop microseconds
+        prod = np.einsum("lnd,lkd->lnk", x, c)
+    else:
+        prod = np.matmul(x, c.transpose(0, 2, 1))
+    return sq[:, None, :] - 2.0 * prod
+
+
+def _size_batches(n: np.ndarray, k: np.ndarray) -> list[np.ndarray]:
+    """Groups (``n`` rows, ``k`` centres each) in batches of similar sizes.
+
+    Groups are taken by increasing size and a batch closes before its padded distance
+    array (groups x max n x max k) would pass _GROUP_BATCH elements: little padding, and
+    temporaries that stay in cache.
+    """
+    order = np.argsort(n, kind="stable")
+    out = []
+    first = 0
+    while first < len(order):
+        last, n_max, k_max = first + 1, n[order[first]], k[order[first]]
+        while last < len(order):
+            n2, k2 = max(n_max, n[order[last]]), max(k_max, k[order[last]])
+            if (last - first + 1) * n2 * k2 > _GROUP_BATCH:
+                break
+            n_max, k_max, last = n2, k2, last + 1
+        out.append(order[first:last])
+        first = last
+    return out
+
+
+def _padded(groups: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(L, max n) row indices of the groups (0 in the padding) and the mask of real rows."""
+    sizes = np.array([len(g) for g in groups])
+    valid = np.arange(sizes.max())[None, :] < sizes[:, None]
+    pos = np.zeros(valid.shape, np.int64)
+    pos[valid] = np.concatenate(groups)
+    return pos, valid
+
+
+def _padded_centres(
+    centres: np.ndarray, ks: np.ndarray, binary: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Prepared (L, max k, .) centres of L groups and the (L, 1, max k) padding penalty.
+
+    ``centres`` (sum ks, D) in group order; the penalty (0 or far beyond any distance)
+    keeps padding centres from ever being nearest.
+    """
+    cvalid = np.arange(ks.max())[None, :] < ks[:, None]
+    prepared = _prep_queries(centres, binary)
+    c = np.zeros((len(ks), cvalid.shape[1], prepared.shape[1]), prepared.dtype)
+    c[cvalid] = prepared
+    if binary:
+        penalty = np.where(cvalid, 0, 1 << 20).astype(np.int32)
+    else:
+        penalty = np.where(cvalid, 0.0, np.inf).astype(np.float32)
+    return c, penalty[:, None, :]
+
+
+def _grouped_nearest(
+    q: np.ndarray, groups: list[np.ndarray], centres: np.ndarray, ks: np.ndarray, binary: bool
+) -> list[np.ndarray]:
+    """For every group of rows (of prepared ``q``), each row's nearest of the group's centres.
+
+    ``centres`` (sum ks, D) hold ``ks[g]`` centres per group, in group order. Returns, per
+    group, indices into its own centres (lowest on ties).
+    """
+    starts = np.r_[0, np.cumsum(ks)]
+    # groups too big for one batch are cut into pieces that share the group's centres
+    piece_group, piece_rows = [], []
+    for g, rows in enumerate(groups):
+        step = max(1, _GROUP_BATCH // int(ks[g]))
+        for a in range(0, len(rows), step):
+            piece_group.append(g)
+            piece_rows.append(rows[a : a + step])
+    pg = np.array(piece_group)
+    labels: list[np.ndarray] = [np.empty(0, np.int64)] * len(piece_rows)
+    for batch in _size_batches(np.array([len(r) for r in piece_rows]), ks[pg]):
+        members = pg[batch]
+        cidx = np.concatenate([np.arange(starts[g], starts[g + 1]) for g in members])
+        c, penalty = _padded_centres(centres[cidx], ks[members], binary)
+        pos, _ = _padded([piece_rows[i] for i in batch])
+        lab = (_group_distances(q[pos], c, binary) + penalty).argmin(axis=2)
+        for j, i in enumerate(batch):
+            labels[i] = lab[j, : len(piece_rows[i])]
+    out: list[list[np.ndarray]] = [[] for _ in groups]
+    for g, lab in zip(piece_group, labels, strict=True):
+        out[g].append(lab)
+    return [np.concatenate(parts) for parts in out]
+
+
+def _grouped_plusplus(
+    x: np.ndarray, valid: np.ndarray, ks: np.ndarray, binary: bool, rng: np.random.Generator
+) -> np.ndarray:
+    """k-means++ seeding in L groups at once: (L, max k) row indices, -1 past each k.
+
+    ``x`` (L, n, .) prepared rows, ``valid`` (L, n) marks real rows (the rest is padding),
+    ``ks`` (L,) seeds wanted per group (<= its rows). Step j draws the j-th seed of every
+    group, with probability D^2 as :func:`_plusplus`.
+    """
+    n_groups, n = valid.shape
+    gid = np.arange(n_groups)
+    chosen = np.full((n_groups, int(ks.max())), -1, np.int64)
+    dmin = np.where(valid, np.inf, 0.0)
+    i = np.minimum((rng.random(n_groups) * valid.sum(axis=1)).astype(np.int64), n - 1)
+    for j in range(chosen.shape[1]):
+        chosen[:, j] = np.where(j < ks, i, -1)
+        if j == chosen.shape[1] - 1:
+            break
+        d = _group_distances(x, x[gid, i][:, None], binary)[:, :, 0].astype(np.float64)
+        if binary:
+            d *= d
+        else:  # true squared L2: add back |x|^2
+            d = np.maximum(d + np.einsum("lnd,lnd->ln", x, x), 0.0)
+        # groups that already have all their seeds keep drawing: harmless, never recorded
+        np.minimum(dmin, d, out=dmin)
+        dmin[gid, i] = 0.0  # round-off in the L2 trick must not leave a chosen row drawable
+        cum = np.cumsum(dmin, axis=1)
+        empty = cum[:, -1] <= 0
+        if empty.any():  # only duplicates of chosen rows left: any unchosen row, uniformly
+            taken = ~valid[empty]
+            taken[np.arange(len(taken))[:, None], np.maximum(chosen[empty, : j + 1], 0)] = True
+            cum[empty] = np.cumsum(~taken, axis=1)
+        u = rng.random(n_groups) * cum[:, -1]
+        i = (cum <= u[:, None]).sum(axis=1)
+        # u rounded up to the total: the last drawable row (none: the group is complete)
+        for g in np.flatnonzero(i >= n):
+            drawable = np.flatnonzero(np.diff(cum[g], prepend=0.0) > 0)
+            i[g] = drawable[-1] if len(drawable) else 0
+    return chosen
+
+
+def _grouped_kmeans(
+    data: np.ndarray,
+    groups: list[np.ndarray],
+    ks: np.ndarray,
+    binary: bool,
+    rng: np.random.Generator,
+    n_iter: int,
+    *,
+    plusplus: bool,
+) -> np.ndarray:
+    """``ks[g]`` centres for every group of rows of ``data``, concatenated in group order.
+
+    Like :func:`_kmeans` in each group (k-means++ or distinct random rows as start, at most
+    ``n_iter`` Lloyd steps, stopping once the batch is stable), but groups of similar sizes
+    are padded into one (L, n, .) array, so seeding and every Lloyd step are a few
+    whole-array operations instead of thousands of small k-means.
+    """
+    q = _prep_queries(data, binary)
+    out: list[np.ndarray] = [np.empty((0, data.shape[1]), data.dtype)] * len(groups)
+    for batch in _size_batches(np.array([len(g) for g in groups]), ks):
+        kb = ks[batch]
+        pos, valid = _padded([groups[i] for i in batch])
+        x = q[pos]
+        if plusplus:
+            seeds = _grouped_plusplus(x, valid, kb, binary, rng)
+        else:  # distinct random rows: the first k of a random order of each group's rows
+            keys = np.where(valid, rng.random(valid.shape), np.inf)
+            seeds = np.argsort(keys, axis=1)[:, : int(kb.max())]
+            seeds[np.arange(seeds.shape[1])[None, :] >= kb[:, None]] = -1
+        has = seeds >= 0
+        centres = data[pos[np.repeat(np.arange(len(batch)), kb), seeds[has]]]
+        rows = data[pos[valid]]
+        values = _update_values(rows, binary)
+        offsets = np.r_[0, np.cumsum(kb)[:-1]]
+        labels = None
+        for _ in range(n_iter):
+            c, penalty = _padded_centres(centres, kb, binary)
+            nearest = (_group_distances(x, c, binary) + penalty).argmin(axis=2)
+            new = (nearest + offsets[:, None])[valid]
+            if labels is not None and np.array_equal(new, labels):
+                break
+            labels = new
+            centres = _centre_update(rows, labels, centres, binary, values)
+        for i, c in zip(batch, np.split(centres, np.cumsum(kb)[:-1]), strict=True):
+            out[i] = c
+    return np.concatenate(out)
+
+
+def _partition(
+    data: np.ndarray, binary: bool, rng: np.random.Generator, leaf: int
+) -> list[np.ndarray]:
+    """Cut rows into leaves of at most ``leaf`` rows by hierarchical k-means.
+
+    A node of n rows gets ``min(_BRANCHING, ceil(n / leaf))`` children, whose centres are
+    trained on a sample of _SPLIT_SAMPLE rows per child (k-means++, _SPLIT_ITER steps)
+    before all n rows are assigned; children above ``leaf`` are split again. All nodes of a
+    level are split together (:func:`_grouped_kmeans`, :func:`_grouped_nearest`). A split
+    that fails (duplicates) halves the node by row order, so the recursion always ends.
+    """
+    q = _prep_queries(data, binary)
+    out: list[np.ndarray] = []
+    level = [np.arange(len(data))]
+    while level:
+        out += [idx for idx in level if len(idx) <= leaf]
+        big = [idx for idx in level if len(idx) > leaf]
+        if not big:
+            break
+        bs = np.array([min(_BRANCHING, -(-len(idx) // leaf)) for idx in big])
+        samples = [
+            idx[np.sort(rng.choice(len(idx), min(len(idx), _SPLIT_SAMPLE * b), replace=False))]
+            for idx, b in zip(big, bs, strict=True)
+        ]
+        centres = _grouped_kmeans(data, samples, bs, binary, rng, _SPLIT_ITER, plusplus=True)
+        level = []
+        for idx, b, lab in zip(big, bs, _grouped_nearest(q, big, centres, bs, binary), strict=True):
+            order = np.argsort(lab, kind="stable")
+            bounds = np.searchsorted(lab[order], np.arange(b + 1))
+            parts = [idx[order[s:e]] for s, e in itertools.pairwise(bounds) if e > s]
+            if len(parts) == 1:
+                parts = [idx[: len(idx) // 2], idx[len(idx) // 2 :]]
+            level += parts
+    return out
+
+
 def _region_vocabulary(
-    data: np.ndarray, k: int, binary: bool, rng: np.random.Generator, n_iter: int
+    data: np.ndarray, k: int, alpha: float, binary: bool, rng: np.random.Generator, n_iter: int
 ) -> np.ndarray:
     """``k`` words for one region's descriptors (see RegionBowLocalizer for the method)."""
     n = len(data)
     if k >= n:
         return data.copy()
-    n_cells = -(-n // _CELL)
-    # small regions, or so few words that plain k-means is cheap: k-means on the whole region
-    if n <= 2 * _CELL or k < 2 * n_cells:
-        return _kmeans(data, k, binary, rng, n_iter=n_iter, plusplus=True)
-    cells = _split_cells(data, binary, rng, _CELL)
-    if len(cells) > k:
-        return _kmeans(data, k, binary, rng, n_iter=n_iter, plusplus=True)
-    alloc = _allocate(k, np.array([len(c) for c in cells]))
-    words = [
-        _kmeans(data[c], int(kc), binary, rng, n_iter=n_iter, plusplus=True)
-        for c, kc in zip(cells, alloc, strict=True)
-    ]
-    return np.concatenate(words)
+    # leaves small enough for cheap k-means, large enough for _MIN_LEAF_WORDS words each
+    leaf = max(_LEAF, int(np.ceil(_MIN_LEAF_WORDS / alpha)))
+    leaves = _partition(data, binary, rng, leaf) if n > leaf else [np.arange(n)]
+    if len(leaves) > k:  # fewer words than leaves (tiny alpha): one k-means over the region
+        leaves = [np.arange(n)]
+    alloc = _allocate(k, np.array([len(c) for c in leaves]))
+    return _grouped_kmeans(data, leaves, alloc, binary, rng, n_iter, plusplus=True)
 
 
 # ----------------------------------------------------------------------------- voting
@@ -576,7 +806,8 @@ class _VotingLocalizer:
     n_dims_: int
     region_ids_: np.ndarray
     _row_region: np.ndarray  # region index (into region_ids_) of every index row
-    _index: _ExactIndex | _IVFIndex
+    _rows: np.ndarray | None  # the rows to index, until the index is built
+    _built: _ExactIndex | _IVFIndex | None
 
     def _check_params(self) -> None:
         if self.search not in _SEARCHES:
@@ -592,10 +823,30 @@ class _VotingLocalizer:
         self.n_dims_ = int(rows.shape[1])
         self.region_ids_, inverse = np.unique(row_regions, return_inverse=True)
         self._row_region = inverse.astype(np.int64)
-        self._index = _make_index(rows, self.binary_, self.search, int(self.n_probe), self.seed)
+        # the index is built on first use: a map build only stores the vocabularies
+        self._rows, self._built = rows, None
+
+    @property
+    def _index(self) -> _ExactIndex | _IVFIndex:
+        if self._built is None:
+            assert self._rows is not None
+            self._built = _make_index(
+                self._rows, self.binary_, self.search, int(self.n_probe), self.seed
+            )
+            self._rows = None
+        return self._built
+
+    def build_index(self: _Loc) -> _Loc:
+        """Build the search index now (else the first query does); returns ``self``.
+
+        Useful before timing queries, or to keep the first streamed frame fast.
+        """
+        self._check_fitted()
+        _ = self._index
+        return self
 
     def _check_fitted(self) -> None:
-        if not hasattr(self, "_index"):
+        if not hasattr(self, "_built"):
             raise InputError(None, f"{type(self).__name__} is not fitted: call fit() first")
 
     def _check_query(self, q: np.ndarray | None) -> np.ndarray | None:
@@ -861,14 +1112,25 @@ class RegionBowLocalizer(_VotingLocalizer):
     at most ``n_iter`` Lloyd iterations, stopping once assignments are stable.
 
     With ``alpha = 0.3`` clusters hold ~3 descriptors, so one k-means over a whole region
-    (``N_r * k_r`` distances per iteration, 600M for a 45k-descriptor region) would be far
-    too slow. Regions above 1024 descriptors are therefore first cut into cells of 512-1024
-    descriptors by a coarse k-means (recursively), and k-means runs inside each cell with
-    the region's words shared out in proportion to cell sizes (exactly ``k_r`` in total).
-    Descriptors in different cells are far apart and would rarely share a word anyway; this
-    turns hours into seconds (a 3000-frame ORB map, 627k descriptors: about 15 s on one
-    core). Regions this small, or with so few words that ``N_r * k_r`` stays small, get one
-    plain k-means.
+    (``N_r * k_r`` distances per iteration, 45 billion for a 385k-descriptor region) is out
+    of reach. Regions are therefore cut into leaves of at most 256 descriptors by a
+    hierarchical k-means (16 children per node, trained on samples), and k-means runs inside
+    every leaf with the region's words shared out in proportion to leaf sizes (exactly
+    ``k_r`` in total). Leaves of similar sizes are padded into one array, so seeding and
+    Lloyd steps run for thousands of leaves at once, and regions are fitted in ``workers``
+    threads. 3000-frame synthetic ORB map (886k descriptors, 266k words): 3 s on one
+    thread, 2.3 s on two, instead of 34 s for the previous flat cells of 512-1024
+    descriptors trained on all rows, whose words sit ~8% closer to the descriptors (mean
+    Hamming distance to the nearest word 18.8 vs 20.3 bits; SIFT on the same map: 25 s vs
+    6 s, 6% closer). Localization accuracy was the same on the synthetic world (ORB and
+    SIFT) and on ``bow_bench`` (``benchmarks/bench_localize*.py``). Two Lloyd steps by
+    default: 3 or 10 lowered that distance by 0.2-0.3% only.
+
+    The default search is the approximate index (module docstring) over the words: exact
+    search compares with 30% as many rows as feature voting, so it is at most ~3.3x faster
+    than exact feature voting; the index made BoW voting 50-90x faster with 99.5% of its
+    accuracy on the 3000-frame synthetic map, and 70x faster at equal accuracy on
+    ``bow_bench`` (``benchmarks/bench_localize*.py``).
 
     Parameters
     ----------
@@ -881,9 +1143,12 @@ class RegionBowLocalizer(_VotingLocalizer):
     n_iter : int
         Maximum Lloyd iterations per vocabulary.
     search : {"exact", "approx"}
-        How the nearest word is found (module docstring).
+        How the nearest word is found (module docstring); default approx.
     n_probe : int
-        Cells scanned per query descriptor with ``search="approx"``.
+        Cells scanned per query descriptor with ``search="approx"``. Corridor (6k words in
+        78 cells): 8 lost 4.5 points against exact search, 16 none.
+    workers : int or None
+        Threads fitting regions (default: CPU count); the words do not depend on it.
 
     Attributes
     ----------
@@ -914,9 +1179,10 @@ class RegionBowLocalizer(_VotingLocalizer):
         alpha: float = 0.3,
         min_confidence: float = 0.0,
         seed: int = 0,
-        n_iter: int = 10,
-        search: str = "exact",
-        n_probe: int = 8,
+        n_iter: int = 2,
+        search: str = "approx",
+        n_probe: int = 16,
+        workers: int | None = None,
     ) -> None:
         self.alpha = alpha
         self.min_confidence = min_confidence
@@ -924,6 +1190,7 @@ class RegionBowLocalizer(_VotingLocalizer):
         self.n_iter = n_iter
         self.search = search
         self.n_probe = n_probe
+        self.workers = workers
 
     def _check_bow_params(self) -> None:
         self._check_params()
@@ -961,14 +1228,36 @@ class RegionBowLocalizer(_VotingLocalizer):
         starts = np.r_[0, np.cumsum(sizes)]
         # one independent stream per region: a region's words do not depend on the others
         rngs = np.random.default_rng(self.seed).spawn(len(ids))
-        words, owners = [], []
-        for i in progress(range(len(ids)), desc="region vocabularies", quiet=quiet):
-            k = _n_words(self.alpha, int(sizes[i]))
-            w = _region_vocabulary(
-                rows[starts[i] : starts[i + 1]], k, bool(binary), rngs[i], int(self.n_iter)
+
+        def one(i: int) -> np.ndarray:
+            return _region_vocabulary(
+                rows[starts[i] : starts[i + 1]],
+                _n_words(self.alpha, int(sizes[i])),
+                float(self.alpha),
+                bool(binary),
+                rngs[i],
+                int(self.n_iter),
             )
-            words.append(w)
-            owners.append(np.full(len(w), ids[i], np.int64))
+
+        # regions in threads (numpy releases the GIL in its loops), the largest first; each
+        # region has its own random stream, so the words do not depend on the scheduling
+        workers = max(1, min(int(self.workers or os.cpu_count() or 1), len(ids)))
+        order = np.argsort(-sizes, kind="stable").tolist()
+        words: list[np.ndarray] = [np.empty(0)] * len(ids)
+        # float k-means runs thousands of small GEMMs: a threaded BLAS spends far longer
+        # waking its threads than computing (measured up to 100x slower on a busy machine);
+        # scikit-learn's KMeans limits BLAS the same way
+        with ThreadPoolExecutor(max_workers=workers) as pool, threadpool_limits(1, "blas"):
+            done = pool.map(one, order) if workers > 1 else map(one, order)
+            bar = progress(
+                zip(order, done, strict=True),
+                desc="region vocabularies",
+                total=len(ids),
+                quiet=quiet,
+            )
+            for i, w in bar:
+                words[i] = w
+        owners = [np.full(len(w), r, np.int64) for w, r in zip(words, ids, strict=True)]
         self.words_ = np.concatenate(words)
         self.word_regions_ = np.concatenate(owners)
         self.region_sizes_ = sizes.astype(np.int64)
@@ -1137,8 +1426,9 @@ class MapLocalizer:
     topo : TopoMap
     method : {"feature", "bow"}
         Feature voting (nearest map descriptor votes) or per-region BoW voting.
-    search : {"exact", "approx"}
-        Exact brute force or the inverted-file approximate index.
+    search : {"exact", "approx"} or None
+        Exact brute force or the inverted-file approximate index; None: each method's
+        default (exact for feature voting, approx for BoW voting).
     ratio : float or None
         Lowe ratio test for feature voting.
     min_confidence : float
@@ -1154,7 +1444,7 @@ class MapLocalizer:
     >>> seq = read_sequence(simulate(Path(tempfile.mkdtemp()) / "w", frames=60, quiet=True))
     >>> topo = build_map(seq, MapConfig(levels=2), quiet=True)
     >>> loc = MapLocalizer(topo, method="feature").localize_image(seq.image(10))
-    >>> loc.region == topo.regions[10]
+    >>> bool(loc.region == topo.regions[10])
     True
     """
 
@@ -1163,7 +1453,7 @@ class MapLocalizer:
         topo: TopoMap,
         *,
         method: str = "feature",
-        search: str = "exact",
+        search: str | None = None,
         ratio: float | None = None,
         min_confidence: float = 0.0,
         seed: int = 0,
@@ -1185,7 +1475,7 @@ class MapLocalizer:
                 )
             f = topo.features
             self._localizer: FeatureVotingLocalizer | RegionBowLocalizer = FeatureVotingLocalizer(
-                search=search, ratio=ratio, min_confidence=min_confidence, seed=seed
+                search=search or "exact", ratio=ratio, min_confidence=min_confidence, seed=seed
             ).fit(f.descriptors, topo.regions[f.frame_of_row()], f.binary)
         elif method == "bow":
             if topo.region_vocabularies is None:
@@ -1199,10 +1489,13 @@ class MapLocalizer:
                 topo.region_vocabularies,
                 min_confidence=min_confidence,
                 seed=seed,
-                search=search,
+                search=search or "approx",
             )
         else:
             raise InputError(None, f"method must be 'feature' or 'bow', got {method!r}")
+        self.search = self._localizer.search
+        # built now, not by the first frame: streamed frames all take the same time
+        self._localizer.build_index()
 
     def localize_features(self, features: FeatureSet, *, quiet: bool = True) -> list[Localization]:
         """One :class:`Localization` per frame of ``features``."""

@@ -64,8 +64,7 @@ def temporal_context(
     [[0.707, 0.707], [0.447, 0.894], [0.0, 1.0]]
     """
     _check_vectors(vectors, "vectors")
-    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 0:
-        raise InputError(None, f"context must be a whole number of frames >= 0, got {frames!r}")
+    _check_window(frames)
     if frames == 0 or vectors.shape[0] < 2:
         return vectors
     n = vectors.shape[0]
@@ -98,6 +97,11 @@ def _gram(a: sp.csr_matrix | np.ndarray, b: sp.csr_matrix | np.ndarray) -> np.nd
     if sp.issparse(out):
         out = out.toarray()
     return np.asarray(out, dtype=np.float32)
+
+
+def _check_window(frames: int) -> None:
+    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 0:
+        raise InputError(None, f"context must be a whole number of frames >= 0, got {frames!r}")
 
 
 def _check_vectors(vectors: sp.csr_matrix | np.ndarray, what: str) -> None:
@@ -174,8 +178,7 @@ def context_similarity_matrix(vectors: sp.csr_matrix | np.ndarray, frames: int) 
     True
     """
     _check_vectors(vectors, "vectors")
-    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 0:
-        raise InputError(None, f"context must be a whole number of frames >= 0, got {frames!r}")
+    _check_window(frames)
     if frames == 0 or vectors.shape[0] < 2:
         return similarity_matrix(vectors)
     gram = vectors @ vectors.T

@@ -9,6 +9,7 @@ merge (:mod:`topomap.merge`) can reason about where each piece is.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from topomap.errors import InputError
 
@@ -152,19 +153,17 @@ def refine_boundaries(
     c = c.astype(np.int64)
     if distance == 0 or c.size < 2:
         return c
-    from scipy.spatial import cKDTree
-
     # travelled path length at each frame
     s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))]
     for _ in range(passes):
-        out = _refine_once(c, x, s, distance, cKDTree)
+        out = _refine_once(c, x, s, distance)
         if np.array_equal(out, c):
             break
         c = out
     return c
 
 
-def _refine_once(c: np.ndarray, x: np.ndarray, s: np.ndarray, distance: float, tree) -> np.ndarray:
+def _refine_once(c: np.ndarray, x: np.ndarray, s: np.ndarray, distance: float) -> np.ndarray:
     switch = np.flatnonzero(c[1:] != c[:-1])
     if switch.size == 0:
         return c
@@ -177,7 +176,7 @@ def _refine_once(c: np.ndarray, x: np.ndarray, s: np.ndarray, distance: float, t
     settled = gap > distance
     if not settled.any() or settled.all():
         return c
-    _, nearest = tree(x[settled]).query(x[~settled])
+    _, nearest = cKDTree(x[settled]).query(x[~settled])
     out = c.copy()
     out[~settled] = c[settled][nearest]
     return out

@@ -247,6 +247,68 @@ def test_subsample_trains_tree_but_idf_counts_every_descriptor(rng):
     np.testing.assert_allclose(voc.idf_, np.log(60 / n_i), rtol=1e-6)
 
 
+@pytest.mark.parametrize("binary", [True, False])
+def test_fit_transform_equals_fit_then_transform(rng, binary):
+    x = _binary(rng, 3000) if binary else rng.random((3000, 6), dtype=np.float32)
+    off = np.r_[0, np.sort(rng.integers(0, 3001, 29)), 3000]  # 30 images, some empty
+    kw = dict(branching=5, levels=3, seed=2, max_descriptors=2000, node_sample=400)
+    a = VocabularyTree(**kw)
+    bow = a.fit_transform(x, off)
+    b = VocabularyTree(**kw).fit(x, off)
+    expect = b.transform(x, off)
+    assert bow.dtype == expect.dtype and bow.shape == expect.shape
+    np.testing.assert_array_equal(bow.indptr, expect.indptr)
+    np.testing.assert_array_equal(bow.indices, expect.indices)
+    np.testing.assert_array_equal(bow.data, expect.data)
+    np.testing.assert_array_equal(a.idf_, b.idf_)
+
+
+@pytest.mark.parametrize("binary", [True, False])
+def test_node_sample_fits_big_nodes_on_a_sample_only(rng, binary):
+    x = _binary(rng, 3000) if binary else rng.random((3000, 6), dtype=np.float32)
+    off = np.arange(0, 3001, 100)
+    kw = dict(branching=4, levels=3, seed=1, max_descriptors=None)
+    full = VocabularyTree(**kw, node_sample=None).fit(x, off)
+    # every node is smaller than the sample: no sampling, the same tree bit for bit
+    same = VocabularyTree(**kw, node_sample=3000).fit(x, off)
+    for ca, cb in zip(full.level_centres_, same.level_centres_, strict=True):
+        np.testing.assert_array_equal(ca, cb)
+    # the root (3000 rows) and its children (~750) exceed 200: fitted on samples, a new tree
+    # that is still a proper tree (descent = brute force) and deterministic
+    a = VocabularyTree(**kw, node_sample=200).fit(x, off)
+    b = VocabularyTree(**kw, node_sample=200).fit(x, off)
+    assert not np.array_equal(a.level_centres_[0], full.level_centres_[0])
+    for ca, cb in zip(a.level_centres_, b.level_centres_, strict=True):
+        np.testing.assert_array_equal(ca, cb)
+    np.testing.assert_array_equal(a.words(x[:300]), _brute_descend(a, x[:300]))
+    # on clustered data the sampled tree quantises as well as the full one (within 5 %)
+    proto = _binary(rng, 8) if binary else rng.random((8, 6), dtype=np.float32) * 10
+    which = rng.integers(0, 8, 3000)
+    if binary:
+        noise = _binary(rng, 3000, p=0.1)
+        y = proto[which] ^ noise
+    else:
+        y = (proto[which] + rng.normal(0, 1, (3000, 6))).astype(np.float32)
+
+    def error(voc: VocabularyTree) -> float:
+        c = voc.level_centres_[-1][voc.words(y)]
+        if binary:
+            return float(np.unpackbits(c ^ y, axis=1).sum(axis=1).mean())
+        return float(np.sqrt(((c - y) ** 2).sum(axis=1)).mean())
+
+    full_err = error(VocabularyTree(**kw, node_sample=None).fit(y, off))
+    sampled_err = error(VocabularyTree(**kw, node_sample=200).fit(y, off))
+    assert sampled_err <= 1.05 * full_err
+
+
+def test_node_sample_is_validated_and_stored(rng, tmp_path):
+    with pytest.raises(InputError, match="node_sample"):
+        VocabularyTree(branching=4, node_sample=3).fit(_binary(rng, 50), [0, 50])
+    voc = VocabularyTree(branching=4, levels=2, node_sample=100).fit(_binary(rng, 500), [0, 500])
+    voc.save(tmp_path / "v.voc")
+    assert VocabularyTree.load(tmp_path / "v.voc").node_sample == 100
+
+
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     m=st.integers(1, 120),

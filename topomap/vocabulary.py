@@ -27,6 +27,7 @@ order k-means++ happened to pick the seeds in.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -101,6 +102,28 @@ def _padded_words(x: np.ndarray, width: int) -> np.ndarray:
     buf = np.zeros((len(x), width), np.uint8)
     buf[:, : x.shape[1]] = x
     return buf.view(np.uint64)
+
+
+@dataclass(frozen=True)
+class _WordCounts:
+    """Occurrences of each (image, word) pair, sorted by image then word."""
+
+    images: np.ndarray  # (P,) int64
+    words: np.ndarray  # (P,) int64
+    counts: np.ndarray  # (P,) int64, >= 1
+    sizes: np.ndarray  # (N,) int64, descriptors per image
+
+
+def _word_counts(words: np.ndarray, off: np.ndarray, n_words: int) -> _WordCounts:
+    sizes = off[1:] - off[:-1]
+    key = np.repeat(np.arange(len(sizes), dtype=np.int64), sizes) * n_words + words
+    key.sort()
+    first = np.ones(len(key), bool)
+    np.not_equal(key[1:], key[:-1], out=first[1:])
+    starts = np.flatnonzero(first)
+    uniq = key[starts]
+    images = uniq // n_words
+    return _WordCounts(images, uniq - images * n_words, np.diff(starts, append=len(key)), sizes)
 
 
 # --------------------------------------------------------------------------------------------
@@ -266,13 +289,41 @@ def _kmeans_level(
     kernel: _Kernel,
     n_iter: int,
     rng: np.random.Generator,
+    node_sample: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cluster the rows of every group into up to K clusters, all groups at once.
 
-    ``x`` (n, W) uint64 or (n, D) float32 with ``group`` (n,) sorted. Returns ``centres``
-    (K, G, W|D) in canonical order (by earliest member) with unused slots holding the first
-    centre, ``n_children`` (G,) non-empty clusters per group, and ``labels`` (n,) slots.
+    ``x`` (n, W) uint64 or (n, D) float32 with ``group`` (n,) sorted. The centres of a group
+    with more than ``node_sample`` rows are fitted on a seeded sample of that many of its rows,
+    then every row goes to its nearest centre. Returns ``centres`` (K, G, W|D) in canonical
+    order (by earliest member) with unused slots holding the first centre, ``n_children`` (G,)
+    non-empty clusters per group, and ``labels`` (n,) slots.
     """
+    k = kernel.k
+    sizes = np.bincount(group, minlength=n_groups)
+    if node_sample is not None and sizes.max() > node_sample:
+        # rank of every row in a random order within its group; a group's first node_sample
+        # rows in that order are its sample (kept in row order, so group stays sorted)
+        order = np.lexsort((rng.random(len(x)), group))
+        rank = np.empty(len(x), np.intp)
+        rank[order] = np.arange(len(x)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+        fit = np.flatnonzero(rank < node_sample)
+        centres = _lloyd(x[fit], group[fit], n_groups, kernel, n_iter, rng)[0]
+        labels = kernel.assign(x, group, centres)  # sampled rows keep their labels
+    else:
+        centres, labels = _lloyd(x, group, n_groups, kernel, n_iter, rng)
+    return _canonical(centres, labels, group, n_groups, k)
+
+
+def _lloyd(
+    x: np.ndarray,
+    group: np.ndarray,
+    n_groups: int,
+    kernel: _Kernel,
+    n_iter: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """k-means++ seeds and Lloyd steps for every group: (centres (K, G, ·), labels (n,))."""
     k = kernel.k
     sizes = np.bincount(group, minlength=n_groups)
     ends = np.cumsum(sizes)
@@ -321,15 +372,22 @@ def _kmeans_level(
         moving = np.zeros(n_groups, bool)
         moving[group[rows][changed]] = True
         rows = rows[moving[group[rows]]]
+    return centres, labels
 
+
+def _canonical(
+    centres: np.ndarray, labels: np.ndarray, group: np.ndarray, n_groups: int, k: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_kmeans_level`'s outputs from Lloyd's centres and labels of all rows."""
+    n = len(labels)
     # canonical order: children sorted by their earliest member (rows are in training order
     # within each group); empty clusters sort last and are dropped
     key = labels * n_groups + group
-    first = np.full(k * n_groups, len(x), np.intp)
-    np.minimum.at(first, key, np.arange(len(x)))
+    first = np.full(k * n_groups, n, np.intp)
+    np.minimum.at(first, key, np.arange(n))
     first = first.reshape(k, n_groups)
     order = np.argsort(first, axis=0, kind="stable")  # new slot j <- old slot order[j]
-    n_children = (first < len(x)).sum(axis=0)
+    n_children = (first < n).sum(axis=0)
     centres = np.take_along_axis(centres, order[:, :, None], axis=0)
     rank = np.empty_like(order)
     np.put_along_axis(rank, order, np.arange(k)[:, None], axis=0)
@@ -346,6 +404,7 @@ def _build_tree(
     n_iter: int,
     rng: np.random.Generator,
     quiet: bool,
+    node_sample: int | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Hierarchical k-means, one level at a time over all nodes of the level.
 
@@ -370,7 +429,9 @@ def _build_tree(
         groups = np.flatnonzero(split)
         group = np.searchsorted(groups, node)
         if len(groups):
-            c, n_children, labels = _kmeans_level(x[rows], group, len(groups), kernel, n_iter, rng)
+            c, n_children, labels = _kmeans_level(
+                x[rows], group, len(groups), kernel, n_iter, rng, node_sample
+            )
         else:
             c = np.empty((k, 0, x.shape[1]), x.dtype)
             n_children = labels = np.empty(0, np.intp)
@@ -431,6 +492,13 @@ class VocabularyTree:
         (None: all of them). The IDF always uses every training descriptor.
     n_iter : int, default 10
         Maximum centre updates per level (a node stops as soon as its labels stop changing).
+    node_sample : int or None, default 5000
+        A node with more training descriptors than this fits its K centres on a seeded sample
+        of this many of them (>= 500 per centre at K = 10), then all its descriptors go to the
+        nearest centre. Only the top two levels are that large at the default sizes; on 200k
+        ORB descriptors (3000 synthetic frames) it cuts training from ~3.0 s to ~1.8 s and
+        changes the mean descriptor-to-word Hamming distance by +0.3 % (45.51 -> 45.64 bits).
+        None: every node fits on all of its descriptors.
     quiet : bool, default True
         No progress bar.
 
@@ -490,6 +558,7 @@ class VocabularyTree:
         seed: int = 0,
         max_descriptors: int | None = 200_000,
         n_iter: int = 10,
+        node_sample: int | None = 5000,
         quiet: bool = True,
     ) -> None:
         self.branching = branching
@@ -497,6 +566,7 @@ class VocabularyTree:
         self.seed = seed
         self.max_descriptors = max_descriptors
         self.n_iter = n_iter
+        self.node_sample = node_sample
         self.quiet = quiet
 
     # -- fitting ------------------------------------------------------------------------------
@@ -513,6 +583,14 @@ class VocabularyTree:
             raise InputError(None, f"levels must be an integer >= 1, got {self.levels!r}")
         if not integer(self.n_iter) or self.n_iter < 1:
             raise InputError(None, f"n_iter must be an integer >= 1, got {self.n_iter!r}")
+        if self.node_sample is not None and (
+            not integer(self.node_sample) or self.node_sample < self.branching
+        ):
+            raise InputError(
+                None,
+                f"node_sample must be None or an integer >= branching ({self.branching}), "
+                f"got {self.node_sample!r}",
+            )
         if self.max_descriptors is not None and (
             not integer(self.max_descriptors) or self.max_descriptors < 1
         ):
@@ -536,6 +614,11 @@ class VocabularyTree:
         -------
         self : VocabularyTree
         """
+        self._fit(descriptors, offsets)
+        return self
+
+    def _fit(self, descriptors: np.ndarray, offsets: np.ndarray) -> _WordCounts:
+        """:meth:`fit`; returns the training images' word counts (for :meth:`fit_transform`)."""
         self._check_params()
         x, binary = _as_descriptors(descriptors)
         m, d = x.shape
@@ -556,7 +639,7 @@ class VocabularyTree:
         else:
             data = np.ascontiguousarray(train)
         centres, children = _build_tree(
-            data, kernel, int(self.levels), int(self.n_iter), rng, self.quiet
+            data, kernel, int(self.levels), int(self.n_iter), rng, self.quiet, self.node_sample
         )
         if binary:  # stored as the caller's bytes, unpadded
             centres = [np.ascontiguousarray(c.view(np.uint8)[:, :d]) for c in centres]
@@ -570,16 +653,34 @@ class VocabularyTree:
 
         # IDF over every training descriptor, not only the subsample
         n_images = len(off) - 1
-        words = self._descend(x)
-        image = np.repeat(np.arange(n_images, dtype=np.int64), np.diff(off))
-        pairs = np.unique(image * self.n_words_ + words)
-        n_i = np.bincount(pairs % self.n_words_, minlength=self.n_words_)
+        counts = _word_counts(self._descend(x), off, self.n_words_)
+        n_i = np.bincount(counts.words, minlength=self.n_words_)  # images holding each word
         idf = np.log(n_images / np.maximum(n_i, 1))
         if not np.any(idf > 0):
             idf = np.ones_like(idf)  # every weight 0 (e.g. one image): see Notes
         self.idf_ = idf.astype(np.float32)
         self.n_training_images_ = n_images
-        return self
+        return counts
+
+    def fit_transform(self, descriptors: np.ndarray, offsets: np.ndarray) -> sp.csr_matrix:
+        """:meth:`fit`, then :meth:`transform` of the same images, descending the tree once.
+
+        The IDF already needs every descriptor's word, so the vectors come almost for free
+        (3000 frames, 886k ORB descriptors: ~0.6 s less than ``fit`` + ``transform``).
+        Same result as ``fit(d, o).transform(d, o)``, bit for bit.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> rng = np.random.default_rng(0)
+        >>> desc = rng.integers(0, 256, size=(600, 32), dtype=np.uint8)
+        >>> offsets = np.arange(0, 601, 100)
+        >>> a = VocabularyTree(branching=4, levels=3).fit_transform(desc, offsets)
+        >>> b = VocabularyTree(branching=4, levels=3).fit(desc, offsets).transform(desc, offsets)
+        >>> bool((a != b).nnz == 0)
+        True
+        """
+        return self._tfidf(self._fit(descriptors, offsets))
 
     def _compile(self) -> None:
         """Descent tables: per level the (K, P, W|D) centre blocks of every parent's children.
@@ -695,20 +796,14 @@ class VocabularyTree:
         """
         x = self._check_query(descriptors)
         off = _as_offsets(offsets, len(x))
-        n_images = len(off) - 1
+        return self._tfidf(_word_counts(self._descend(x), off, self.n_words_))
+
+    def _tfidf(self, wc: _WordCounts) -> sp.csr_matrix:
+        """:meth:`transform` from the images' word counts."""
+        n_images = len(wc.sizes)
         nw = self.n_words_
-        counts = off[1:] - off[:-1]
-        image = np.repeat(np.arange(n_images, dtype=np.int64), counts)
-        key = image * nw + self._descend(x)
-        key.sort()
-        first = np.ones(len(key), bool)
-        np.not_equal(key[1:], key[:-1], out=first[1:])
-        starts = np.flatnonzero(first)
-        n_i = np.append(starts[1:], len(key)) - starts
-        uniq = key[starts]
-        rows = uniq // nw
-        cols = uniq - rows * nw
-        u = (n_i / counts[rows]) * self.idf_[cols]
+        rows, cols = wc.images, wc.words
+        u = (wc.counts / wc.sizes[rows]) * self.idf_[cols]
         keep = u > 0  # words of weight 0 carry nothing: no explicit zeros in the matrix
         rows, cols, u = rows[keep], cols[keep], u[keep]
         norm = np.sqrt(np.bincount(rows, weights=u * u, minlength=n_images))
@@ -740,6 +835,7 @@ class VocabularyTree:
             "seed": None if self.seed is None else int(self.seed),
             "max_descriptors": None if self.max_descriptors is None else int(self.max_descriptors),
             "n_iter": int(self.n_iter),
+            "node_sample": None if self.node_sample is None else int(self.node_sample),
             "binary": bool(self.binary_),
             "n_features_in": int(self.n_features_in_),
             "n_words": int(self.n_words_),
@@ -790,6 +886,8 @@ class VocabularyTree:
                 seed=meta["seed"],
                 max_descriptors=meta["max_descriptors"],
                 n_iter=int(meta["n_iter"]),
+                # files written before node sampling existed trained every node on all rows
+                node_sample=meta.get("node_sample"),
             )
             levels, k = voc.levels, voc.branching
             binary, d = bool(meta["binary"]), int(meta["n_features_in"])

@@ -9,7 +9,7 @@ the number of regions. Features are cached, so a second run takes seconds per bu
 Usage (from the project root)::
 
     python benchmarks/bench_synthetic_map.py [WORLD ...] [--seeds 0 1 2 3]
-        [--backend igraph] [--cache /tmp/fcache]
+        [--backend igraph] [--cache /tmp/fcache] [--variants default "no context" ...]
 
 ``WORLD`` defaults to /tmp/wf when it exists, else a world rendered with
 ``topomap.sim.simulate`` into a temporary folder (default parameters: 1600 frames, cloudy,
@@ -64,7 +64,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
     ap.add_argument("--backend", default="igraph")
     ap.add_argument("--cache", default="/tmp/fcache", help="feature cache folder")
+    ap.add_argument(
+        "--variants", nargs="+", help="only these variants (default: all), e.g. default"
+    )
     args = ap.parse_args(argv)
+    variants = _variants(args.backend)
+    unknown = set(args.variants or []) - set(variants)
+    if unknown:
+        ap.error(f"unknown variants {sorted(unknown)}; choose from {sorted(variants)}")
 
     import topomap.merge as merge_module
 
@@ -83,7 +90,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{'variant':<14}{'seed':>5}{'reg':>5}{'ARI':>7}{'NMI':>7}{'mean%':>7}{'max%':>6} | "
             + " ".join(f"{p:>5s}" for p in places)
         )
-        for name, config in _variants(args.backend).items():
+        for name, config in variants.items():
+            if args.variants and name not in args.variants:
+                continue
             aris = []
             for seed in args.seeds:
                 saved = dict(ROBUST_DEFAULTS)

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from topomap.errors import InputError
 from topomap.similarity import (
     S_MIN,
+    context_similarity_matrix,
     dense_graph,
     knn_graph,
     similarity_matrix,
@@ -73,6 +74,40 @@ def test_knn_with_all_neighbours_equals_dense(rng):
     d = dense_graph(similarity_matrix(v))
     assert np.array_equal(g.edges, d.edges)
     assert np.allclose(g.weights, d.weights, atol=1e-6)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n=st.integers(2, 60), k=st.integers(1, 12), levels=st.integers(1, 4), seed=st.integers(0, 999)
+)
+def test_top_k_is_the_stable_sort_cut_at_k(n, k, levels, seed):
+    from topomap.similarity import _top_k
+
+    rng = np.random.default_rng(seed)
+    s = rng.integers(0, levels, (5, n)).astype(np.float32)  # few levels: ties everywhere
+    s[0, 0] = -np.inf
+    k = min(k, n)
+    got = _top_k(s, k)
+    expect = np.zeros_like(got)
+    np.put_along_axis(expect, np.argsort(-s, axis=1, kind="stable")[:, :k], True, axis=1)
+    np.testing.assert_array_equal(got, expect)
+
+
+def test_knn_graph_with_context_is_knn_of_the_windows(rng):
+    dense = _unit_rows(rng, 70, 30, 0.3)
+    dense[[5, 6]] = 0.0  # empty frames
+    v = sp.csr_matrix(dense)
+    for frames in (1, 3):
+        got = knn_graph(v, k=6, block=16, context=frames)
+        expect = knn_graph(temporal_context(v, frames), k=6, block=16)
+        np.testing.assert_array_equal(got.edges, expect.edges)
+        s = context_similarity_matrix(v, frames)
+        np.testing.assert_allclose(got.weights, s[got.edges[:, 0], got.edges[:, 1]], atol=1e-6)
+    assert np.array_equal(knn_graph(v, k=6, context=0).edges, knn_graph(v, k=6).edges)
+    with pytest.raises(InputError, match="context"):
+        knn_graph(v, k=3, context=1, similarity=lambda a, b: a @ b.T)
+    with pytest.raises(InputError, match="context"):
+        knn_graph(v, k=3, context=-1)
 
 
 # ------------------------------------------------------------------ temporal context

@@ -330,15 +330,15 @@ def build_map_timed(
             seed=config.seed,
             max_descriptors=config.vocabulary_descriptors,
             quiet=quiet,
-        ).fit(features.descriptors, features.offsets)
-        lap("vocabulary")
-        signatures = vocab.transform(features.descriptors, features.offsets)
-        lap("bow")
+        )
+        # one descent of the tree serves the IDF and the vectors
+        signatures = vocab.fit_transform(features.descriptors, features.offsets)
+        lap("vocabulary+bow")
         if config.graph == "dense":
             similarity = context_similarity_matrix(signatures, config.context)
             graph = dense_graph(similarity)
         else:
-            graph = knn_graph(temporal_context(signatures, config.context), k=config.knn)
+            graph = knn_graph(signatures, k=config.knn, context=config.context)
     else:
         signatures, score, signature_state = _plugin_signature(seq, features, config, quiet)
         lap("signature")

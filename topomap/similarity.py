@@ -251,18 +251,59 @@ def dense_graph(similarity: np.ndarray) -> WeightedGraph:
     return WeightedGraph(n, np.stack([i[keep], j[keep]], axis=1).astype(np.int64), w[keep])
 
 
+def _top_k(s: np.ndarray, k: int) -> np.ndarray:
+    """(B, N) bool: each row's ``k`` largest entries, ties going to the smaller index.
+
+    The same set as a stable argsort of ``-s`` cut at ``k``, from one partition and a few
+    passes instead of a sort (3000 columns: ~6x faster). ``s`` must have no NaN.
+    """
+    kth = -np.partition(-s, k - 1, axis=1)[:, k - 1 : k]  # the k-th largest value of each row
+    better = s > kth
+    tie = s == kth
+    need = k - better.sum(axis=1, keepdims=True)  # >= 1: the k-th value itself is a tie
+    return better | (tie & (np.cumsum(tie, axis=1) <= need))
+
+
+def _context_norms(csr: sp.csr_matrix, frames: int) -> np.ndarray:
+    """L2 norms of the summed windows of :func:`temporal_context` (before normalising)."""
+    n = csr.shape[0]
+    window = sp.diags(
+        [np.ones(n - abs(d)) for d in range(-frames, frames + 1)],
+        list(range(-frames, frames + 1)),
+        shape=(n, n),
+        format="csr",
+    )
+    summed = sp.csr_matrix(window @ csr.astype(np.float64))
+    return np.sqrt(np.asarray(summed.multiply(summed).sum(axis=1)).ravel())
+
+
 def knn_graph(
     vectors: sp.csr_matrix | np.ndarray,
     k: int = 20,
     *,
     block: int = 1024,
     similarity: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    context: int = 0,
 ) -> WeightedGraph:
     """Sparse graph: each frame keeps its ``k`` most similar frames, symmetrised (union).
 
     Memory is O(N k + block N): the N x N matrix is never held, so long sequences fit.
     Edge weight = Balaska similarity S, or ``similarity(a, b)`` (any signature's score,
     made positive by :func:`positive_weights`). Ties are broken by frame index.
+
+    Parameters
+    ----------
+    vectors : (N, W) sparse or dense
+        L2-normalised signatures (the Balaska S) or any rows ``similarity`` accepts.
+    k : int, default 20
+    block : int, default 1024
+        Rows of the similarity computed at a time.
+    similarity : callable or None
+        ``similarity(a, b)`` -> (len(a), len(b)) scores; None: Balaska S of the rows.
+    context : int, default 0
+        S between the frames' :func:`temporal_context` windows of this half-width, computed
+        as :func:`context_similarity_matrix` does (window sums of the frames' inner products,
+        block by block), not from the denser window vectors. Only with ``similarity=None``.
 
     Examples
     --------
@@ -271,6 +312,9 @@ def knn_graph(
     [[0, 1], [2, 3]]
     """
     _check_vectors(vectors, "vectors")
+    _check_window(context)
+    if context and similarity is not None:
+        raise InputError(None, "context is for the Balaska S; a custom similarity gets its own")
     n = vectors.shape[0]
     if k < 1:
         raise InputError(None, f"k must be >= 1, got {k}")
@@ -279,22 +323,31 @@ def knn_graph(
         return WeightedGraph(n, np.zeros((0, 2), np.int64), np.zeros(0))
     rows, cols, vals = [], [], []
     csr = sp.csr_matrix(vectors) if not sp.issparse(vectors) else vectors.tocsr()
-    rows_of = csr if similarity is None else vectors
+    if context:
+        norm = _context_norms(csr, context)
+        scale = np.divide(1.0, norm, out=np.zeros_like(norm), where=norm > 0)
     for start in range(0, n, block):
         stop = min(start + block, n)
-        if similarity is None:
-            s = distance_to_similarity(_gram(csr[start:stop], csr))
+        if similarity is not None:
+            s = np.array(similarity(vectors[start:stop], vectors), dtype=np.float32)
+        elif context:
+            # the block's windows reach `context` rows beyond it (cut at the sequence ends)
+            lo, hi = max(0, start - context), min(n, stop + context)
+            gram = _window_sums(_gram(csr[lo:hi], csr).astype(np.float64), context, 1)
+            gram = _window_sums(gram, context, 0)[start - lo : stop - lo]
+            gram *= scale[start:stop, None]
+            gram *= scale[None, :]
+            s = distance_to_similarity(gram.astype(np.float32))
         else:
-            s = np.array(similarity(rows_of[start:stop], rows_of), dtype=np.float32)
+            s = distance_to_similarity(_gram(csr[start:stop], csr))
         s[np.arange(stop - start), np.arange(start, stop)] = -np.inf  # no self-loops
-        # stable top-k: sort by (-S, index)
-        idx = np.argsort(-s, axis=1, kind="stable")[:, :k]
-        rows.append(np.repeat(np.arange(start, stop), k))
-        cols.append(idx.ravel())
-        vals.append(np.take_along_axis(s, idx, axis=1).ravel())
+        r, c = np.nonzero(_top_k(s, k))
+        rows.append(r + start)
+        cols.append(c)
+        vals.append(s[r, c])
     r, c, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals).astype(np.float64)
-    lo, hi = np.minimum(r, c), np.maximum(r, c)
-    key = lo * n + hi
+    lo_, hi_ = np.minimum(r, c), np.maximum(r, c)
+    key = lo_ * n + hi_
     key, first = np.unique(key, return_index=True)
     edges = np.stack([key // n, key % n], axis=1).astype(np.int64)
     w = w[first]

@@ -156,8 +156,18 @@ def test_context_similarity_matrix_equals_windows_then_similarity(rng):
 
     v = _unit_rows(rng, 50, 30)
     v[[3, 4]] = 0.0  # empty frames
-    for frames in (0, 1, 4):
+    for frames in (0, 1, 4, 60):  # 60: every window is the whole sequence
         expect = similarity_matrix(temporal_context(sp.csr_matrix(v), frames))
         got = context_similarity_matrix(sp.csr_matrix(v), frames)
         assert got.dtype == np.float32 and got.shape == (50, 50)
         np.testing.assert_allclose(got, expect, atol=2e-6)
+
+
+@pytest.mark.parametrize("n, frames", [(1, 0), (1, 3), (2, 1), (6, 2), (6, 9)])
+def test_window_sums_are_the_clipped_window_totals(rng, n, frames):
+    from topomap.similarity import _window_sums
+
+    a = rng.random((n, 3))
+    expect = np.stack([a[max(0, i - frames) : i + frames + 1].sum(axis=0) for i in range(n)])
+    np.testing.assert_allclose(_window_sums(a, frames, 0), expect, rtol=1e-12)
+    np.testing.assert_allclose(_window_sums(a.T.copy(), frames, 1), expect.T, rtol=1e-12)

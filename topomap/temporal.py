@@ -89,24 +89,24 @@ def refine_boundaries(
 ) -> np.ndarray:
     """Give the frames next to a community switch the community of the nearest settled frame.
 
-        Appearance changes a few metres before the robot crosses a door: approaching a door from
-        the corridor the camera already sees the room, leaving a room it already sees the corridor.
-        Louvain follows the appearance, so every community switch lies off the real crossing, by up
-        to a door-approach on either side, and the temporal pieces straddle two places. Frames
-        within ``distance`` metres of path from a switch are *unsettled*; each takes the community
-        of the settled frame nearest to it in space (odometry), which is on the side of the door it
-        is really on. Settled frames keep their community. Not in the paper (``distance=0`` turns
-        it off); topomap's default, see ``benchmarks/bench_synthetic_map.py``.
+    Appearance changes a few metres before the robot crosses a door: approaching a door from
+    the corridor the camera already sees the room, leaving a room it already sees the corridor.
+    Louvain follows the appearance, so every community switch lies off the real crossing, by up
+    to a door-approach on either side, and the temporal pieces straddle two places. Frames
+    within ``distance`` metres of path from a switch are *unsettled*; each takes the community
+    of the settled frame nearest to it in space (odometry), which is on the side of the door it
+    is really on. Settled frames keep their community. Not in the paper (``distance=0`` turns
+    it off); topomap's default, see ``benchmarks/bench_synthetic_map.py``.
 
-        Parameters
-        ----------
-        communities : (N,) integer array
-            Louvain community of each frame, in sequence order.
-        positions : (N, 2) or (N, 3) float
-            Odometry positions in metres.
-        distance : float, default 1.25
-            Half-width, in metres of travelled path, of the unsettled zone around each switch.
-            1.25 m is about a door approach at indoor speeds; 0 returns ``communities`` unchanged.
+    Parameters
+    ----------
+    communities : (N,) integer array
+        Louvain community of each frame, in sequence order.
+    positions : (N, 2) or (N, 3) float
+        Odometry positions in metres.
+    distance : float, default 1.25
+        Half-width, in metres of travelled path, of the unsettled zone around each switch.
+        1.25 m is about a door approach at indoor speeds; 0 returns ``communities`` unchanged.
     passes : int, default 1
         Repeat while anything changes, at most this often: a short run left between two
         reassigned stretches is itself next to switches and is absorbed on the next pass
@@ -114,29 +114,29 @@ def refine_boundaries(
         communities from both ends: on the synthetic world 3 passes split the corridor
         (ARI 0.80 -> 0.65), so the default is one.
 
-        Returns
-        -------
-        communities : (N,) int64
-            Refined communities (a subset of the input ids). Unchanged when no frame is settled.
+    Returns
+    -------
+    communities : (N,) int64
+        Refined communities (a subset of the input ids). Unchanged when no frame is settled.
 
-        Raises
-        ------
-        InputError
-            Shape mismatches, non-finite positions, negative ``distance``.
+    Raises
+    ------
+    InputError
+        Shape mismatches, non-finite positions, negative ``distance``.
 
-        Examples
-        --------
-        A corridor (x < 5, community 0) and a room beyond a door at x = 5, driven in and back out.
+    Examples
+    --------
+    A corridor (x < 5, community 0) and a room beyond a door at x = 5, driven in and back out.
     Louvain switched 1 m early going in (the room is in view at x = 4) and 1 m early coming out
     (the corridor is in view at x = 6):
 
-        >>> import numpy as np
-        >>> x = np.r_[np.linspace(0, 10, 21), np.linspace(10, 0, 21)]  # 0.5 m steps
-        >>> positions = np.column_stack([x, np.r_[np.zeros(21), np.full(21, 0.2)]])
-        >>> communities = np.r_[x[:21] >= 4, x[21:] > 6].astype(int)
-        >>> refined = refine_boundaries(communities, positions, distance=1.0)
-        >>> float(x[:21][refined[:21] == 1].min()), float(x[21:][refined[21:] == 1].min())
-        (5.0, 5.5)
+    >>> import numpy as np
+    >>> x = np.r_[np.linspace(0, 10, 21), np.linspace(10, 0, 21)]  # 0.5 m steps
+    >>> positions = np.column_stack([x, np.r_[np.zeros(21), np.full(21, 0.2)]])
+    >>> communities = np.r_[x[:21] >= 4, x[21:] > 6].astype(int)
+    >>> refined = refine_boundaries(communities, positions, distance=1.0)
+    >>> float(x[:21][refined[:21] == 1].min()), float(x[21:][refined[21:] == 1].min())
+    (5.0, 5.5)
     """
     c = np.asarray(communities)
     if c.ndim != 1 or (c.size and not np.issubdtype(c.dtype, np.integer)):

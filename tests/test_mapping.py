@@ -146,3 +146,22 @@ def test_default_world_end_to_end(tmp_path):
     assert r.mean_misclustered_pct <= 10.0
     assert r.max_misclustered_pct <= 25.0
     assert r.n_regions >= 5
+
+
+@pytest.mark.parametrize("bad", [-1, 3, 2.5, True])
+def test_vocabulary_node_sample_is_validated(bad):
+    with pytest.raises(InputError, match="vocabulary_node_sample"):
+        MapConfig(vocabulary_node_sample=bad)
+
+
+def test_vocabulary_node_sample_reaches_the_tree(small_world):
+    """0 fits every node on all its rows (DBoW2, the paper preset); N samples big nodes."""
+    seq = read_sequence(small_world)
+    full = build_map(seq, MapConfig(levels=3, vocabulary_node_sample=0), quiet=True)
+    sampled = build_map(seq, MapConfig(levels=3, vocabulary_node_sample=50), quiet=True)
+    assert full.vocabulary.node_sample is None and sampled.vocabulary.node_sample == 50
+    # the small world's root holds far more than 50 training rows: its centres differ
+    assert not np.array_equal(
+        full.vocabulary.level_centres_[0], sampled.vocabulary.level_centres_[0]
+    )
+    assert MapConfig.from_dict(full.config).vocabulary_node_sample == 0

@@ -24,6 +24,8 @@ _CONFIG_HELP = {
     "branching": "vocabulary tree branches K (paper: 10)",
     "levels": "vocabulary tree levels L (paper: 5)",
     "vocabulary_descriptors": "descriptors sampled to train the vocabulary",
+    "vocabulary_node_sample": "vocabulary tree nodes with more rows fit their centres on a "
+    "sample of this many (0: all rows, as DBoW2)",
     "graph": "similarity graph: dense (complete, paper parity) or knn (sparse)",
     "knn": "neighbours per frame in knn mode",
     "context": "temporal context: sum each frame's signature over this many frames either side "

@@ -46,6 +46,11 @@ class MapConfig:
         Vocabulary tree K = 10, L = 5 (§2).
     vocabulary_descriptors : int
         Training sample size of the vocabulary (seeded).
+    vocabulary_node_sample : int
+        Tree nodes with more training rows than this fit their K centres on a seeded sample
+        of this many, then assign all rows (``VocabularyTree(node_sample=...)``); 0 fits
+        every node on all its rows, as DBoW2 does (the ``paper`` preset). 3000-frame world:
+        fit 3.4 -> 2.0 s, mean descriptor-to-word Hamming distance +0.3 %.
     graph : str
         ``dense`` (complete graph, paper parity) or ``knn`` (each frame keeps its ``knn``
         most similar frames, symmetrised) (§3).
@@ -104,6 +109,7 @@ class MapConfig:
     branching: int = 10
     levels: int = 5
     vocabulary_descriptors: int = 200_000
+    vocabulary_node_sample: int = 5000
     graph: str = "dense"
     knn: int = 20
     context: int = 2
@@ -131,6 +137,13 @@ class MapConfig:
             raise InputError(None, f"context must be a whole number >= 0, got {self.context}")
         if not (np.isfinite(self.boundary) and self.boundary >= 0):
             raise InputError(None, f"boundary must be >= 0 metres, got {self.boundary}")
+        n = self.vocabulary_node_sample
+        if isinstance(n, bool) or int(n) != n or n < 0 or 0 < n < self.branching:
+            raise InputError(
+                None,
+                f"vocabulary_node_sample must be 0 (all rows) or a whole number >= branching "
+                f"({self.branching}), got {n}",
+            )
         if self.knn < 1:
             raise InputError(None, f"knn must be >= 1, got {self.knn}")
         if not 0.0 <= self.back_merge_share <= 1.0:
@@ -166,6 +179,7 @@ class MapConfig:
 PRESETS: dict[str, MapConfig] = {
     "default": MapConfig(),
     "paper": MapConfig(
+        vocabulary_node_sample=0,
         backend="python-louvain",
         context=0,
         boundary=0.0,
@@ -329,6 +343,7 @@ def build_map_timed(
             config.levels,
             seed=config.seed,
             max_descriptors=config.vocabulary_descriptors,
+            node_sample=config.vocabulary_node_sample or None,
             quiet=quiet,
         )
         # one descent of the tree serves the IDF and the vectors

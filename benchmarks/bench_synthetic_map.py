@@ -54,6 +54,7 @@ def _variants(backend: str) -> dict[str, MapConfig]:
         "no context": replace(base, context=0),
         "no boundary": replace(base, boundary=0.0),
         "no loop link": base,  # run with centroid_fraction = 0 (see below)
+        "no excursion": base,  # run with excursion_fraction = 0 (see below)
         "paper preset": replace(PRESETS["paper"], backend=backend, region_vocabulary_alpha=0.0),
     }
 
@@ -98,6 +99,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 saved = dict(ROBUST_DEFAULTS)
                 if name == "no loop link":
                     merge_module.ROBUST_DEFAULTS["centroid_fraction"] = 0.0
+                if name == "no excursion":
+                    merge_module.ROBUST_DEFAULTS["excursion_fraction"] = 0.0
                 try:
                     m = build_map_timed(
                         seq, replace(config, seed=seed), features=feats, quiet=True

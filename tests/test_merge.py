@@ -160,7 +160,8 @@ def test_robust_joins_the_two_halves_of_a_loop_round_a_room() -> None:
     assert merge_pieces(pieces, pos).groups.tolist() == [0, 1, 1, 0]
     off = merge_pieces(pieces, pos, centroid_fraction=0.0)
     assert off.groups.tolist() == [0, 1, 2, 0]
-    # not consecutive in time (a corridor pass in between): no centroid link
+    # not consecutive in time (a corridor pass in between, reached by odometry jumps): no
+    # centroid link, and no excursion link (half1 ends where half2 starts, but by a jump)
     p2, x2 = _pieces_from_paths(half1, corridor_in, half2)
     assert merge_pieces(p2, x2).n_groups == 3
 
@@ -176,7 +177,9 @@ def test_robust_matches_brute_force() -> None:
     )
     p = temporal_split(c)
     n = int(p.max()) + 1
-    res = merge_pieces(p, pos, min_extent=0.0, max_offset=100.0, centroid_fraction=0.0)
+    res = merge_pieces(
+        p, pos, min_extent=0.0, max_offset=100.0, centroid_fraction=0.0, excursion_fraction=0.0
+    )
     frames = [pos[p == k] for k in range(n)]
     ext = np.array([pdist(x).max() if len(x) > 1 else 0.0 for x in frames])
     expected = np.full((n, n), np.inf)
@@ -356,7 +359,40 @@ def test_robust_defaults_are_documented_values() -> None:
         "max_offset": 1.0,
         "min_extent": 0.5,
         "centroid_fraction": 0.6,
+        "excursion_fraction": 0.25,
     }
+
+
+def _room_trip(x: float, y: float) -> np.ndarray:
+    """Down through a door at (x, y) into a 2 m deep room, round it and back out."""
+    return np.vstack(
+        [
+            _line(x, y - 0.1, x, y - 2),
+            _line(x + 0.1, y - 2, x + 2, y - 2),
+            _line(x + 2, y - 1.9, x + 0.3, y - 0.1),
+        ]
+    )
+
+
+def test_excursion_link_joins_a_corridor_split_at_a_door() -> None:
+    # west corridor -> room round trip -> east corridor: the halves only touch at the door
+    west, east = _line(0, 1, 5, 1), _line(5.3, 1, 10, 1)
+    pieces, pos = _pieces_from_paths(west, _room_trip(5.0, 0.9), east)
+    res = merge_pieces(pieces, pos)
+    # gap |end(west) - start(east)| = 0.3 m; the room's depth from the gap's midpoint is its
+    # far corner (7.0, -1.1) seen from (5.15, 1.0): allowed = min(0.25 * depth, 1 m)
+    depth = np.hypot(7.0 - 5.15, -1.1 - 1.0)
+    np.testing.assert_allclose(res.dissimilarity[0, 2], 0.3 / min(0.25 * depth, 1.0), atol=1e-9)
+    assert res.groups.tolist() == [0, 1, 0]
+    assert merge_pieces(pieces, pos, excursion_fraction=0.0).groups.tolist() == [0, 1, 2]
+
+
+def test_excursion_link_ignores_a_shallow_doorway_piece() -> None:
+    # corridor -> 1 m doorway piece -> room: the doorway is no excursion (depth ~ gap)
+    pieces, pos = _pieces_from_paths(_line(0, 1, 5, 1), _line(5, 0.9, 5, 0), _line(5, -0.1, 5, -4))
+    res = merge_pieces(pieces, pos, centroid_fraction=0.0)
+    assert res.dissimilarity[0, 2] > 1
+    assert res.groups.tolist() == [0, 1, 2]
 
 
 # ------------------------------------------------------------------ evaluation helpers

@@ -70,6 +70,14 @@ ROBUST_DEFAULTS: dict[str, float] = {
     # it leaves the COLD family unchanged, 0.7 does not (bench_cold_merge.py --family).
     # 0 disables.
     "centroid_fraction": 0.6,
+    # Excursion link: a round trip into a room through one door comes back out on the side
+    # it went in. Pieces a and c around a single piece b (a -> b -> c in time, short pieces
+    # that cast no link skipped) are linked when the robot leaves a and re-enters c at the
+    # same spot: gap |end(a) - start(c)| within this fraction of b's depth (its farthest
+    # frame from that spot) and within max_offset. A corridor split at a room's door by two
+    # passes that both turn into the room is joined; a doorway piece between a corridor and
+    # a room (b shallow: depth ~ gap) is not. 0 disables.
+    "excursion_fraction": 0.25,
 }
 
 _METHODS = ("robust", "paper", "distance")
@@ -282,6 +290,16 @@ def merge_pieces(
     retrace) this link changes nothing (``bench_cold_merge.py --family``, same ARI to 3 digits);
     on the synthetic world it keeps the kitchen's loop in one region.
 
+    An *excursion link* joins pieces a and c around one piece b (a -> b -> c in time, pieces
+    too short to cast links skipped, no odometry jump) when the robot leaves a and re-enters
+    c at the same spot: gap within ``excursion_fraction`` of b's depth and within
+    ``max_offset``. A round trip through one door comes back out on the side it went in, so
+    a corridor that two passes both leave at a room's door (Louvain switching into the room
+    on both) is not cut in two there; a doorway piece between a corridor and a room is too
+    shallow to count. On the synthetic world's sunny run it mended the two builds of seeds
+    0-3 that split the corridor (ARI 0.71 -> 0.86) and changed no other; the COLD family
+    is unchanged (``bench_cold_merge.py --family``).
+
     Compared with ``"paper"``, a group can no longer form from one pair of centroids that
     happen to be close (a room's centroid next to a corridor piece's centroid): it needs half
     of one piece's path to lie along the other's. It is still a single link in the sense that
@@ -455,6 +473,40 @@ def _loop_links(
     return out
 
 
+def _excursion_links(
+    p: np.ndarray,
+    x: np.ndarray,
+    members: list[np.ndarray],
+    casts: np.ndarray,
+    prm: dict[str, float],
+) -> np.ndarray:
+    """Dissimilarity (<= 1: linked) of pieces a and c around a one-piece excursion b, else inf.
+
+    Over the pieces that cast links, in time order: a -> b -> c with c != a, driven without
+    a jump of more than ``max_offset`` from a to b and from b to c; the gap from a's last
+    frame to c's first must be within ``excursion_fraction`` of b's depth (its farthest frame
+    from the gap's midpoint) and within ``max_offset``.
+    """
+    n = len(members)
+    out = np.full((n, n), np.inf)
+    starts = np.flatnonzero(np.r_[True, p[1:] != p[:-1]])
+    runs = [int(q) for q in p[starts] if casts[q]]
+    for a, b, c in zip(runs, runs[1:], runs[2:], strict=False):
+        if a == c or b in (a, c):
+            continue
+        leave, enter = x[members[a][-1]], x[members[c][0]]
+        # the robot must drive a -> b -> c, not jump (odometry gaps, joined recordings)
+        jumps = (x[members[b][0]] - leave, enter - x[members[b][-1]])
+        if max(float(np.linalg.norm(j)) for j in jumps) > prm["max_offset"]:
+            continue
+        gap = float(np.linalg.norm(leave - enter))
+        depth = float(np.linalg.norm(x[members[b]] - 0.5 * (leave + enter), axis=1).max())
+        allowed = min(prm["excursion_fraction"] * depth, prm["max_offset"])
+        if allowed > 0:
+            out[a, c] = out[c, a] = min(out[a, c], gap / allowed)
+    return out
+
+
 def _merge_robust(
     p: np.ndarray,
     x: np.ndarray,
@@ -499,6 +551,8 @@ def _merge_robust(
     dissim = np.minimum(ratio, ratio.T)
     if prm["centroid_fraction"] > 0 and n_pieces > 1:
         dissim = np.minimum(dissim, _loop_links(p, x, members, extents, casts, centroids, prm))
+    if prm["excursion_fraction"] > 0 and n_pieces > 2:
+        dissim = np.minimum(dissim, _excursion_links(p, x, members, casts, prm))
     np.fill_diagonal(dissim, 0.0)
 
     if n_pieces < 2:

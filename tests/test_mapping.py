@@ -131,8 +131,8 @@ def test_default_world_end_to_end(tmp_path):
 
     Issue 3's target is mean mis-clustered <= 10%, no place above 25%, ARI >= 0.8. Measured
     on this world with the default config (temporal context 2 frames, boundary refinement
-    1.25 m, robust merge with loop links): ARI 0.843, mean mis-clustered 2.7%, worst place
-    16.5% (CR), 8 regions. The guard leaves a little margin on ARI for float differences
+    1.25 m, robust merge with loop and excursion links): ARI 0.842, mean mis-clustered 2.8%,
+    worst place 16.7% (CR), 8 regions. The guard leaves a little margin on ARI for float differences
     between machines; the targets on mis-clustering are asserted as they are.
     """
     from topomap.sim import simulate

@@ -165,3 +165,17 @@ def test_vocabulary_node_sample_reaches_the_tree(small_world):
         full.vocabulary.level_centres_[0], sampled.vocabulary.level_centres_[0]
     )
     assert MapConfig.from_dict(full.config).vocabulary_node_sample == 0
+
+
+@pytest.mark.parametrize("field", ["context", "vocabulary_node_sample"])
+@pytest.mark.parametrize("bad", ["abc", None, float("nan")])
+def test_whole_number_config_fields_reject_non_numbers(field, bad):
+    # a tampered map config must give a clear error, not a TypeError from int()
+    with pytest.raises(InputError, match=field):
+        MapConfig(**{field: bad})
+
+
+def test_integral_floats_from_json_become_ints():
+    c = MapConfig(context=2.0, vocabulary_node_sample=10.0)
+    assert type(c.context) is int and type(c.vocabulary_node_sample) is int
+    assert c == MapConfig(context=2, vocabulary_node_sample=10)

@@ -34,6 +34,13 @@ from topomap.vocabulary import VocabularyTree
 MERGE_METHODS = ("robust", "paper", "distance", "none")
 
 
+def _whole(v: object) -> bool:
+    """An integer, or an integral float (JSON round trips), but not a bool or a string."""
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+        return False
+    return bool(np.isfinite(v)) and float(v).is_integer()
+
+
 @dataclass(frozen=True)
 class MapConfig:
     """Every parameter of the mapping pipeline, with the papers' defaults (METHODS.md).
@@ -133,17 +140,19 @@ class MapConfig:
             raise InputError(None, f"graph must be 'dense' or 'knn', got {self.graph!r}")
         if self.merge not in MERGE_METHODS:
             raise InputError(None, f"merge must be one of {MERGE_METHODS}, got {self.merge!r}")
-        if isinstance(self.context, bool) or int(self.context) != self.context or self.context < 0:
+        if not _whole(self.context) or self.context < 0:
             raise InputError(None, f"context must be a whole number >= 0, got {self.context}")
+        object.__setattr__(self, "context", int(self.context))  # 2.0 from JSON -> 2
         if not (np.isfinite(self.boundary) and self.boundary >= 0):
             raise InputError(None, f"boundary must be >= 0 metres, got {self.boundary}")
         n = self.vocabulary_node_sample
-        if isinstance(n, bool) or int(n) != n or n < 0 or 0 < n < self.branching:
+        if not _whole(n) or n < 0 or 0 < n < self.branching:
             raise InputError(
                 None,
                 f"vocabulary_node_sample must be 0 (all rows) or a whole number >= branching "
                 f"({self.branching}), got {n}",
             )
+        object.__setattr__(self, "vocabulary_node_sample", int(n))
         if self.knn < 1:
             raise InputError(None, f"knn must be >= 1, got {self.knn}")
         if not 0.0 <= self.back_merge_share <= 1.0:

@@ -47,14 +47,21 @@ def _world(arg: str | None) -> Path:
     return Path(simulate(Path(tempfile.mkdtemp()) / "w", quiet=True))
 
 
+# variants that switch off one link of the robust merge (its defaults, not MapConfig fields)
+_ROBUST_OFF = {
+    "no loop link": {"centroid_fraction": 0.0},
+    "no excursion": {"excursion_fraction": 0.0},
+}
+
+
 def _variants(backend: str) -> dict[str, MapConfig]:
     base = MapConfig(backend=backend, region_vocabulary_alpha=0.0)
     return {
         "default": base,
         "no context": replace(base, context=0),
         "no boundary": replace(base, boundary=0.0),
-        "no loop link": base,  # run with centroid_fraction = 0 (see below)
-        "no excursion": base,  # run with excursion_fraction = 0 (see below)
+        "no loop link": base,  # with _ROBUST_OFF
+        "no excursion": base,
         "paper preset": replace(PRESETS["paper"], backend=backend, region_vocabulary_alpha=0.0),
     }
 
@@ -97,10 +104,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             aris = []
             for seed in args.seeds:
                 saved = dict(ROBUST_DEFAULTS)
-                if name == "no loop link":
-                    merge_module.ROBUST_DEFAULTS["centroid_fraction"] = 0.0
-                if name == "no excursion":
-                    merge_module.ROBUST_DEFAULTS["excursion_fraction"] = 0.0
+                merge_module.ROBUST_DEFAULTS.update(_ROBUST_OFF.get(name, {}))
                 try:
                     m = build_map_timed(
                         seq, replace(config, seed=seed), features=feats, quiet=True

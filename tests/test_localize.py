@@ -373,6 +373,59 @@ def test_partition_keeps_tight_clusters_together():
     assert all(len(np.unique(c // 30)) == 1 for c in leaves)
 
 
+def test_partition_along_exact_case():
+    # level 1: node 0 holds rows 0-5 (too many for a leaf of 4), node 1 rows 6-7
+    paths = np.array(
+        [[0, 0], [0, 0], [0, 1], [0, 1], [0, 2], [0, 3], [1, 4], [1, 4]], dtype=np.int64
+    )
+    leaves, big = L._partition_along(paths, 4)
+    # node 1 fits whole; node 0 is cut by level 2 and its children packed in sibling order
+    assert [c.tolist() for c in leaves] == [[6, 7], [0, 1, 2, 3], [4, 5]]
+    assert big == []
+    # a word holding more rows than a leaf is handed back for the k-means partition
+    leaves, big = L._partition_along(np.zeros((5, 2), np.int64), 3)
+    assert leaves == [] and [b.tolist() for b in big] == [[0, 1, 2, 3, 4]]
+
+
+@pytest.mark.parametrize("leaf", [1, 5, 40])
+def test_partition_along_properties(leaf):
+    rng = np.random.default_rng(30)
+    level1 = rng.integers(0, 4, 300)
+    paths = np.stack([level1, level1 * 10 + rng.integers(0, 10, 300)], axis=1)
+    paths = np.hstack([paths, paths[:, 1:] * 7 + rng.integers(0, 7, (300, 1))])
+    leaves, big = L._partition_along(paths, leaf)
+    rows = np.concatenate(leaves + big)
+    assert np.array_equal(np.sort(rows), np.arange(300))  # a partition of the rows
+    assert all(0 < len(c) <= leaf for c in leaves)
+    for c in leaves:  # a leaf never spans two nodes of level 1 (the tree's coarsest cut)
+        assert len(np.unique(paths[c, 0])) == 1
+    for b in big:  # only whole last-level nodes above the leaf size come back
+        assert len(b) > leaf and len(np.unique(paths[b, -1])) == 1
+
+
+def test_bow_fit_along_a_vocabulary_tree():
+    from topomap.vocabulary import VocabularyTree
+
+    rng = np.random.default_rng(31)
+    x, _, _ = clustered(rng, 12, 100, True, 32)  # 1200 rows: several leaves per region
+    regions = np.repeat([3, 8], 600)
+    offsets = np.arange(0, 1201, 50)
+    voc = VocabularyTree(4, 3, seed=0)
+    _, words = voc.fit_transform(x, offsets, return_words=True)
+    paths = voc.ancestors(words)
+    a = RegionBowLocalizer(alpha=0.3, seed=2).fit(x, regions, True, paths=paths)
+    b = RegionBowLocalizer(alpha=0.3, seed=2).fit(x, regions, True, paths=paths)
+    assert np.array_equal(a.words_, b.words_)  # seeded
+    # same word budget per region as without a tree
+    own = RegionBowLocalizer(alpha=0.3, seed=2).fit(x, regions, True)
+    assert np.array_equal(np.bincount(a.word_regions_), np.bincount(own.word_regions_))
+    assert a.localize(x[610:640]).region == 8 and a.localize(x[10:40]).region == 3
+    with pytest.raises(InputError, match="paths must be"):
+        RegionBowLocalizer().fit(x, regions, True, paths=paths[:10])
+    with pytest.raises(InputError, match="paths must be integer"):
+        RegionBowLocalizer().fit(x, regions, True, paths=paths.astype(float))
+
+
 @pytest.mark.parametrize("binary", [True, False])
 def test_grouped_nearest_matches_brute_force(binary, monkeypatch):
     rng = np.random.default_rng(17)

@@ -261,6 +261,50 @@ def test_fit_transform_equals_fit_then_transform(rng, binary):
     np.testing.assert_array_equal(bow.indices, expect.indices)
     np.testing.assert_array_equal(bow.data, expect.data)
     np.testing.assert_array_equal(a.idf_, b.idf_)
+    words_too = VocabularyTree(**kw).fit_transform(x, off, return_words=True)
+    assert (words_too[0] != bow).nnz == 0
+    np.testing.assert_array_equal(words_too[1], b.words(x))
+
+
+def _brute_path(voc: VocabularyTree, x: np.ndarray) -> np.ndarray:
+    """Every level's node on the way down, one descriptor at a time (as _brute_descend)."""
+    out = []
+    for row in x:
+        node, path = 0, []
+        for centres, children in zip(voc.level_centres_, voc.level_children_, strict=True):
+            cand = np.unique(children[node])
+            if voc.binary_:
+                d = np.unpackbits(centres[cand] ^ row, axis=1).sum(axis=1)
+            else:
+                d = ((centres[cand].astype(np.float64) - row) ** 2).sum(axis=1)
+            node = int(cand[np.argmin(d)])
+            path.append(node)
+        out.append(path)
+    return np.array(out, np.int64)
+
+
+@pytest.mark.parametrize("binary", [True, False])
+def test_ancestors_are_the_nodes_of_the_descent(rng, binary):
+    x = _binary(rng, 2000) if binary else rng.standard_normal((2000, 8)).astype(np.float32)
+    if not binary:  # two far rows: a node below K rows ends early, then passes through
+        x[:2] += 50.0
+    voc = VocabularyTree(branching=4, levels=4, seed=3).fit(x, [0, 2000])
+    if not binary:
+        assert any((ch == ch[:, :1]).all(axis=1).any() for ch in voc.level_children_[1:])
+    paths = voc.ancestors(voc.words(x))
+    assert paths.shape == (2000, 4) and paths.dtype == np.int64
+    np.testing.assert_array_equal(paths[:, -1], voc.words(x))
+    sample = rng.choice(2000, 200, replace=False)
+    np.testing.assert_array_equal(paths[sample], _brute_path(voc, x[sample]))
+    # a hierarchy: rows sharing a node share every node above it
+    for level in range(1, 4):
+        pairs = np.unique(paths[:, level - 1 : level + 1], axis=0)
+        assert len(np.unique(pairs[:, 1])) == len(pairs)
+    assert voc.ancestors(np.array([], np.int64)).shape == (0, 4)
+    with pytest.raises(InputError, match="word ids must be in"):
+        voc.ancestors(np.array([voc.n_words_]))
+    with pytest.raises(InputError, match="1-D integer"):
+        voc.ancestors(np.array([0.0]))
 
 
 @pytest.mark.parametrize("binary", [True, False])

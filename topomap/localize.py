@@ -749,8 +749,60 @@ def _partition(
     return out
 
 
+def _partition_along(paths: np.ndarray, leaf: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Cut rows into leaves of at most ``leaf`` rows along a given hierarchy.
+
+    ``paths`` (n, L): every row's node at each level of a tree (e.g.
+    :meth:`topomap.vocabulary.VocabularyTree.ancestors` of its words). Rows sharing a node
+    stay together while they fit in ``leaf``; a node with more rows is cut by the next level,
+    and its children that fit are packed into leaves of up to ``leaf`` rows (consecutive
+    siblings, so leaves are not needlessly small). Returns the leaves (row indices, coarsest
+    first, siblings in node order) and the groups still above ``leaf`` at the last level
+    (many rows in one word), for :func:`_partition`.
+    """
+    n = len(paths)
+    leaves: list[np.ndarray] = []
+    rows = np.arange(n)
+    group = np.zeros(n, np.int64)  # group of each open row, within the open rows
+    parent = np.zeros(1, np.int64)  # open group of the previous level each group comes from
+    for level in range(paths.shape[1] + 1):
+        order = np.argsort(group, kind="stable")
+        rows, group = rows[order], group[order]
+        sizes = np.bincount(group)
+        starts = np.r_[0, np.cumsum(sizes)]
+        small = sizes <= leaf
+        run: list[np.ndarray] = []
+        filled, prev = 0, -1
+        for g in np.flatnonzero(small):  # greedy packing of consecutive small siblings
+            if run and (parent[g] != parent[prev] or filled + sizes[g] > leaf):
+                leaves.append(np.concatenate(run))
+                run, filled = [], 0
+            run.append(rows[starts[g] : starts[g + 1]])
+            filled += int(sizes[g])
+            prev = g
+        if run:
+            leaves.append(np.concatenate(run))
+        keep = ~small[group]
+        rows, group = rows[keep], group[keep]
+        if len(rows) == 0 or level == paths.shape[1]:
+            break
+        # next level: (open group, node) pairs, numbered in sorted order
+        node = paths[rows, level].astype(np.int64)
+        span = int(node.max()) + 1
+        keys, group = np.unique(group * span + node, return_inverse=True)
+        parent = keys // span
+    big = [rows[group == g] for g in np.unique(group)] if len(rows) else []
+    return leaves, big
+
+
 def _region_vocabulary(
-    data: np.ndarray, k: int, alpha: float, binary: bool, rng: np.random.Generator, n_iter: int
+    data: np.ndarray,
+    k: int,
+    alpha: float,
+    binary: bool,
+    rng: np.random.Generator,
+    n_iter: int,
+    paths: np.ndarray | None = None,
 ) -> np.ndarray:
     """``k`` words for one region's descriptors (see RegionBowLocalizer for the method)."""
     n = len(data)
@@ -758,7 +810,14 @@ def _region_vocabulary(
         return data.copy()
     # leaves small enough for cheap k-means, large enough for _MIN_LEAF_WORDS words each
     leaf = max(_LEAF, int(np.ceil(_MIN_LEAF_WORDS / alpha)))
-    leaves = _partition(data, binary, rng, leaf) if n > leaf else [np.arange(n)]
+    if n <= leaf:
+        leaves = [np.arange(n)]
+    elif paths is not None:
+        leaves, big = _partition_along(paths, leaf)
+        for rows in big:
+            leaves += [rows[i] for i in _partition(data[rows], binary, rng, leaf)]
+    else:
+        leaves = _partition(data, binary, rng, leaf)
     if len(leaves) > k:  # fewer words than leaves (tiny alpha): one k-means over the region
         leaves = [np.arange(n)]
     alloc = _allocate(k, np.array([len(c) for c in leaves]))
@@ -1000,6 +1059,18 @@ def _batches(offsets: np.ndarray) -> Iterator[tuple[int, int]]:
         f0 = f1
 
 
+def _check_paths(paths: np.ndarray, m: int) -> np.ndarray:
+    """Validate tree paths for m descriptors: (m, L) integers >= 0, as int64."""
+    p = np.asarray(paths)
+    if p.ndim != 2 or len(p) != m:
+        raise InputError(None, f"paths must be (M, L) for {m} descriptors, got shape {p.shape}")
+    if p.dtype.kind not in "iu":
+        raise InputError(None, f"paths must be integer node ids, got {p.dtype}")
+    if p.size and int(p.min()) < 0:
+        raise InputError(None, "paths must hold node ids >= 0")
+    return p.astype(np.int64, copy=False)
+
+
 def _sorted_by_region(
     descriptors: np.ndarray, regions: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -1118,13 +1189,22 @@ class RegionBowLocalizer(_VotingLocalizer):
     every leaf with the region's words shared out in proportion to leaf sizes (exactly
     ``k_r`` in total). Leaves of similar sizes are padded into one array, so seeding and
     Lloyd steps run for thousands of leaves at once, and regions are fitted in ``workers``
-    threads. 3000-frame synthetic ORB map (886k descriptors, 266k words): 3 s on one
-    thread, 2.3 s on two, instead of 34 s for the previous flat cells of 512-1024
+    threads. 3000-frame synthetic ORB map (886k descriptors, 266k words): 3-6 s on one
+    thread (this machine is noisy), instead of 34 s for the previous flat cells of 512-1024
     descriptors trained on all rows, whose words sit ~8% closer to the descriptors (mean
     Hamming distance to the nearest word 18.8 vs 20.3 bits; SIFT on the same map: 25 s vs
     6 s, 6% closer). Localization accuracy was the same on the synthetic world (ORB and
     SIFT) and on ``bow_bench`` (``benchmarks/bench_localize*.py``). Two Lloyd steps by
     default: 3 or 10 lowered that distance by 0.2-0.3% only.
+
+    Given ``paths`` (a map build passes its vocabulary tree's, ``VocabularyTree.ancestors``),
+    the leaves are cut along that tree instead, which costs nothing: a node's rows stay
+    together while they fit in a leaf, small sibling nodes are packed together, and only
+    words holding more than a leaf of one region's rows are split by k-means. On the
+    3000-frame map's 7 regions, best of three single-thread fits: 3.8 s instead of 5.7 s.
+    1600-frame map, 400 sunny / night queries: 78.5 / 74.9 % of query descriptors vote for
+    the region of their exact nearest map descriptor (own partition: 79.0 / 75.0 %), the
+    same % correct by place (93.5 / 93.0 with exact search).
 
     The default search is the approximate index (module docstring) over the words: exact
     search compares with 30% as many rows as feature voting, so it is at most ~3.3x faster
@@ -1200,7 +1280,13 @@ class RegionBowLocalizer(_VotingLocalizer):
             raise InputError(None, f"n_iter must be >= 1, got {self.n_iter}")
 
     def fit(
-        self, descriptors: np.ndarray, regions: np.ndarray, binary: bool, *, quiet: bool = True
+        self,
+        descriptors: np.ndarray,
+        regions: np.ndarray,
+        binary: bool,
+        *,
+        paths: np.ndarray | None = None,
+        quiet: bool = True,
     ) -> RegionBowLocalizer:
         """Build one vocabulary per region.
 
@@ -1211,6 +1297,10 @@ class RegionBowLocalizer(_VotingLocalizer):
             Region id of every descriptor (>= 0, need not be contiguous).
         binary : bool
             k-majority / Hamming (True) or k-means / L2 (False).
+        paths : (M, L) int, optional
+            Every descriptor's node at each level of a tree already trained on them, e.g.
+            ``VocabularyTree.ancestors(voc.words(descriptors))``: regions are cut into
+            leaves along it instead of by their own hierarchical k-means (class Notes).
         quiet : bool
             No progress bar when True.
 
@@ -1223,7 +1313,9 @@ class RegionBowLocalizer(_VotingLocalizer):
         d = np.asarray(descriptors)
         if not binary:
             d = d.astype(np.float32, copy=False)
-        rows, row_regions = _sorted_by_region(d, r)
+        order = np.argsort(r, kind="stable")
+        rows, row_regions = d[order], r[order]
+        row_paths = None if paths is None else _check_paths(paths, len(d))[order]
         ids, sizes = np.unique(row_regions, return_counts=True)
         starts = np.r_[0, np.cumsum(sizes)]
         # one independent stream per region: a region's words do not depend on the others
@@ -1237,6 +1329,7 @@ class RegionBowLocalizer(_VotingLocalizer):
                 bool(binary),
                 rngs[i],
                 int(self.n_iter),
+                None if row_paths is None else row_paths[starts[i] : starts[i + 1]],
             )
 
         # regions in threads (numpy releases the GIL in its loops), the largest first; each

@@ -345,6 +345,7 @@ def build_map_timed(
 
     similarity = None
     vocab = None
+    words: np.ndarray | None = None  # every descriptor's word, with the vocabulary tree
     signature_state = None
     if config.signature == "tfidf-bow" and not config.signature_params:
         vocab = VocabularyTree(
@@ -356,7 +357,9 @@ def build_map_timed(
             quiet=quiet,
         )
         # one descent of the tree serves the IDF and the vectors
-        signatures = vocab.fit_transform(features.descriptors, features.offsets)
+        signatures, words = vocab.fit_transform(
+            features.descriptors, features.offsets, return_words=True
+        )
         lap("vocabulary+bow")
         if config.graph == "dense":
             similarity = context_similarity_matrix(signatures, config.context)
@@ -411,8 +414,11 @@ def build_map_timed(
 
         desc_regions = regions[features.frame_of_row()]
         loc = RegionBowLocalizer(alpha=config.region_vocabulary_alpha, seed=config.seed)
+        # the map's vocabulary tree already partitions the descriptors: cutting regions
+        # along it halves the cost of their vocabularies (RegionBowLocalizer Notes)
+        paths = None if vocab is None or words is None else vocab.ancestors(words)
         region_vocabularies = loc.fit(
-            features.descriptors, desc_regions, features.binary
+            features.descriptors, desc_regions, features.binary, paths=paths
         ).to_arrays()
     lap("region_vocabularies")
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal, overload
 
 import numpy as np
 import scipy.sparse as sp
@@ -617,8 +618,8 @@ class VocabularyTree:
         self._fit(descriptors, offsets)
         return self
 
-    def _fit(self, descriptors: np.ndarray, offsets: np.ndarray) -> _WordCounts:
-        """:meth:`fit`; returns the training images' word counts (for :meth:`fit_transform`)."""
+    def _fit(self, descriptors: np.ndarray, offsets: np.ndarray) -> tuple[_WordCounts, np.ndarray]:
+        """:meth:`fit`; returns the training images' word counts and every descriptor's word."""
         self._check_params()
         x, binary = _as_descriptors(descriptors)
         m, d = x.shape
@@ -653,21 +654,35 @@ class VocabularyTree:
 
         # IDF over every training descriptor, not only the subsample
         n_images = len(off) - 1
-        counts = _word_counts(self._descend(x), off, self.n_words_)
+        words = self._descend(x)
+        counts = _word_counts(words, off, self.n_words_)
         n_i = np.bincount(counts.words, minlength=self.n_words_)  # images holding each word
         idf = np.log(n_images / np.maximum(n_i, 1))
         if not np.any(idf > 0):
             idf = np.ones_like(idf)  # every weight 0 (e.g. one image): see Notes
         self.idf_ = idf.astype(np.float32)
         self.n_training_images_ = n_images
-        return counts
+        return counts, words
 
-    def fit_transform(self, descriptors: np.ndarray, offsets: np.ndarray) -> sp.csr_matrix:
+    @overload
+    def fit_transform(
+        self, descriptors: np.ndarray, offsets: np.ndarray, *, return_words: Literal[False] = ...
+    ) -> sp.csr_matrix: ...
+
+    @overload
+    def fit_transform(
+        self, descriptors: np.ndarray, offsets: np.ndarray, *, return_words: Literal[True]
+    ) -> tuple[sp.csr_matrix, np.ndarray]: ...
+
+    def fit_transform(
+        self, descriptors: np.ndarray, offsets: np.ndarray, *, return_words: bool = False
+    ) -> sp.csr_matrix | tuple[sp.csr_matrix, np.ndarray]:
         """:meth:`fit`, then :meth:`transform` of the same images, descending the tree once.
 
         The IDF already needs every descriptor's word, so the vectors come almost for free
         (3000 frames, 886k ORB descriptors: ~0.6 s less than ``fit`` + ``transform``).
-        Same result as ``fit(d, o).transform(d, o)``, bit for bit.
+        Same result as ``fit(d, o).transform(d, o)``, bit for bit. With ``return_words``
+        also returns every descriptor's word, ``(M,) int64`` (= :meth:`words`).
 
         Examples
         --------
@@ -680,7 +695,9 @@ class VocabularyTree:
         >>> bool((a != b).nnz == 0)
         True
         """
-        return self._tfidf(self._fit(descriptors, offsets))
+        counts, words = self._fit(descriptors, offsets)
+        vectors = self._tfidf(counts)
+        return (vectors, words) if return_words else vectors
 
     def _compile(self) -> None:
         """Descent tables: per level the (K, P, W|D) centre blocks of every parent's children.
@@ -751,6 +768,45 @@ class VocabularyTree:
         [1, 0]
         """
         return self._descend(self._check_query(descriptors))
+
+    def ancestors(self, words: np.ndarray) -> np.ndarray:
+        """The path of every word down the tree: its node id at levels 1 … L.
+
+        Parameters
+        ----------
+        words : (M,) int
+            Word ids in ``[0, n_words_)`` (from :meth:`words`).
+
+        Returns
+        -------
+        (M, L) int64
+            Column ``l - 1`` holds the level-``l`` node (an index into ``level_centres_[l - 1]``);
+            the last column is the word itself. Rows sharing a node at a level share it at
+            every level above, so the columns are a hierarchical partition of the rows.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> x = np.array([[0.0], [0.1], [5.0], [5.1], [9.0], [9.1]], np.float32)
+        >>> voc = VocabularyTree(branching=2, levels=2).fit(x, [0, 6])
+        >>> voc.ancestors(voc.words(x)).tolist()
+        [[0, 0], [0, 1], [1, 2], [1, 2], [1, 3], [1, 3]]
+        """
+        self._check_fitted()
+        w = np.asarray(words)
+        if w.ndim != 1 or w.dtype.kind not in "iu":
+            raise InputError(None, f"words must be a 1-D integer array, got {w.dtype} {w.shape}")
+        if len(w) and (int(w.min()) < 0 or int(w.max()) >= self.n_words_):
+            raise InputError(None, f"word ids must be in [0, {self.n_words_})")
+        out = np.empty((len(w), len(self.level_children_)), np.int64)
+        out[:, -1] = w
+        for level in range(len(self.level_children_) - 1, 0, -1):
+            ch = self.level_children_[level]  # level -> level + 1 (0-based levels of nodes)
+            parent = np.empty(len(self.level_centres_[level]), np.int64)
+            # padding slots repeat a parent's first child, so every write names the true parent
+            parent[ch.ravel()] = np.repeat(np.arange(len(ch)), ch.shape[1])
+            out[:, level - 1] = parent[out[:, level]]
+        return out
 
     def _descend(self, x: np.ndarray) -> np.ndarray:
         """:meth:`words` for checked descriptors."""

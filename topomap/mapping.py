@@ -415,7 +415,7 @@ def build_map_timed(
         desc_regions = regions[features.frame_of_row()]
         loc = RegionBowLocalizer(alpha=config.region_vocabulary_alpha, seed=config.seed)
         # the map's vocabulary tree already partitions the descriptors: cutting regions
-        # along it halves the cost of their vocabularies (RegionBowLocalizer Notes)
+        # along it saves a third of the cost of their vocabularies (RegionBowLocalizer Notes)
         paths = None if vocab is None or words is None else vocab.ancestors(words)
         region_vocabularies = loc.fit(
             features.descriptors, desc_regions, features.binary, paths=paths

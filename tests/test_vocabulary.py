@@ -15,11 +15,12 @@ from topomap.io.bundle import save_bundle
 from topomap.vocabulary import VocabularyTree, _cluster_centres, flat_words
 
 
-def _brute_descend(voc: VocabularyTree, x: np.ndarray) -> np.ndarray:
-    """Reference descent: one descriptor at a time, nearest real child, ties to the lowest id."""
+def _brute_path(voc: VocabularyTree, x: np.ndarray) -> np.ndarray:
+    """Reference descent, one descriptor at a time: every level's node, nearest real child, ties
+    to the lowest id."""
     out = []
     for row in x:
-        node = 0
+        node, path = 0, []
         for centres, children in zip(voc.level_centres_, voc.level_children_, strict=True):
             cand = np.unique(children[node])  # padding slots repeat the first (lowest) child
             if voc.binary_:
@@ -27,8 +28,14 @@ def _brute_descend(voc: VocabularyTree, x: np.ndarray) -> np.ndarray:
             else:
                 d = ((centres[cand].astype(np.float64) - row) ** 2).sum(axis=1)
             node = int(cand[np.argmin(d)])
-        out.append(node)
+            path.append(node)
+        out.append(path)
     return np.array(out, np.int64)
+
+
+def _brute_descend(voc: VocabularyTree, x: np.ndarray) -> np.ndarray:
+    """The word reached by the reference descent."""
+    return _brute_path(voc, x)[:, -1]
 
 
 def _row_norms(m: sp.csr_matrix) -> np.ndarray:
@@ -264,23 +271,6 @@ def test_fit_transform_equals_fit_then_transform(rng, binary):
     words_too = VocabularyTree(**kw).fit_transform(x, off, return_words=True)
     assert (words_too[0] != bow).nnz == 0
     np.testing.assert_array_equal(words_too[1], b.words(x))
-
-
-def _brute_path(voc: VocabularyTree, x: np.ndarray) -> np.ndarray:
-    """Every level's node on the way down, one descriptor at a time (as _brute_descend)."""
-    out = []
-    for row in x:
-        node, path = 0, []
-        for centres, children in zip(voc.level_centres_, voc.level_children_, strict=True):
-            cand = np.unique(children[node])
-            if voc.binary_:
-                d = np.unpackbits(centres[cand] ^ row, axis=1).sum(axis=1)
-            else:
-                d = ((centres[cand].astype(np.float64) - row) ** 2).sum(axis=1)
-            node = int(cand[np.argmin(d)])
-            path.append(node)
-        out.append(path)
-    return np.array(out, np.int64)
 
 
 @pytest.mark.parametrize("binary", [True, False])

@@ -1071,11 +1071,15 @@ def _check_paths(paths: np.ndarray, m: int) -> np.ndarray:
     return p.astype(np.int64, copy=False)
 
 
+def _region_order(regions: np.ndarray) -> np.ndarray:
+    # rows ordered by region: nearest-neighbour ties (lowest row) then go to the lowest region
+    return np.argsort(regions, kind="stable")
+
+
 def _sorted_by_region(
     descriptors: np.ndarray, regions: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    # rows ordered by region: nearest-neighbour ties (lowest row) then go to the lowest region
-    order = np.argsort(regions, kind="stable")
+    order = _region_order(regions)
     return descriptors[order], regions[order]
 
 
@@ -1313,7 +1317,7 @@ class RegionBowLocalizer(_VotingLocalizer):
         d = np.asarray(descriptors)
         if not binary:
             d = d.astype(np.float32, copy=False)
-        order = np.argsort(r, kind="stable")
+        order = _region_order(r)
         rows, row_regions = d[order], r[order]
         row_paths = None if paths is None else _check_paths(paths, len(d))[order]
         ids, sizes = np.unique(row_regions, return_counts=True)

@@ -467,6 +467,26 @@ def test_grouped_plusplus_draws_distinct_rows_of_each_group(binary):
     assert sorted(seeds[0, :4].tolist()) == [0, 1, 2, 3]
 
 
+@pytest.mark.parametrize("binary", [True, False])
+def test_grouped_kmeans_words_do_not_depend_on_the_batches_of_lloyd_steps(binary, monkeypatch):
+    rng = np.random.default_rng(21)
+    x = rng.integers(0, 256, (600, 32)) if binary else rng.normal(size=(600, 6))
+    x = x.astype(np.uint8 if binary else np.float32)
+    groups = np.array_split(rng.permutation(600), [5, 130, 131, 400])
+    ks = np.array([2, 40, 1, 80, 60])
+    monkeypatch.setattr(L, "_SEED_BATCH", 300)  # groups seeded in several batches
+
+    def fit() -> np.ndarray:
+        return L._grouped_kmeans(x, groups, ks, binary, np.random.default_rng(0), 3, plusplus=True)
+
+    ref = fit()
+    monkeypatch.setattr(L, "_GROUP_BATCH", 1)  # every group alone in its Lloyd batch
+    np.testing.assert_array_equal(fit(), ref)
+    assert ref.shape == (ks.sum(), x.shape[1])
+    lone = int(np.r_[0, np.cumsum(ks)][2])  # the one-row group keeps its row as its word
+    np.testing.assert_array_equal(ref[lone], x[groups[2][0]])
+
+
 def test_grouped_kmeans_finds_the_majorities_of_separate_clusters():
     # two groups, each made of tight, far-apart clusters: one word per cluster
     g1 = [np.stack([with_bits(0), with_bits(2), with_bits(4)]), ~np.stack([with_bits(6)] * 2)]

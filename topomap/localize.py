@@ -50,6 +50,7 @@ from threadpoolctl import threadpool_limits
 from topomap.errors import InputError
 from topomap.progress import progress
 from topomap.types import FeatureSet, Sequence, TopoMap
+from topomap.vocabulary import _cluster_centres
 
 __all__ = [
     "FeatureVotingLocalizer",
@@ -74,6 +75,9 @@ _SPLIT_SAMPLE = 32
 _SPLIT_ITER = 4
 # Elements of one padded (groups x rows x centres) distance array in grouped k-means.
 _GROUP_BATCH = 1 << 18
+# Padded (groups x rows) elements seeded together by k-means++: its steps touch one distance
+# per row, so batches of _GROUP_BATCH / k would leave numpy's per-call overhead dominant
+_SEED_BATCH = 1 << 16
 
 _Loc = TypeVar("_Loc", bound="_VotingLocalizer")
 
@@ -424,13 +428,6 @@ def _plusplus(data: np.ndarray, k: int, binary: bool, rng: np.random.Generator) 
     return chosen
 
 
-def _update_values(data: np.ndarray, binary: bool) -> np.ndarray:
-    """What :func:`_centre_update` sums: unpacked bits (float32) or the rows (float64)."""
-    if binary:
-        return np.unpackbits(data, axis=1).astype(np.float32)
-    return data.astype(np.float64)
-
-
 def _centre_update(
     data: np.ndarray,
     labels: np.ndarray,
@@ -440,25 +437,27 @@ def _centre_update(
 ) -> np.ndarray:
     """New centres: means (float) or bitwise majorities (binary); empty clusters keep theirs.
 
-    ``values``: ``_update_values(data, binary)``, when the caller already has it.
+    ``values``: float rows as float64 (what the means sum), when the caller already has them.
     """
+    new = centres.copy()  # empty clusters keep their centre
+    if binary:
+        # majority as DBoW2 (a bit is set when at least half of the members have it), by the
+        # vocabulary tree's byte-lane sums: ~10 % of a region vocabulary's fit saved over
+        # summing unpacked bits
+        present, major = _cluster_centres(_to_words(data), np.arange(len(labels)), labels, True)
+        new[present] = major.view(np.uint8)[:, : data.shape[1]]
+        return new
     k = len(centres)
     n = len(labels)
     if values is None:
-        values = _update_values(data, binary)
+        values = data.astype(np.float64)
     counts = np.bincount(labels, minlength=k)
     present = counts > 0
     # one-hot sparse product (built as the (n, k) CSR transposed: no sort, no conversion):
-    # ~4x faster than sorting + np.add.reduceat on the bits
+    # ~4x faster than sorting + np.add.reduceat on the values
     onehot = sparse.csr_matrix((np.ones(n, values.dtype), labels, np.arange(n + 1)), shape=(n, k)).T
     sums = np.asarray(onehot @ values)
-    new = centres.copy()  # empty clusters keep their centre
-    if binary:
-        # majority as DBoW2: a bit is set when at least half of the members have it
-        major = (2 * sums[present] >= counts[present, None]).astype(np.uint8)
-        new[present] = np.packbits(major, axis=1)[:, : data.shape[1]]
-    else:
-        new[present] = (sums[present] / counts[present, None]).astype(np.float32)
+    new[present] = (sums[present] / counts[present, None]).astype(np.float32)
     return new
 
 
@@ -542,11 +541,11 @@ def _group_distances(x: np.ndarray, c: np.ndarray, binary: bool) -> np.ndarray:
     return sq[:, None, :] - 2.0 * prod
 
 
-def _size_batches(n: np.ndarray, k: np.ndarray) -> list[np.ndarray]:
+def _size_batches(n: np.ndarray, k: np.ndarray, budget: int = _GROUP_BATCH) -> list[np.ndarray]:
     """Groups (``n`` rows, ``k`` centres each) in batches of similar sizes.
 
     Groups are taken by increasing size and a batch closes before its padded distance
-    array (groups x max n x max k) would pass _GROUP_BATCH elements: little padding, and
+    array (groups x max n x max k) would pass ``budget`` elements: little padding, and
     temporaries that stay in cache.
     """
     order = np.argsort(n, kind="stable")
@@ -556,7 +555,7 @@ def _size_batches(n: np.ndarray, k: np.ndarray) -> list[np.ndarray]:
         last, n_max, k_max = first + 1, n[order[first]], k[order[first]]
         while last < len(order):
             n2, k2 = max(n_max, n[order[last]]), max(k_max, k[order[last]])
-            if (last - first + 1) * n2 * k2 > _GROUP_BATCH:
+            if (last - first + 1) * n2 * k2 > budget:
                 break
             n_max, k_max, last = n2, k2, last + 1
         out.append(order[first:last])
@@ -683,21 +682,27 @@ def _grouped_kmeans(
     whole-array operations instead of thousands of small k-means.
     """
     q = _prep_queries(data, binary)
+    sizes = np.array([len(g) for g in groups])
+    # seeds first, in batches of their own (see _SEED_BATCH): rows of data, per group
+    seeds: list[np.ndarray] = [np.empty(0, np.int64)] * len(groups)
+    for batch in _size_batches(sizes, np.ones_like(ks), _SEED_BATCH):
+        kb = ks[batch]
+        pos, valid = _padded([groups[i] for i in batch])
+        if plusplus:
+            picked = _grouped_plusplus(q[pos], valid, kb, binary, rng)
+        else:  # distinct random rows: the first k of a random order of each group's rows
+            keys = np.where(valid, rng.random(valid.shape), np.inf)
+            picked = np.argsort(keys, axis=1)[:, : int(kb.max())]
+        for j, g in enumerate(batch):
+            seeds[g] = pos[j, picked[j, : kb[j]]]
     out: list[np.ndarray] = [np.empty((0, data.shape[1]), data.dtype)] * len(groups)
-    for batch in _size_batches(np.array([len(g) for g in groups]), ks):
+    for batch in _size_batches(sizes, ks):
         kb = ks[batch]
         pos, valid = _padded([groups[i] for i in batch])
         x = q[pos]
-        if plusplus:
-            seeds = _grouped_plusplus(x, valid, kb, binary, rng)
-        else:  # distinct random rows: the first k of a random order of each group's rows
-            keys = np.where(valid, rng.random(valid.shape), np.inf)
-            seeds = np.argsort(keys, axis=1)[:, : int(kb.max())]
-            seeds[np.arange(seeds.shape[1])[None, :] >= kb[:, None]] = -1
-        has = seeds >= 0
-        centres = data[pos[np.repeat(np.arange(len(batch)), kb), seeds[has]]]
+        centres = data[np.concatenate([seeds[g] for g in batch])]
         rows = data[pos[valid]]
-        values = _update_values(rows, binary)
+        values = None if binary else rows.astype(np.float64)
         offsets = np.r_[0, np.cumsum(kb)[:-1]]
         labels = None
         for _ in range(n_iter):
@@ -1198,8 +1203,12 @@ class RegionBowLocalizer(_VotingLocalizer):
     descriptors trained on all rows, whose words sit ~8% closer to the descriptors (mean
     Hamming distance to the nearest word 18.8 vs 20.3 bits; SIFT on the same map: 25 s vs
     6 s, 6% closer). Localization accuracy was the same on the synthetic world (ORB and
-    SIFT) and on ``bow_bench`` (``benchmarks/bench_localize*.py``). Two Lloyd steps by
-    default: 3 or 10 lowered that distance by 0.2-0.3% only.
+    SIFT) and on ``bow_bench`` (``benchmarks/bench_localize*.py``). One Lloyd step after
+    the k-means++ seeds by default: with clusters of ~3 descriptors the seeds already are
+    nearly the answer. On the 1600-frame map below it halves the fit (2.9 -> 1.5 s CPU) and
+    changes the share of query descriptors voting as their exact nearest map descriptor by
+    -0.1 / -0.3 points (2 steps: 78.3 / 74.9 %); 3 or 10 steps lowered the mean distance to
+    the nearest word by 0.2-0.3 % only.
 
     Given ``paths`` (a map build passes its vocabulary tree's, ``VocabularyTree.ancestors``),
     the leaves are cut along that tree instead, which costs nothing: a node's rows stay
@@ -1225,7 +1234,7 @@ class RegionBowLocalizer(_VotingLocalizer):
     seed : int
         Seeds the vocabularies (and the approximate index).
     n_iter : int
-        Maximum Lloyd iterations per vocabulary.
+        Maximum Lloyd iterations per vocabulary (default 1, see above).
     search : {"exact", "approx"}
         How the nearest word is found (module docstring); default approx.
     n_probe : int
@@ -1263,7 +1272,7 @@ class RegionBowLocalizer(_VotingLocalizer):
         alpha: float = 0.3,
         min_confidence: float = 0.0,
         seed: int = 0,
-        n_iter: int = 2,
+        n_iter: int = 1,
         search: str = "approx",
         n_probe: int = 16,
         workers: int | None = None,

@@ -412,6 +412,31 @@ def test_same_seed_same_tree_and_same_file(rng, tmp_path):
 
 
 @pytest.mark.parametrize("binary", [True, False])
+def test_same_tree_and_words_whatever_the_threads(rng, binary):
+    # groups refined in threads, big nodes (node_sample) assigned and rows descended in parts
+    x = _binary(rng, 12000) if binary else rng.random((12000, 5), dtype=np.float32)
+    off = np.arange(0, 12001, 400)
+
+    def fit(workers: int) -> tuple[VocabularyTree, sp.csr_matrix, np.ndarray]:
+        voc = VocabularyTree(branching=5, levels=3, node_sample=800, workers=workers)
+        vec, words = voc.fit_transform(x, off, return_words=True)
+        return voc, vec, words
+
+    a, vec_a, words_a = fit(1)
+    for workers in (2, 3):
+        b, vec_b, words_b = fit(workers)
+        for ca, cb in zip(a.level_centres_, b.level_centres_, strict=True):
+            np.testing.assert_array_equal(ca, cb)
+        for ca, cb in zip(a.level_children_, b.level_children_, strict=True):
+            np.testing.assert_array_equal(ca, cb)
+        np.testing.assert_array_equal(words_a, words_b)
+        assert (vec_a != vec_b).nnz == 0
+        b._chunk = 97  # small descent chunks: the rows go down in several threads
+        np.testing.assert_array_equal(b.words(x), words_a)
+    assert len(a.level_centres_[1]) > 5  # several groups at level 2 were split in parts
+
+
+@pytest.mark.parametrize("binary", [True, False])
 def test_save_load_round_trip(rng, tmp_path, binary):
     x = _binary(rng, 3000) if binary else rng.random((3000, 12), dtype=np.float32)
     off = np.arange(0, 3001, 150)

@@ -27,9 +27,13 @@ order k-means++ happened to pick the seeds in.
 
 from __future__ import annotations
 
+import itertools
+import os
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, overload
+from typing import Literal, TypeVar, overload
 
 import numpy as np
 import scipy.sparse as sp
@@ -40,6 +44,7 @@ from topomap.progress import progress
 
 __all__ = ["VocabularyTree", "flat_words"]
 
+_T = TypeVar("_T")
 _KIND = "vocabulary"
 _VERSION = 1
 # Descriptors per block in the descent. Measured on bow_bench (ORB, K = 10): 1024-4096 are
@@ -199,15 +204,39 @@ def _nearest_float(x: np.ndarray, node: np.ndarray, blocks: np.ndarray) -> np.nd
     return np.einsum("knd,knd->kn", d, d).argmin(axis=0)
 
 
+def _in_threads(
+    fn: Callable[[int, int], _T], spans: Iterable[tuple[int, int]], workers: int
+) -> list[_T]:
+    """``[fn(a, b) for a, b in spans]`` in up to ``workers`` threads (numpy frees the GIL)."""
+    spans = list(spans)
+    if workers <= 1 or len(spans) <= 1:
+        return [fn(a, b) for a, b in spans]
+    with ThreadPoolExecutor(max_workers=min(workers, len(spans))) as pool:
+        return list(pool.map(lambda ab: fn(*ab), spans))
+
+
 class _Kernel:
     """Nearest-slot search among each group's K centres, chunked over descriptors (training)."""
 
-    def __init__(self, binary: bool, k: int, width: int) -> None:
+    def __init__(self, binary: bool, k: int, width: int, workers: int = 1) -> None:
         self.binary = binary
         self.k = k
+        self.workers = workers
         dtype, self.shift = _key_dtype(width, k)
         self.slots = np.arange(k, dtype=dtype)[:, None]
         self.chunk = _BINARY_CHUNK if binary else max(16, _FLOAT_BLOCK_BYTES // (4 * k * width))
+
+    def map(self, fn: Callable[[int, int], _T], spans: Iterable[tuple[int, int]]) -> list[_T]:
+        """``[fn(a, b) for a, b in spans]`` in the kernel's threads."""
+        return _in_threads(fn, spans, self.workers)
+
+    def assign_all(self, x: np.ndarray, group: np.ndarray, blocks: np.ndarray) -> np.ndarray:
+        """:meth:`assign` with the rows shared out to the threads (rows are independent)."""
+        cuts = np.linspace(0, len(x), self.workers + 1).astype(np.intp).tolist()
+        parts = self.map(
+            lambda a, b: self.assign(x[a:b], group[a:b], blocks), itertools.pairwise(cuts)
+        )
+        return np.concatenate(parts) if parts else np.empty(0, np.intp)
 
     def assign(self, x: np.ndarray, group: np.ndarray, blocks: np.ndarray) -> np.ndarray:
         """(n,) intp nearest slot of every row of ``x`` among its group's K centres."""
@@ -310,7 +339,7 @@ def _kmeans_level(
         rank[order] = np.arange(len(x)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
         fit = np.flatnonzero(rank < node_sample)
         centres = _lloyd(x[fit], group[fit], n_groups, kernel, n_iter, rng)[0]
-        labels = kernel.assign(x, group, centres)  # sampled rows keep their labels
+        labels = kernel.assign_all(x, group, centres)  # sampled rows keep their labels
     else:
         centres, labels = _lloyd(x, group, n_groups, kernel, n_iter, rng)
     return _canonical(centres, labels, group, n_groups, k)
@@ -353,10 +382,44 @@ def _lloyd(
 
     centres = x[chosen]  # (K, G, ·)
     pad = np.arange(k)[:, None] >= n_seeds[None, :]
-    flat = centres.reshape(k * n_groups, -1)
+    # Lloyd steps draw nothing at random and a group's steps do not depend on the others',
+    # so groups are refined in parts (contiguous rows), in threads: same result for any split
+    n_parts = min(n_groups, 2 * kernel.workers) if kernel.workers > 1 else 1
+    cuts = np.unique(np.searchsorted(ends, np.linspace(0, len(x), n_parts + 1)[1:-1], "right"))
+    bounds = np.r_[0, cuts[(cuts > 0) & (cuts < n_groups)], n_groups]
 
-    # Lloyd iterations. A group none of whose labels changed has converged for good (same
-    # members -> same centres), so later iterations only revisit the groups still moving.
+    def part(g0: int, g1: int) -> tuple[np.ndarray, np.ndarray]:
+        r0, r1 = starts[g0], ends[g1 - 1]
+        return _lloyd_steps(
+            x[r0:r1],
+            group[r0:r1] - g0,
+            np.ascontiguousarray(centres[:, g0:g1]),
+            pad[:, g0:g1],
+            kernel,
+            n_iter,
+        )
+
+    labels = np.empty(len(x), np.intp)
+    spans = list(itertools.pairwise(bounds.tolist()))
+    for (g0, g1), (c, lab) in zip(spans, kernel.map(part, spans), strict=True):
+        centres[:, g0:g1] = c
+        labels[starts[g0] : ends[g1 - 1]] = lab
+    return centres, labels
+
+
+def _lloyd_steps(
+    x: np.ndarray,
+    group: np.ndarray,
+    centres: np.ndarray,
+    pad: np.ndarray,
+    kernel: _Kernel,
+    n_iter: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Lloyd iterations from seeded ``centres`` (K, G, ·), padding slots ``pad`` (K, G)."""
+    k, n_groups = pad.shape
+    flat = centres.reshape(k * n_groups, -1)
+    # A group none of whose labels changed has converged for good (same members -> same
+    # centres), so later iterations only revisit the groups still moving.
     labels = kernel.assign(x, group, centres)
     rows = np.arange(len(x))
     values = x if kernel.binary else x.astype(np.float64)  # float means accumulate in float64
@@ -500,6 +563,10 @@ class VocabularyTree:
         ORB descriptors (3000 synthetic frames) it cuts training from ~3.0 s to ~1.8 s and
         changes the mean descriptor-to-word Hamming distance by +0.3 % (45.51 -> 45.64 bits).
         None: every node fits on all of its descriptors.
+    workers : int or None, default None
+        Threads for the Lloyd steps and the descent (None: CPU count). The tree and the words
+        do not depend on it: groups and rows are independent there, and every random draw
+        (subsample, seeds) stays in one thread.
     quiet : bool, default True
         No progress bar.
 
@@ -560,6 +627,7 @@ class VocabularyTree:
         max_descriptors: int | None = 200_000,
         n_iter: int = 10,
         node_sample: int | None = 5000,
+        workers: int | None = None,
         quiet: bool = True,
     ) -> None:
         self.branching = branching
@@ -568,6 +636,7 @@ class VocabularyTree:
         self.max_descriptors = max_descriptors
         self.n_iter = n_iter
         self.node_sample = node_sample
+        self.workers = workers
         self.quiet = quiet
 
     # -- fitting ------------------------------------------------------------------------------
@@ -633,7 +702,7 @@ class VocabularyTree:
             train = x[np.sort(rng.choice(m, int(self.max_descriptors), replace=False))]
         else:
             train = x.copy()  # a private copy: training never touches the caller's array
-        kernel = _Kernel(binary, k, d)
+        kernel = _Kernel(binary, k, d, self._n_workers())
         if binary:
             width = -(-d // 8) * 8
             data = _padded_words(train, width)
@@ -808,14 +877,26 @@ class VocabularyTree:
             out[:, level - 1] = parent[out[:, level]]
         return out
 
+    def _n_workers(self) -> int:
+        return max(1, int(self.workers or os.cpu_count() or 1))
+
     def _descend(self, x: np.ndarray) -> np.ndarray:
-        """:meth:`words` for checked descriptors."""
-        k = int(self.branching)
+        """:meth:`words` for checked descriptors (rows shared out to the threads)."""
         if self.binary_:
             x = _padded_words(x, self._levels[0][0].shape[2] * 8)
         out = np.empty(len(x), np.int64)
-        for s in range(0, len(x), self._chunk):
-            xc = x[s : s + self._chunk]
+        # whole chunks per thread; below a few chunks threads cost more than they save
+        n_parts = min(self._n_workers(), max(1, len(x) // (4 * self._chunk)))
+        cuts = np.linspace(0, -(-len(x) // self._chunk), n_parts + 1).astype(np.intp) * self._chunk
+        spans = [(a, min(b, len(x))) for a, b in itertools.pairwise(cuts.tolist())]
+        _in_threads(lambda a, b: self._descend_rows(x, out, a, b), spans, n_parts)
+        return out
+
+    def _descend_rows(self, x: np.ndarray, out: np.ndarray, start: int, stop: int) -> None:
+        """Words of rows ``start:stop`` of prepared ``x`` into ``out``, a chunk at a time."""
+        k = int(self.branching)
+        for s in range(start, stop, self._chunk):
+            xc = x[s : min(s + self._chunk, stop)]
             node = np.zeros(len(xc), np.intp)
             for blocks, child, shift in self._levels:
                 if self.binary_:
@@ -823,8 +904,7 @@ class VocabularyTree:
                     node = _nearest_binary(xc, node, blocks, ids, shift)
                 else:
                     node = child.take(node * k + _nearest_float(xc, node, blocks))
-            out[s : s + self._chunk] = node
-        return out
+            out[s : s + len(xc)] = node
 
     def transform(self, descriptors: np.ndarray, offsets: np.ndarray) -> sp.csr_matrix:
         """L2-normalised TF-IDF vectors of the images of ``offsets``.

@@ -102,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         args.levels,
         seed=args.seed,
         max_descriptors=args.max_descriptors,
+        workers=1,  # one core, like the references (the tree does not depend on it)
         quiet=args.quiet,
     )
     _, train_w, train_c = timed(lambda: voc.fit(x_train, off_train), 1)

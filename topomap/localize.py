@@ -1197,27 +1197,31 @@ class RegionBowLocalizer(_VotingLocalizer):
     hierarchical k-means (16 children per node, trained on samples), and k-means runs inside
     every leaf with the region's words shared out in proportion to leaf sizes (exactly
     ``k_r`` in total). Leaves of similar sizes are padded into one array, so seeding and
-    Lloyd steps run for thousands of leaves at once, and regions are fitted in ``workers``
-    threads. 3000-frame synthetic ORB map (886k descriptors, 266k words): 3-6 s on one
-    thread (this machine is noisy), instead of 34 s for the previous flat cells of 512-1024
-    descriptors trained on all rows, whose words sit ~8% closer to the descriptors (mean
-    Hamming distance to the nearest word 18.8 vs 20.3 bits; SIFT on the same map: 25 s vs
-    6 s, 6% closer). Localization accuracy was the same on the synthetic world (ORB and
-    SIFT) and on ``bow_bench`` (``benchmarks/bench_localize*.py``). One Lloyd step after
-    the k-means++ seeds by default: with clusters of ~3 descriptors the seeds already are
-    nearly the answer. On the 1600-frame map below it halves the fit (2.9 -> 1.5 s CPU) and
-    changes the share of query descriptors voting as their exact nearest map descriptor by
-    -0.1 / -0.3 points (2 steps: 78.3 / 74.9 %); 3 or 10 steps lowered the mean distance to
-    the nearest word by 0.2-0.3 % only.
+    Lloyd steps run for thousands of leaves at once (a k-means++ step touches one distance
+    per row, so seeding batches hold k times more leaves than Lloyd batches), and regions
+    are fitted in ``workers`` threads (two threads: 0.64 of one thread's time). 3000-frame
+    synthetic ORB map (886k descriptors, 266k words), one thread: 2.6-2.8 s CPU (4.2-5.6 s
+    in the same run before the seeding batches, byte-lane majorities and the single Lloyd
+    step; this machine is noisy); 34 s for the previous flat cells of 512-1024 descriptors
+    trained on all rows, whose words sat ~8% closer to the descriptors (mean Hamming
+    distance to the nearest word 18.8 vs 20.3 bits; SIFT on the same map: 25 s vs 6 s, 6%
+    closer) at the same localization accuracy on the synthetic world (ORB and SIFT) and on
+    ``bow_bench`` (``benchmarks/bench_localize*.py``).
+
+    One Lloyd step after the k-means++ seeds by default: with clusters of ~3 descriptors
+    the seeds nearly are the answer. On the 1600-frame map below, a second step doubles the
+    fit (1.5 -> 2.9 s CPU) and raises the share of query descriptors voting as their exact
+    nearest map descriptor by 0.1 / 0.3 points only (78.2 / 74.6 % -> 78.3 / 74.9 %); 3 or
+    10 steps lowered the mean distance to the nearest word by 0.2-0.3 %.
 
     Given ``paths`` (a map build passes its vocabulary tree's, ``VocabularyTree.ancestors``),
     the leaves are cut along that tree instead, which costs nothing: a node's rows stay
     together while they fit in a leaf, small sibling nodes are packed together, and only
     words holding more than a leaf of one region's rows are split by k-means. On the
-    3000-frame map's 7 regions, best of three single-thread fits: 3.8 s instead of 5.7 s.
-    1600-frame map, 400 sunny / night queries: 78.5 / 74.9 % of query descriptors vote for
-    the region of their exact nearest map descriptor (own partition: 79.0 / 75.0 %), the
-    same % correct by place (93.5 / 93.0 with exact search).
+    3000-frame map's 7 regions, best of three single-thread fits (two Lloyd steps): 3.8 s
+    instead of 5.7 s. 1600-frame map, 400 sunny / night queries: 78.5 / 74.9 % of query
+    descriptors vote for the region of their exact nearest map descriptor (own partition:
+    79.0 / 75.0 %), the same % correct by place (93.5 / 93.0 with exact search).
 
     The default search is the approximate index (module docstring) over the words: exact
     search compares with 30% as many rows as feature voting, so it is at most ~3.3x faster

@@ -1211,8 +1211,11 @@ class RegionBowLocalizer(_VotingLocalizer):
     One Lloyd step after the k-means++ seeds by default: with clusters of ~3 descriptors
     the seeds nearly are the answer. On the 1600-frame map below, a second step doubles the
     fit (1.5 -> 2.9 s CPU) and raises the share of query descriptors voting as their exact
-    nearest map descriptor by 0.1 / 0.3 points only (78.2 / 74.6 % -> 78.3 / 74.9 %); 3 or
-    10 steps lowered the mean distance to the nearest word by 0.2-0.3 %.
+    nearest map descriptor by 0.1 / 0.3 points only (78.2 / 74.6 % -> 78.3 / 74.9 %); on
+    Corridor (111 queries, 4 vocabulary seeds) it lands 80.4 instead of 78.8 % of queries in
+    a region holding a true ref frame (exact word search: 81.1 vs 80.6 %), inside the
+    spread between seeds (76.6-81.1 %). 3 or 10 steps lowered the mean distance to the
+    nearest word by 0.2-0.3 %.
 
     Given ``paths`` (a map build passes its vocabulary tree's, ``VocabularyTree.ancestors``),
     the leaves are cut along that tree instead, which costs nothing: a node's rows stay

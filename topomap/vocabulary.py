@@ -226,15 +226,13 @@ class _Kernel:
         self.slots = np.arange(k, dtype=dtype)[:, None]
         self.chunk = _BINARY_CHUNK if binary else max(16, _FLOAT_BLOCK_BYTES // (4 * k * width))
 
-    def map(self, fn: Callable[[int, int], _T], spans: Iterable[tuple[int, int]]) -> list[_T]:
-        """``[fn(a, b) for a, b in spans]`` in the kernel's threads."""
-        return _in_threads(fn, spans, self.workers)
-
     def assign_all(self, x: np.ndarray, group: np.ndarray, blocks: np.ndarray) -> np.ndarray:
         """:meth:`assign` with the rows shared out to the threads (rows are independent)."""
         cuts = np.linspace(0, len(x), self.workers + 1).astype(np.intp).tolist()
-        parts = self.map(
-            lambda a, b: self.assign(x[a:b], group[a:b], blocks), itertools.pairwise(cuts)
+        parts = _in_threads(
+            lambda a, b: self.assign(x[a:b], group[a:b], blocks),
+            itertools.pairwise(cuts),
+            self.workers,
         )
         return np.concatenate(parts) if parts else np.empty(0, np.intp)
 
@@ -401,7 +399,7 @@ def _lloyd(
 
     labels = np.empty(len(x), np.intp)
     spans = list(itertools.pairwise(bounds.tolist()))
-    for (g0, g1), (c, lab) in zip(spans, kernel.map(part, spans), strict=True):
+    for (g0, g1), (c, lab) in zip(spans, _in_threads(part, spans, kernel.workers), strict=True):
         centres[:, g0:g1] = c
         labels[starts[g0] : ends[g1 - 1]] = lab
     return centres, labels

@@ -535,6 +535,9 @@ def test_clear_errors(rng):
         VocabularyTree(branching=1).fit(xb, [0, 200])
     with pytest.raises(InputError, match="levels"):
         VocabularyTree(levels=0).fit(xb, [0, 200])
+    for workers in (0, -2, 1.5):
+        with pytest.raises(InputError, match="workers must be None or an integer >= 1"):
+            VocabularyTree(workers=workers).fit(xb, [0, 200])
     voc.fit(xb, [0, 200])
     with pytest.raises(InputError, match="width 16, the vocabulary was trained on width 32"):
         voc.words(xb[:, :16])

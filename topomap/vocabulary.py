@@ -659,6 +659,8 @@ class VocabularyTree:
                 f"node_sample must be None or an integer >= branching ({self.branching}), "
                 f"got {self.node_sample!r}",
             )
+        if self.workers is not None and (not integer(self.workers) or self.workers < 1):
+            raise InputError(None, f"workers must be None or an integer >= 1, got {self.workers!r}")
         if self.max_descriptors is not None and (
             not integer(self.max_descriptors) or self.max_descriptors < 1
         ):

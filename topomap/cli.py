@@ -121,6 +121,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         width=args.width,
         height=args.height,
         world_seed=args.world_seed,
+        building=args.building,
         overwrite=args.overwrite,
         quiet=args.quiet,
     )
@@ -378,7 +379,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--width", type=int, default=320)
     s.add_argument("--height", type=int, default=240)
-    s.add_argument("--world-seed", type=int, default=0, help="textures of the building")
+    s.add_argument(
+        "--building",
+        choices=["freiburg", "random"],
+        default="freiburg",
+        help="freiburg: the embedded scale model of COLD-Freiburg (default); random: a "
+        "procedural office floor drawn from --world-seed",
+    )
+    s.add_argument(
+        "--world-seed",
+        type=int,
+        default=0,
+        help="freiburg: seeds its textures; random: seeds the whole building (default 0)",
+    )
     s.add_argument("--overwrite", action="store_true", help="replace a previous sequence there")
 
     b = add("build", cmd_build, "build a topological map from an image sequence")

@@ -114,6 +114,7 @@ def simulate(
     width: int = 320,
     height: int = 240,
     world_seed: int = 0,
+    building: str = "freiburg",
     motion: Motion | None = None,
     odometry: OdometryNoise | None = None,
     overwrite: bool = False,
@@ -139,7 +140,12 @@ def simulate(
     width, height : int
         Image size in pixels.
     world_seed : int
-        Seeds the building's textures; keep 0 for the embedded default world.
+        For ``building="freiburg"``: seeds the textures (0 is the default world); for
+        ``"random"``: seeds the whole building (floor plan, room styles, textures).
+    building : str
+        ``"freiburg"`` (the embedded scale model of COLD-Freiburg) or ``"random"`` (a
+        procedural office floor, :func:`topomap.sim.buildings.random_plan`; its plan is
+        recorded in ``manifest.json``).
     motion, odometry : optional
         Robot motion and odometry-noise models (defaults: :class:`Motion`,
         :class:`OdometryNoise`); pass :data:`NO_ODOMETRY_NOISE` for perfect odometry.
@@ -174,6 +180,7 @@ def simulate(
         traverse=traverse,
         seed=seed,
         world_seed=world_seed,
+        building=building,
         width=width,
         height=height,
         motion=motion,

@@ -22,8 +22,8 @@ from topomap.progress import progress
 from topomap.sim.conditions import get_condition
 from topomap.sim.render import Camera, Renderer
 from topomap.sim.textures import CLASSES
-from topomap.sim.trajectory import ROUTE, Motion, OdometryNoise, Trajectory, plan_trajectory
-from topomap.sim.world import build_world
+from topomap.sim.trajectory import Motion, OdometryNoise, Trajectory, plan_trajectory
+from topomap.sim.world import BUILDINGS, build_world
 
 FORMAT = "topomap-sequence"
 VERSION = 1
@@ -76,6 +76,7 @@ def write_sequence(
     traverse: int = 0,
     seed: int = 0,
     world_seed: int = 0,
+    building: str = "freiburg",
     width: int = 320,
     height: int = 240,
     motion: Motion | None = None,
@@ -83,7 +84,8 @@ def write_sequence(
     overwrite: bool = False,
     quiet: bool = False,
 ) -> Path:
-    """Render run (``seed``, ``traverse``) of world ``world_seed`` under ``condition`` to disk.
+    """Render run (``seed``, ``traverse``) of building ``building`` with world seed
+    ``world_seed`` under ``condition`` to disk.
 
     See :func:`topomap.sim.simulate` (the public entry point) for the parameters.
     """
@@ -93,6 +95,10 @@ def write_sequence(
         raise InputError(None, f"image size must be at least 16 x 16, got {width} x {height}")
     if traverse < 0 or seed < 0 or world_seed < 0:
         raise InputError(None, "seed, world seed and traverse must be non-negative")
+    if building not in BUILDINGS:
+        raise InputError(
+            None, f"--building must be one of {', '.join(BUILDINGS)}, got {building!r}"
+        )
     cond = get_condition(condition)
     motion = motion or Motion()
     odometry = odometry or OdometryNoise()
@@ -100,7 +106,7 @@ def write_sequence(
     replace = _check_target(out, overwrite)
     out.parent.mkdir(parents=True, exist_ok=True)
 
-    world = build_world(world_seed)
+    world = build_world(world_seed, building)
     camera = Camera(width=width, height=height)
     renderer = Renderer(world, camera)
     traj: Trajectory = plan_trajectory(
@@ -150,13 +156,16 @@ def write_sequence(
                 "motion": motion.as_dict(),
                 "odometry_noise": odometry.as_dict(),
                 "world": world.params,
-                "route": list(ROUTE),
-                "places": {r.label: r.name for r in world.plan.rooms},
+                "route": list(traj.route),
+                "places": {p: world.plan.place_name(p) for p in world.plan.labels},
                 "duration_s": round(traj.duration, 6),
                 "path_length_m": round(traj.length, 6),
                 "frame_rate_hz": round(frames / traj.duration, 6),
             },
         }
+        if building != "freiburg":  # the embedded building's manifest stays as it was
+            manifest["building"] = building
+            manifest["params"]["plan"] = world.plan.to_dict()
         (tmp / "manifest.json").write_bytes(
             (json.dumps(manifest, sort_keys=True, indent=2) + "\n").encode()
         )

@@ -45,7 +45,14 @@ class Room:
         Sides (``"N"``, ``"E"``, ``"S"``, ``"W"``) that are exterior walls with windows.
     tour : tuple of (x, y)
         A closed loop of waypoints inside the room that the robot drives round; the first point
-        is the one just inside the room's main door.
+        is the one just inside the room's main door. In generated buildings: the four corners
+        of the loop's rectangle, clockwise.
+    place : str
+        Ground-truth place of the rectangle when it differs from ``label`` (the arms of one
+        L-, T-shaped or looped corridor are rectangles ``CR``, ``CR:2``, ... of place ``CR``);
+        empty: the place is ``label``.
+    accent : str
+        Side of the room's feature wall (the kitchen run, a brick wall), or empty.
     """
 
     label: str
@@ -57,6 +64,13 @@ class Room:
     y1: float
     windows: tuple[Side, ...] = ()
     tour: tuple[tuple[float, float], ...] = ()
+    place: str = ""
+    accent: str = ""
+
+    @property
+    def place_label(self) -> str:
+        """The ground-truth place this rectangle belongs to."""
+        return self.place or self.label
 
     @property
     def size(self) -> tuple[float, float]:
@@ -93,6 +107,9 @@ class Door:
         Clear width in metres.
     lintel : float or None
         Height of the top of the opening; None for a full-height opening.
+    frame : bool
+        Whether the opening has a door frame; False for an open passage (corridor arms meeting
+        at a junction, an alcove open to the corridor).
     """
 
     rooms: tuple[str, str]
@@ -101,6 +118,7 @@ class Door:
     axis: str
     width: float = 0.95
     lintel: float | None = DOOR_LINTEL
+    frame: bool = True
 
 
 @dataclass(frozen=True)
@@ -161,6 +179,9 @@ class Segment:
 class FloorPlan:
     """Rooms, doors and furniture, plus the wall segments derived from them.
 
+    ``name`` is ``"freiburg"`` for the embedded building, ``"random"`` for a generated one
+    (:func:`topomap.sim.buildings.random_plan`); it selects how the robot's route is planned.
+
     Examples
     --------
     >>> plan = freiburg_plan()
@@ -168,6 +189,8 @@ class FloorPlan:
     ['CR', 'ST', 'TL', '1PO', '2PO', 'KT', 'PA']
     >>> plan.place_at(9.0, 1.1)
     'CR'
+    >>> FloorPlan.from_dict(plan.to_dict()) == plan
+    True
     """
 
     rooms: tuple[Room, ...]
@@ -175,8 +198,10 @@ class FloorPlan:
     boxes: tuple[Box, ...]
     ceiling_height: float = CEILING_HEIGHT
     wall_thickness: float = WALL_THICKNESS
+    name: str = "custom"
 
     def room(self, label: str) -> Room:
+        """The rectangle with id ``label``."""
         for r in self.rooms:
             if r.label == label:
                 return r
@@ -184,7 +209,99 @@ class FloorPlan:
 
     @property
     def labels(self) -> tuple[str, ...]:
-        return tuple(r.label for r in self.rooms)
+        """Place labels, each once, in the order of their first rectangle."""
+        return tuple(dict.fromkeys(r.place_label for r in self.rooms))
+
+    def place_name(self, place: str) -> str:
+        """Human-readable name of a place (of its first rectangle)."""
+        for r in self.rooms:
+            if r.place_label == place:
+                return r.name
+        raise KeyError(place)
+
+    def to_dict(self) -> dict:
+        """JSON-native description of the plan (what a sequence's ``manifest.json`` records)."""
+        return {
+            "name": self.name,
+            "ceiling_height": self.ceiling_height,
+            "wall_thickness": self.wall_thickness,
+            "rooms": [
+                {
+                    "label": r.label,
+                    "place": r.place_label,
+                    "name": r.name,
+                    "kind": r.kind,
+                    "rect": [r.x0, r.y0, r.x1, r.y1],
+                    "windows": list(r.windows),
+                    "tour": [list(p) for p in r.tour],
+                    "accent": r.accent,
+                }
+                for r in self.rooms
+            ],
+            "doors": [
+                {
+                    "rooms": list(d.rooms),
+                    "x": d.x,
+                    "y": d.y,
+                    "axis": d.axis,
+                    "width": d.width,
+                    "lintel": d.lintel,
+                    "frame": d.frame,
+                }
+                for d in self.doors
+            ],
+            "boxes": [
+                {
+                    "room": b.room,
+                    "rect": [b.x0, b.y0, b.x1, b.y1],
+                    "height": b.height,
+                    "style": b.style,
+                    "front": b.front,
+                }
+                for b in self.boxes
+            ],
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> FloorPlan:
+        """Inverse of :meth:`to_dict`."""
+        rooms = tuple(
+            Room(
+                r["label"],
+                r["name"],
+                r["kind"],
+                *map(float, r["rect"]),
+                windows=tuple(r["windows"]),
+                tour=tuple((float(x), float(y)) for x, y in r["tour"]),
+                place="" if r["place"] == r["label"] else r["place"],
+                accent=r.get("accent", ""),
+            )
+            for r in d["rooms"]
+        )
+        doors = tuple(
+            Door(
+                (q["rooms"][0], q["rooms"][1]),
+                float(q["x"]),
+                float(q["y"]),
+                q["axis"],
+                float(q["width"]),
+                None if q["lintel"] is None else float(q["lintel"]),
+                bool(q["frame"]),
+            )
+            for q in d["doors"]
+        )
+        boxes = tuple(
+            Box(b["room"], *map(float, b["rect"]), float(b["height"]), b["style"], b["front"])
+            for b in d["boxes"]
+        )
+        return cls(
+            rooms,
+            doors,
+            boxes,
+            float(d["ceiling_height"]),
+            float(d["wall_thickness"]),
+            d["name"],
+        )
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -198,11 +315,11 @@ class FloorPlan:
         )
 
     def place_at(self, x: float, y: float) -> str:
-        """Label of the room containing (x, y); in a door gap, the nearest room (ties: first)."""
+        """Place of the room containing (x, y); in a door gap, the nearest room (ties: first)."""
         for r in self.rooms:
             if r.contains(x, y):
-                return r.label
-        return min(self.rooms, key=lambda r: r.distance(x, y)).label
+                return r.place_label
+        return min(self.rooms, key=lambda r: r.distance(x, y)).place_label
 
     def door_between(self, a: str, b: str) -> Door:
         for d in self.doors:
@@ -264,7 +381,7 @@ def _room_walls(plan: FloorPlan, r: Room) -> list[Segment]:
         gaps.sort(key=lambda g: g[0])
         start, frame_a = 0.0, 0.0
         for g0, g1, d in gaps:
-            frames = (frame_a, d.lintel or h)
+            frames = (frame_a, (d.lintel or h) if d.frame else 0.0)
             if g0 - start > 1e-6:
                 out.append(
                     Segment(
@@ -279,7 +396,7 @@ def _room_walls(plan: FloorPlan, r: Room) -> list[Segment]:
                         window=side in r.windows,
                     )
                 )
-            start, frame_a = g1, d.lintel or h
+            start, frame_a = g1, (d.lintel or h) if d.frame else 0.0
         if length - start > 1e-6:
             out.append(
                 Segment(
@@ -316,14 +433,15 @@ def _door_segments(plan: FloorPlan, d: Door) -> list[Segment]:
     t2, w2 = plan.wall_thickness / 2, d.width / 2
     h = plan.ceiling_height
     room = d.rooms[0]
+    st = "" if d.frame else "open"
     if d.axis == "y":
         return [
-            Segment((d.x - w2, d.y - t2), (d.x - w2, d.y + t2), 0.0, h, "jamb", room, "E"),
-            Segment((d.x + w2, d.y + t2), (d.x + w2, d.y - t2), 0.0, h, "jamb", room, "W"),
+            Segment((d.x - w2, d.y - t2), (d.x - w2, d.y + t2), 0.0, h, "jamb", room, "E", st),
+            Segment((d.x + w2, d.y + t2), (d.x + w2, d.y - t2), 0.0, h, "jamb", room, "W", st),
         ]
     return [
-        Segment((d.x - t2, d.y + w2), (d.x + t2, d.y + w2), 0.0, h, "jamb", room, "S"),
-        Segment((d.x + t2, d.y - w2), (d.x - t2, d.y - w2), 0.0, h, "jamb", room, "N"),
+        Segment((d.x - t2, d.y + w2), (d.x + t2, d.y + w2), 0.0, h, "jamb", room, "S", st),
+        Segment((d.x + t2, d.y - w2), (d.x - t2, d.y - w2), 0.0, h, "jamb", room, "N", st),
     ]
 
 
@@ -379,6 +497,7 @@ def freiburg_plan() -> FloorPlan:
             3.4,
             n0 + 3.4,
             windows=("W",),
+            accent="E",
             tour=((1.5, lane_n), (1.5, 4.2), (1.6, 4.95), (2.7, 5.0), (2.75, 4.2), (2.7, lane_n)),
         ),
         Room(
@@ -432,6 +551,7 @@ def freiburg_plan() -> FloorPlan:
             13.0,
             n0 + 4.5,
             windows=("N",),
+            accent="E",
             tour=(
                 (10.2, lane_n),
                 (10.1, 4.4),
@@ -450,6 +570,7 @@ def freiburg_plan() -> FloorPlan:
             17.0,
             s0,
             windows=("S",),
+            accent="E",
             tour=(
                 (14.7, lane_s),
                 (14.75, -2.4),
@@ -485,4 +606,4 @@ def freiburg_plan() -> FloorPlan:
         Box("PA", 16.0, s0 - 5.0, 17.0, s0 - 4.3, 1.2, "copier", "N"),
         Box("PA", 13.5, -4.4, 14.05, -3.1, 1.9, "papershelf", "E"),
     )
-    return FloorPlan(rooms=rooms, doors=doors, boxes=boxes)
+    return FloorPlan(rooms=rooms, doors=doors, boxes=boxes, name="freiburg")

@@ -116,6 +116,8 @@ class Trajectory:
         Length of the run in seconds.
     length : float
         Distance driven in metres.
+    route : tuple of str
+        Rooms visited, in order (``-``: loop driven the other way round).
     """
 
     timestamps: np.ndarray
@@ -124,6 +126,7 @@ class Trajectory:
     labels: tuple[str, ...]
     duration: float
     length: float
+    route: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return len(self.timestamps)
@@ -313,11 +316,16 @@ def plan_trajectory(
 ) -> Trajectory:
     """Sample ``frames`` frames, evenly in time, from run ``(seed, traverse)`` of the route.
 
-    The whole route is always driven; ``frames`` sets the frame rate (the default route takes
-    about 330 s, so 1600 frames is about 5 Hz, COLD's rate). Traverse ``k`` starts ``k`` days
-    after traverse 0 (timestamps ``k * 86400 + t``). ``clearance_fn(x, y)`` (the world's
-    distance to the nearest surface) rejects perturbed paths that come closer than
+    The whole route is always driven; ``frames`` sets the frame rate (the embedded building's
+    route takes about 330 s, so 1600 frames is about 5 Hz, COLD's rate). Traverse ``k`` starts
+    ``k`` days after traverse 0 (timestamps ``k * 86400 + t``). ``clearance_fn(x, y)`` (the
+    world's distance to the nearest surface) rejects perturbed paths that come closer than
     ``clearance`` metres; the jitter is then halved until the path is clear.
+
+    The embedded building (``plan.name == "freiburg"``) follows ``route``; any other plan
+    gets a route of its own for each run (:func:`topomap.sim.routes.plan_route`: every
+    corridor driven both ways, every room visited, some twice), drawn from
+    ``(seed, traverse)``.
 
     Examples
     --------
@@ -332,8 +340,14 @@ def plan_trajectory(
     odometry = odometry or OdometryNoise()
     rng = np.random.default_rng([seed, traverse, 1])
     jitter = motion.path_jitter
+    visits = tuple(route)
     for _ in range(6):
-        pts = route_waypoints(plan, route, rng, jitter)
+        if plan.name == "freiburg":
+            pts = route_waypoints(plan, route, rng, jitter)
+        else:
+            from topomap.sim.routes import plan_route
+
+            pts, visits = plan_route(plan, np.random.default_rng([seed, traverse, 3]), rng, jitter)
         path = smooth_path(pts)
         if clearance_fn is None or jitter == 0:
             break
@@ -361,4 +375,5 @@ def plan_trajectory(
         labels=labels,
         duration=duration,
         length=float(sg[-1]),
+        route=visits,
     )

@@ -104,6 +104,32 @@ STYLES: dict[str, RoomStyle] = {
         floor="mosaic",
         ceiling="plaster",
     ),
+    # kinds of the generated buildings (topomap.sim.buildings)
+    "lab": RoomStyle(
+        "acoustic",
+        (205, 210, 200),
+        (120, 130, 140),
+        decor=(("whiteboard", 2), ("pinboard", 2), ("notices", 2), ("sign", 2), ("poster", 1)),
+        low=(("boxes", 2), ("sideboard", 2), ("chair", 2), ("bin", 1)),
+        duct=True,
+    ),
+    "meeting": RoomStyle(
+        "panelling",
+        (230, 222, 205),
+        (120, 85, 60),
+        decor=(("framed", 2), ("whiteboard", 2), ("map", 1), ("calendar", 1), ("poster", 1)),
+        low=(("chair", 4), ("sideboard", 1), ("plant", 1)),
+        floor="carpet",
+        ceiling="plaster",
+    ),
+    "hall": RoomStyle(
+        "concrete",
+        (175, 172, 165),
+        decor=(("poster", 3), ("sign", 2), ("framed", 2), ("pinboard", 1), ("notices", 1)),
+        low=(("plant", 2), ("bin", 1), ("boxes", 1), ("radiator", 1)),
+        floor="terrazzo",
+        ceiling="concrete",
+    ),
 }
 FLOOR_KINDS = ("linoleum", "carpet", "checker", "terrazzo", "mosaic")
 CEILING_KINDS = ("panels", "plaster", "concrete")
@@ -257,9 +283,15 @@ def _paste(rgb: np.ndarray, cls: np.ndarray, item: tx.Item, x: int, y: int) -> N
 
 
 def _material(
-    rng: np.random.Generator, seg: Segment, style: RoomStyle, shared: Shared, w: int, h: int
+    rng: np.random.Generator,
+    seg: Segment,
+    room: Room,
+    style: RoomStyle,
+    shared: Shared,
+    w: int,
+    h: int,
 ) -> np.ndarray:
-    if seg.room in ("PA", "ST") and seg.side == "E":  # the same brick in two rooms
+    if room.kind in ("printer", "stairs") and seg.side == room.accent:  # one brick, two rooms
         return tx.brick(rng, w, h, shared.brick)
     if style.material == "plaster":
         return tx.plaster(rng, w, h, style.colour)
@@ -348,6 +380,7 @@ def _place(
 def _wall_texture(
     rng: np.random.Generator,
     seg: Segment,
+    room: Room,
     style: RoomStyle,
     shared: Shared,
     ceiling: float,
@@ -357,7 +390,7 @@ def _wall_texture(
     length = seg.length
     w = max(8, -(-int(np.ceil(length * tpm)) // 8) * 8)
     h = round(ceiling * tpm)
-    rgb = _material(rng, seg, style, shared, w, h)
+    rgb = _material(rng, seg, room, style, shared, w, h)
     cls = np.full((h, w), tx.WALL, np.uint8)
 
     def row(z: float) -> int:
@@ -398,12 +431,12 @@ def _wall_texture(
             u += 1.1 + gap
     free.append((lo, hi))
 
-    if seg.room == "KT" and seg.side == "E":
+    if room.kind == "kitchen" and seg.side == room.accent:
         # the kitchen run along the east wall
         run = tx.kitchen_run(rng, int((hi - lo) * tpm), h, tx.tiles(rng, w, h, shared.tile), tpm)
         _paste(rgb, cls, run, int(lo * tpm), 0)
         free = []
-    if seg.room == "CR":
+    if room.kind == "corridor":
         free = _corridor_doors(rng, rgb, cls, free)
 
     kinds, weights = zip(*style.decor, strict=True)
@@ -418,7 +451,7 @@ def _wall_texture(
                 break
             ih, zc = rng.uniform(h0, h1), rng.uniform(z0, z1)
             item_rng = rng
-            if kind == "poster" and seg.room in ("1PO", "2PO") and rng.random() < 0.5:
+            if kind == "poster" and room.kind in ("office", "office2") and rng.random() < 0.5:
                 # the same poster hangs in both offices
                 item_rng = np.random.default_rng(shared.poster_seed)
                 iw, ih = 0.6, 0.85
@@ -487,7 +520,7 @@ def _corridor_doors(
 
 
 def _box_texture(
-    rng: np.random.Generator, seg: Segment, shared: Shared, ceiling: float
+    rng: np.random.Generator, seg: Segment, room: Room, shared: Shared, ceiling: float
 ) -> tuple[np.ndarray, np.ndarray]:
     tpm = TEXELS_PER_M
     w = max(8, -(-int(np.ceil(seg.length * tpm)) // 8) * 8)
@@ -510,7 +543,9 @@ def _box_texture(
     elif style == "bookshelf2":
         item = tx.bookshelf(rng, fw, bh)
     elif style == "cabinet":
-        item = tx.cabinet(rng, fw, bh) if seg.room != "2PO" else tx.lockers(rng, fw, bh)
+        item = tx.cabinet(rng, fw, bh) if room.kind != "office2" else tx.lockers(rng, fw, bh)
+    elif style == "lockers":
+        item = tx.lockers(rng, fw, bh)
     elif style == "fridge":
         item = tx.fridge(rng, fw, bh)
     elif style == "cupboard":
@@ -528,25 +563,34 @@ def _box_texture(
 
 
 def _jamb_texture(
-    rng: np.random.Generator, seg: Segment, ceiling: float
+    rng: np.random.Generator, seg: Segment, style: RoomStyle, ceiling: float
 ) -> tuple[np.ndarray, np.ndarray]:
     h = round(ceiling * TEXELS_PER_M)
+    if seg.style == "open":  # the reveal of an open passage: plain wall, no door frame
+        rgb = tx.plaster(rng, 8, h, style.colour)
+        rgb[h - int(0.08 * TEXELS_PER_M) :] = (70, 62, 55)
+        return rgb, np.full((h, 8), tx.WALL, np.uint8)
     rgb = tx._add_noise(tx._item(h, 8, (95, 95, 100), tx.DOOR)[0], tx.fbm(rng, h, 8, (1, 4)), 6)
     return rgb, np.full((h, 8), tx.DOOR, np.uint8)
 
 
 def _lintel_texture(
-    rng: np.random.Generator, seg: Segment, style: RoomStyle, shared: Shared, ceiling: float
+    rng: np.random.Generator,
+    seg: Segment,
+    room: Room,
+    style: RoomStyle,
+    shared: Shared,
+    ceiling: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     tpm = TEXELS_PER_M
     w = max(8, -(-int(np.ceil(seg.length * tpm)) // 8) * 8)
     h = round(ceiling * tpm)
-    rgb = _material(rng, seg, style, shared, w, h)
+    rgb = _material(rng, seg, room, style, shared, w, h)
     cls = np.full((h, w), tx.WALL, np.uint8)
     b = round((ceiling - seg.z0) * tpm)
     rgb[b - int(0.07 * tpm) : b] = (95, 95, 100)
     cls[b - int(0.07 * tpm) : b] = tx.DOOR
-    if seg.room == "CR" or rng.random() < 0.5:
+    if room.kind == "corridor" or rng.random() < 0.5:
         # room sign above the door
         s = tx.sign(rng, int(0.3 * tpm), int(0.12 * tpm))
         _paste(rgb, cls, s, int((seg.length / 2 - 0.15) * tpm), b - int(0.26 * tpm))
@@ -660,7 +704,7 @@ def _wall_side(room: Room, x0: float, y0: float, x1: float, y1: float) -> str:
     return "E" if abs(x0 - room.x1) < abs(x0 - room.x0) else "W"
 
 
-def _lamp_positions(plan: FloorPlan) -> np.ndarray:
+def _lamp_positions(plan: FloorPlan, styles: dict[str, RoomStyle]) -> np.ndarray:
     """World positions of the lit panels that the tiled ceiling textures show in each room."""
     centres = {
         "panels": ((1.5 + 0.5) / 4 * FLAT_PERIOD, (0.5 + 1.0) / 4 * FLAT_PERIOD),
@@ -669,7 +713,7 @@ def _lamp_positions(plan: FloorPlan) -> np.ndarray:
     }
     out = []
     for r in plan.rooms:
-        cx, cy = centres[STYLES[r.kind].ceiling]
+        cx, cy = centres[styles[r.kind].ceiling]
         for i in range(int(np.floor(r.x0 / FLAT_PERIOD)) - 1, int(np.ceil(r.x1 / FLAT_PERIOD)) + 1):
             for j in range(
                 int(np.floor(r.y0 / FLAT_PERIOD)) - 1, int(np.ceil(r.y1 / FLAT_PERIOD)) + 1
@@ -683,12 +727,18 @@ def _lamp_positions(plan: FloorPlan) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 
 
-@functools.lru_cache(maxsize=2)
-def build_world(seed: int = 0) -> World:
-    """Dress the embedded floor plan with textures drawn from ``seed``.
+BUILDINGS = ("freiburg", "random")
 
-    Cached (the result is immutable): building takes a few seconds and every renderer and test
-    of the same seed shares it.
+
+@functools.lru_cache(maxsize=2)
+def build_world(seed: int = 0, building: str = "freiburg") -> World:
+    """A building dressed with textures drawn from ``seed``.
+
+    ``building="freiburg"`` (default) is the embedded floor plan, whose textures ``seed``
+    draws; ``"random"`` is the procedural building of world seed ``seed``
+    (:func:`topomap.sim.buildings.random_plan`: ``seed`` draws its plan, its room styles and
+    its textures). Cached (the result is immutable): building takes a few seconds and every
+    renderer and test of the same seed shares it.
 
     Examples
     --------
@@ -697,8 +747,22 @@ def build_world(seed: int = 0) -> World:
     ('CR', 'ST', 'TL', '1PO', '2PO', 'KT', 'PA')
     >>> w.place_at(15.0, -2.0)
     'PA'
+    >>> build_world(7, "random").plan.name
+    'random'
     """
-    plan = freiburg_plan()
+    if building == "freiburg":
+        return dress_plan(freiburg_plan(), seed)
+    if building == "random":
+        from topomap.sim.buildings import building_styles, random_plan
+
+        return dress_plan(random_plan(seed), seed, building_styles(seed))
+    raise ValueError(f"building must be one of {BUILDINGS}, got {building!r}")
+
+
+def dress_plan(plan: FloorPlan, seed: int = 0, styles: dict[str, RoomStyle] | None = None) -> World:
+    """Dress ``plan`` with textures drawn from ``seed``; ``styles`` maps room kinds to their
+    dress (default :data:`STYLES`)."""
+    styles = STYLES if styles is None else styles
     rng = np.random.default_rng([seed, 0x5107])
     shared = Shared(
         tile=tx.TileStyle(
@@ -713,18 +777,19 @@ def build_world(seed: int = 0) -> World:
     rooms = {r.label: r for r in plan.rooms}
     tiles_rgb, tiles_cls, windows = [], [], []
     for seg in segments:
-        style = STYLES[rooms[seg.room].kind]
+        room = rooms[seg.room]
+        style = styles[room.kind]
         if seg.kind == "wall":
-            rgb, cls, wins = _wall_texture(rng, seg, style, shared, ceiling)
+            rgb, cls, wins = _wall_texture(rng, seg, room, style, shared, ceiling)
             (ax, ay), (bx, by) = seg.a, seg.b
             ux, uy = (bx - ax) / seg.length, (by - ay) / seg.length
             windows += [(ax + ux * a, ay + uy * a, ax + ux * b, ay + uy * b) for a, b in wins]
         elif seg.kind == "box":
-            rgb, cls = _box_texture(rng, seg, shared, ceiling)
+            rgb, cls = _box_texture(rng, seg, room, shared, ceiling)
         elif seg.kind == "jamb":
-            rgb, cls = _jamb_texture(rng, seg, ceiling)
+            rgb, cls = _jamb_texture(rng, seg, style, ceiling)
         else:
-            rgb, cls = _lintel_texture(rng, seg, style, shared, ceiling)
+            rgb, cls = _lintel_texture(rng, seg, room, style, shared, ceiling)
         tiles_rgb.append(rgb)
         tiles_cls.append(cls)
     widths = np.array([t.shape[1] for t in tiles_rgb], np.int64)
@@ -746,12 +811,12 @@ def build_world(seed: int = 0) -> World:
     flat_atlas = np.concatenate(flat_blocks)
 
     grid, origin = _rasterize_rooms(plan)
-    floor_tex = np.array([FLOOR_KINDS.index(STYLES[r.kind].floor) for r in plan.rooms], np.int64)
+    floor_tex = np.array([FLOOR_KINDS.index(styles[r.kind].floor) for r in plan.rooms], np.int64)
     ceil_tex = np.array(
-        [len(FLOOR_KINDS) + CEILING_KINDS.index(STYLES[r.kind].ceiling) for r in plan.rooms],
+        [len(FLOOR_KINDS) + CEILING_KINDS.index(styles[r.kind].ceiling) for r in plan.rooms],
         np.int64,
     )
-    lamps = _lamp_positions(plan)
+    lamps = _lamp_positions(plan, styles)
     win = np.array(windows, float).reshape(-1, 4)
     day, lamp, sun = _light_fields(plan, grid, origin, lamps, win)
 

@@ -202,10 +202,12 @@ PRESETS: dict[str, MapConfig] = {
 
 @dataclass(frozen=True)
 class BuildResult:
-    """A map and the wall-clock seconds of each stage."""
+    """A map, the wall-clock seconds of each stage, and the raw Louvain communities (N,)
+    int64 before boundary refinement (the map keeps the refined ones)."""
 
     map: TopoMap
     timings: dict[str, float] = field(default_factory=dict)
+    louvain: np.ndarray | None = None
 
 
 def library_versions() -> dict[str, str]:
@@ -444,7 +446,7 @@ def build_map_timed(
         source=seq.source,
         signature_state=signature_state,
     )
-    return BuildResult(topo, t)
+    return BuildResult(topo, t, comm.labels)
 
 
 def build_map(

@@ -599,17 +599,20 @@ def building_styles(seed: int) -> dict:
     from topomap.sim.world import STYLES
 
     rng = np.random.default_rng([int(seed), 0x57E5])
+    # Wall materials: the corridor is painted plaster above a dado, rooms are dressed in a
+    # material of their kind, so kinds sharing one (offices and meeting rooms papered,
+    # laboratories and printer areas panelled acoustically) alias, the corridor does not.
     choices = {
         "corridor": (("plaster",), ("linoleum", "terrazzo"), ("panels", "plaster")),
-        "office": (("wallpaper", "plaster"), ("carpet", "linoleum"), ("panels",)),
-        "office2": (("wallpaper", "plaster"), ("carpet", "linoleum"), ("panels",)),
-        "kitchen": (("panelling", "plaster"), ("checker", "linoleum"), ("plaster", "panels")),
-        "printer": (("acoustic", "plaster"), ("linoleum", "carpet"), ("panels",)),
+        "office": (("wallpaper",), ("carpet", "linoleum"), ("panels",)),
+        "office2": (("wallpaper", "panelling"), ("carpet", "linoleum"), ("panels",)),
+        "kitchen": (("panelling", "tiles"), ("checker", "linoleum"), ("plaster", "panels")),
+        "printer": (("acoustic",), ("linoleum", "carpet"), ("panels",)),
         "stairs": (("concrete",), ("terrazzo",), ("concrete",)),
         "toilet": (("tiles",), ("mosaic", "checker"), ("plaster",)),
-        "lab": (("acoustic", "plaster"), ("linoleum",), ("panels", "concrete")),
+        "lab": (("acoustic", "concrete"), ("linoleum",), ("panels", "concrete")),
         "meeting": (("panelling", "wallpaper"), ("carpet",), ("plaster", "panels")),
-        "hall": (("concrete", "plaster"), ("terrazzo", "linoleum"), ("concrete", "panels")),
+        "hall": (("concrete",), ("terrazzo", "linoleum"), ("concrete", "panels")),
     }
 
     def jitter(c: tuple[int, int, int], amount: int) -> tuple[int, int, int]:

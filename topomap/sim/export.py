@@ -11,6 +11,7 @@ import json
 import os
 import shutil
 import tempfile
+from dataclasses import asdict
 from pathlib import Path
 
 import cv2
@@ -166,6 +167,7 @@ def write_sequence(
         if building != "freiburg":  # the embedded building's manifest stays as it was
             manifest["building"] = building
             manifest["params"]["plan"] = world.plan.to_dict()
+            manifest["params"]["styles"] = {k: asdict(v) for k, v in world.styles.items()}
         (tmp / "manifest.json").write_bytes(
             (json.dumps(manifest, sort_keys=True, indent=2) + "\n").encode()
         )

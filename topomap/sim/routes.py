@@ -241,10 +241,12 @@ class _Planner:
     # ---- inside rooms -----------------------------------------------------------------------
 
     def room_route(self, label: str, door_in: Door, door_out: Door, reverse: bool) -> list[Point]:
+        """Through ``door_in``, once round the room's loop (into rooms behind it on the way),
+        out through ``door_out``. The loop runs the way that ends along the exit's wall (a
+        late turn through the door rather than a long approach facing it); ``reverse``
+        decides where both ways do."""
         room = self.rooms[label]
-        self.visits.append(("-" if reverse else "") + label)
         loop = _Loop(room.tour)
-        forward = not reverse
 
         def lane(d: Door) -> tuple[float, float]:
             n = _inward(d, room)
@@ -252,12 +254,28 @@ class _Planner:
 
         p_in, p_out = lane(door_in), lane(door_out)
         t_in = loop.param(p_in)
-        span = loop.total
-        if door_out is not door_in:
-            t_out = loop.param(p_out)
-            extra = (t_out - t_in) % loop.total if forward else (t_in - t_out) % loop.total
-            span += extra
-        t_end = t_in + span if forward else t_in - span
+
+        def end(forward: bool) -> float:
+            span = loop.total
+            if door_out is not door_in:
+                t_out = loop.param(p_out)
+                span += (t_out - t_in) % loop.total if forward else (t_in - t_out) % loop.total
+            return t_in + span if forward else t_in - span
+
+        def along_wall(forward: bool) -> float:
+            """How parallel to the exit's wall the loop runs a metre before leaving it."""
+            t = end(forward) - (1.0 if forward else -1.0)
+            a, b = np.asarray(loop.point(t - 0.05)), np.asarray(loop.point(t + 0.05))
+            wall = np.array([1.0, 0.0]) if door_out.axis == "y" else np.array([0.0, 1.0])
+            return abs(float(np.dot(b - a, wall))) / max(float(np.hypot(*(b - a))), 1e-12)
+
+        score = {f: along_wall(f) for f in (True, False)}
+        if abs(score[True] - score[False]) > 0.5:
+            forward = score[True] > score[False]
+        else:
+            forward = not reverse
+        self.visits.append(("" if forward else "-") + label)
+        t_end = end(forward)
         # detours into rooms behind this one, at the loop point nearest their door
         detours = []
         for child, d in self.children.get(label, []):

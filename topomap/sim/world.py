@@ -214,6 +214,8 @@ class World:
         per condition by the renderer.
     lamps : (L, 2) float64
         Lamp positions (the lit panels of the ceiling textures).
+    styles : dict of str to RoomStyle
+        How each kind of room is dressed.
     windows : (Q, 4) float64
         Window glass as wall-line pieces x0, y0, x1, y1 (plotting, sun patches).
     """
@@ -243,6 +245,7 @@ class World:
     windows: np.ndarray
     tpm: int = TEXELS_PER_M
     params: dict = field(default_factory=dict)
+    styles: dict = field(default_factory=dict)
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -868,6 +871,7 @@ def dress_plan(plan: FloorPlan, seed: int = 0, styles: dict[str, RoomStyle] | No
         light_sun=sun,
         lamps=lamps,
         windows=win,
+        styles=dict(styles),
         params={
             "texels_per_m": TEXELS_PER_M,
             "mip_levels": MIP_LEVELS,

@@ -81,3 +81,17 @@ def test_retrieve_and_evaluate_retrieval(small_world, tmp_path, capsys):
     assert main(["evaluate-retrieval", str(out), "--poses", "--radius", "1", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["recall_at"]["1"] == 1.0  # every frame retrieves itself (distance 0)
+
+
+def test_simulate_random_building(tmp_path, capsys):
+    out = tmp_path / "r"
+    args = ["simulate", str(out), "--building", "random", "--world-seed", "42", "-q"]
+    assert main([*args, "--frames", "5", "--width", "48", "--height", "36"]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["building"] == "random" and manifest["world_seed"] == 42
+    assert manifest["params"]["plan"]["name"] == "random"
+    assert len(list((out / "images").glob("*.png"))) == 5
+    capsys.readouterr()
+    with pytest.raises(SystemExit):  # argparse rejects an unknown building
+        main(["simulate", str(tmp_path / "x"), "--building", "castle"])
+    assert "invalid choice" in capsys.readouterr().err

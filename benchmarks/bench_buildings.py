@@ -18,6 +18,11 @@ Usage (from the project root)::
         [--condition cloudy] [--traverse 0] [--seed 0] [--work /tmp/buildings]
         [--set key=value ...] [--dump DIR] [--json]
 
+With ``--localize K``, each map is also used to localize every K-th frame of a later run
+(traverse ``--traverse + 1`` under ``--query-condition``, night by default) by feature voting
+and by BoW voting; reported: % of queries localized in a region whose majority place is
+theirs (the regions' places are those of the map's frames).
+
 World seeds below 1000 are the training set (choose constants there); 1000 and above are
 held out. ``--set`` overrides a :class:`~topomap.mapping.MapConfig` field (e.g.
 ``--set backend=dense``); ``--dump DIR`` writes each build's stages (raw Louvain
@@ -51,18 +56,24 @@ def purity(clusters: np.ndarray, labels: np.ndarray) -> float:
     return good / len(labels)
 
 
-def simulated(work: Path, world_seed: int, args: argparse.Namespace) -> Path:
+def simulated(
+    work: Path,
+    world_seed: int,
+    args: argparse.Namespace,
+    condition: str | None = None,
+    traverse: int | None = None,
+) -> Path:
     """The sequence folder of this building and run, simulated unless already there."""
     from topomap.sim import build_world, simulate, trajectory
 
-    out = work / (
-        f"world{world_seed}_{args.condition}_t{args.traverse}_s{args.seed}_f{args.frames}"
-    )
+    condition = condition or args.condition
+    traverse = args.traverse if traverse is None else traverse
+    out = work / f"world{world_seed}_{condition}_t{traverse}_s{args.seed}_f{args.frames}"
     manifest = out / "manifest.json"
     if manifest.is_file():
         m = json.loads(manifest.read_text())
         world = build_world(world_seed, "random")
-        run = trajectory(world, args.frames, seed=args.seed, traverse=args.traverse)
+        run = trajectory(world, args.frames, seed=args.seed, traverse=traverse)
         same = (
             m.get("frames") == args.frames
             and m["params"].get("plan") == json.loads(json.dumps(world.plan.to_dict()))
@@ -76,8 +87,8 @@ def simulated(work: Path, world_seed: int, args: argparse.Namespace) -> Path:
     return simulate(
         out,
         frames=args.frames,
-        condition=args.condition,
-        traverse=args.traverse,
+        condition=condition,
+        traverse=traverse,
         seed=args.seed,
         world_seed=world_seed,
         building="random",
@@ -139,6 +150,8 @@ def run_building(world_seed: int, args: argparse.Namespace, config: MapConfig) -
         "simulate_s": t_sim,
         "timings_s": result.timings,
     }
+    if args.localize:
+        row.update(localized(m, labels, world_seed, args))
     if args.dump:
         dump = Path(args.dump)
         dump.mkdir(parents=True, exist_ok=True)
@@ -157,6 +170,27 @@ def run_building(world_seed: int, args: argparse.Namespace, config: MapConfig) -
     return row
 
 
+def localized(topo, labels: np.ndarray, world_seed: int, args: argparse.Namespace) -> dict:
+    """% of a later run's frames localized in a region of their place, by both methods."""
+    from topomap.features import extract_features
+    from topomap.localize import MapLocalizer, localization_accuracy, regions_to_places
+
+    path = simulated(Path(args.work), world_seed, args, args.query_condition, args.traverse + 1)
+    query = read_sequence(path)
+    query = query.subset(np.arange(0, len(query), args.localize))
+    places = regions_to_places(topo.regions, labels)
+    out = {}
+    methods = (("feature", {"method": "feature", "search": "approx"}), ("bow", {"method": "bow"}))
+    for name, kw in methods:
+        loc = MapLocalizer(topo, **kw)
+        feats = extract_features(
+            query, loc.feature_config, cache_dir=Path(args.work) / "fcache", quiet=True
+        )
+        pred = np.array([r.region for r in loc.localize_features(feats)])
+        out[f"loc_{name}"] = localization_accuracy(pred, query.labels, places).overall
+    return out
+
+
 def summary(rows: list[dict]) -> dict:
     ari = np.array([r["ari"] for r in rows])
     ok = [r["ari"] >= 0.8 and r["mean_mis"] <= 10.0 for r in rows]
@@ -170,6 +204,11 @@ def summary(rows: list[dict]) -> dict:
         "share_ari_0.8_mean_10": float(np.mean(ok)),
         "below_0.6": int((ari < 0.6).sum()),
         "worst_world_seed": worst["world_seed"],
+        **{
+            f"median_{k}": float(np.median([r[k] for r in rows]))
+            for k in ("loc_feature", "loc_bow")
+            if all(k in r for r in rows)
+        },
         "median_purity": {
             k: float(np.median([r[f"purity_{k}"] for r in rows]))
             for k in ("louvain", "communities", "groups", "regions")
@@ -189,6 +228,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--work", default="/tmp/buildings", help="sequences and feature cache")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--dump", help="write each build's stages to DIR/world<S>.npz")
+    ap.add_argument("--localize", type=int, metavar="K", help="localize every K-th later frame")
+    ap.add_argument("--query-condition", default="night", help="condition of the later run")
     ap.add_argument("--json", action="store_true", help="print one JSON document")
     args = ap.parse_args(argv)
     config = config_from(args.set, args.seed)
@@ -210,11 +251,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{100 * row[f'purity_{k}']:.0f}"
                 for k in ("louvain", "communities", "groups", "regions")
             )
+            loc = ""
+            if args.localize:
+                loc = f"  loc f/b {row['loc_feature']:.0f}/{row['loc_bow']:.0f} %"
             print(
                 f"{s:>6}{row['route_m']:>7.0f}{row['rate_hz']:>5.1f}{row['places']:>4}"
                 f"{row['regions']:>4}{row['ari']:>7.3f}{row['nmi']:>7.3f}{row['mean_mis']:>7.1f}"
                 f"{row['max_mis']:>7.1f} {row['worst_place']:<6}{pur:>18}"
-                f"{sum(row['timings_s'].values()):>9.1f}",
+                f"{sum(row['timings_s'].values()):>9.1f}{loc}",
                 flush=True,
             )
     s = summary(rows)
@@ -229,6 +273,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             + "/".join(f"{100 * v:.1f}" for v in s["median_purity"].values())
             + f" ({time.perf_counter() - t0:.0f} s)"
         )
+        if "median_loc_bow" in s:
+            print(
+                f"localization by place, median over buildings: feature "
+                f"{s['median_loc_feature']:.1f} %, BoW {s['median_loc_bow']:.1f} %"
+            )
     return 0
 
 

@@ -123,10 +123,12 @@ def test_robust_weighs_path_not_frames() -> None:
 
 def test_robust_min_extent_and_max_offset() -> None:
     corridor = _line(0, 0, 20, 0)
-    # A 0.4 m piece lying exactly on the corridor: too short to cast a link by default.
+    # A 0.4 m piece lying exactly on the corridor: too short to cast a link by default. (The
+    # corridor pass there is driven 10 m of path later: path_fraction 0.04 wants >= 0.4 m.)
     short_p, short_x = _pieces_from_paths(_line(5, 0, 5.4, 0), corridor)
     assert merge_pieces(short_p, short_x).groups.tolist() == [0, 1]
-    assert merge_pieces(short_p, short_x, min_extent=0.3).groups.tolist() == [0, 0]
+    kw = {"min_extent": 0.3, "path_fraction": 0.0}
+    assert merge_pieces(short_p, short_x, **kw).groups.tolist() == [0, 0]
     # A stationary piece has no extent at all and never links.
     still_p, still_x = _pieces_from_paths(np.full((30, 2), 5.0) * [1, 0], corridor)
     assert merge_pieces(still_p, still_x, min_extent=0.0).groups.tolist() == [0, 1]
@@ -158,8 +160,10 @@ def test_robust_joins_the_two_halves_of_a_loop_round_a_room() -> None:
     corridor_in, corridor_out = _line(0, 0, 4, 0), _line(4, 0.3, 0, 0.3)
     pieces, pos = _pieces_from_paths(corridor_in, half1, half2, corridor_out)
     assert merge_pieces(pieces, pos).groups.tolist() == [0, 1, 1, 0]
-    off = merge_pieces(pieces, pos, centroid_fraction=0.0)
+    off = merge_pieces(pieces, pos, centroid_fraction=0.0, visit_fraction=0.0)
     assert off.groups.tolist() == [0, 1, 2, 0]
+    # the visit link alone joins them too: the corridor is left and re-entered at (4, 0)
+    assert merge_pieces(pieces, pos, centroid_fraction=0.0).groups.tolist() == [0, 1, 1, 0]
     # not consecutive in time (a corridor pass in between, reached by odometry jumps): no
     # centroid link, and no excursion link (half1 ends where half2 starts, but by a jump)
     p2, x2 = _pieces_from_paths(half1, corridor_in, half2)
@@ -177,9 +181,9 @@ def test_robust_matches_brute_force() -> None:
     )
     p = temporal_split(c)
     n = int(p.max()) + 1
-    res = merge_pieces(
-        p, pos, min_extent=0.0, max_offset=100.0, centroid_fraction=0.0, excursion_fraction=0.0
-    )
+    only_retrace = {"centroid_fraction": 0.0, "excursion_fraction": 0.0, "visit_fraction": 0.0}
+    only_retrace |= {"path_fraction": 0.0, "counter_fraction": 0.0}
+    res = merge_pieces(p, pos, min_extent=0.0, max_offset=100.0, **only_retrace)
     frames = [pos[p == k] for k in range(n)]
     ext = np.array([pdist(x).max() if len(x) > 1 else 0.0 for x in frames])
     expected = np.full((n, n), np.inf)
@@ -360,6 +364,10 @@ def test_robust_defaults_are_documented_values() -> None:
         "min_extent": 0.5,
         "centroid_fraction": 0.6,
         "excursion_fraction": 0.25,
+        "path_fraction": 0.04,
+        "counter_fraction": 0.1,
+        "visit_fraction": 0.25,
+        "visit_depth": 1.0,
     }
 
 

@@ -35,14 +35,20 @@ from scipy.spatial import ConvexHull, cKDTree
 from scipy.spatial.distance import pdist, squareform
 
 from topomap.errors import InputError
+from topomap.temporal import temporal_split
 
 __all__ = [
+    "ROBUST_CONTACT",
     "ROBUST_DEFAULTS",
+    "ROBUST_SHARE",
     "MergeResult",
+    "RegionResult",
     "back_merge",
     "merge_pieces",
     "oversegment_by_heading",
     "perturb_communities",
+    "regions_from_communities",
+    "split_regions",
 ]
 
 #: Parameters of the ``"robust"`` method (keyword arguments of :func:`merge_pieces`).
@@ -78,6 +84,27 @@ ROBUST_DEFAULTS: dict[str, float] = {
     # passes that both turn into the room is joined; a doorway piece between a corridor and
     # a room (b shallow: depth ~ gap) is not. 0 disables.
     "excursion_fraction": 0.25,
+    # Odometry drifts with the distance driven, so two passes far apart along the path may
+    # overlap in odometry without being in one place (a later corridor pass drifted onto a room
+    # visited long before). A retrace or counter-pass link from piece a needs its extent to be
+    # at least this fraction of the path driven between the two passes (path-weighted median
+    # over a's frames that retrace b): a 2 m piece may retrace passes up to 50 m of path away,
+    # a 20 m corridor piece passes 500 m away. 0 disables.
+    "path_fraction": 0.04,
+    # Counter-pass link: two passes along one corridor in opposite directions lie farther
+    # apart than max_offset when the robot keeps to one side or the odometry drifts a metre
+    # over the corridor. A piece retraces another driven the other way (motion antiparallel,
+    # cosine below -0.8, on half its path) within min(offset_fraction, max(max_offset,
+    # counter_fraction * extent)): 1 m up to 10 m pieces, 2 m at 20 m, 7 m at 70 m. 0 disables.
+    "counter_fraction": 0.1,
+    # Visit link: a visit into a room through one door leaves and re-enters the rest of the
+    # building at the same spot. The pieces between two piece switches that close such a loop
+    # (gap within visit_fraction of its depth and within max_offset; depth at least
+    # visit_depth metres) are one place, when no shorter closed loop lies inside (a room
+    # behind the room is its own visit). Joins the halves of a room that Louvain split by
+    # heading and that neither retrace nor close a loop pairwise. 0 disables.
+    "visit_fraction": 0.25,
+    "visit_depth": 1.0,
 }
 
 _METHODS = ("robust", "paper", "distance")
@@ -507,6 +534,114 @@ def _excursion_links(
     return out
 
 
+class _MinTree:
+    """Segment tree over positions 0..n-1 holding, per position, the smallest value inserted
+    there; answers the smallest value over a range in O(log n)."""
+
+    def __init__(self, n: int) -> None:
+        self.size = 1
+        while self.size < max(n, 1):
+            self.size *= 2
+        self.tree = np.full(2 * self.size, np.iinfo(np.int64).max, dtype=np.int64)
+
+    def insert(self, i: int, value: int) -> None:
+        i += self.size
+        while i >= 1 and value < self.tree[i]:
+            self.tree[i] = value
+            i //= 2
+
+    def min(self, lo: int, hi: int) -> int:
+        """Smallest value at positions lo..hi (inclusive)."""
+        out = int(np.iinfo(np.int64).max)
+        lo += self.size
+        hi += self.size + 1
+        while lo < hi:
+            if lo & 1:
+                out = min(out, int(self.tree[lo]))
+                lo += 1
+            if hi & 1:
+                hi -= 1
+                out = min(out, int(self.tree[hi]))
+            lo //= 2
+            hi //= 2
+        return out
+
+
+def _visits(
+    p: np.ndarray,
+    x: np.ndarray,
+    s: np.ndarray,
+    solid: np.ndarray,
+    fraction: float,
+    max_gap: float,
+    min_depth: float,
+) -> list[tuple[np.ndarray, float]]:
+    """Innermost closed excursions between piece switches: ``(pieces inside, gap / allowed)``.
+
+    Only runs (maximal stretches of one piece) of ``solid`` pieces count; others (a frame or
+    two Louvain gave another community, a turn in place) are skipped, as if the robot passed
+    straight from the solid run before to the one after. A switch is the midpoint between the
+    last frame of a solid run and the first frame of the next solid run of another piece.
+    Switches k < l close an excursion when they lie within ``min(fraction * depth, max_gap)``
+    of each other, depth being the largest distance of the frames in between from the middle
+    of the two switches, and depth >= ``min_depth``. Pairs are taken shortest (in path length)
+    first; one that contains an excursion already found is not innermost and is skipped. The
+    pieces of the solid runs between the two switches lie inside.
+    """
+    starts = np.flatnonzero(np.r_[True, p[1:] != p[:-1]])
+    ends = np.r_[starts[1:], p.size] - 1
+    keep = solid[p[starts]]
+    starts, ends = starts[keep], ends[keep]
+    run_piece = p[starts]
+    new = np.r_[True, run_piece[1:] != run_piece[:-1]]  # solid runs of one piece in a row
+    first_run = np.flatnonzero(new)
+    if first_run.size < 3:
+        return []
+    last_frame = ends[np.r_[first_run[1:] - 1, run_piece.size - 1]]
+    first_frame = starts[first_run]
+    run_piece = run_piece[first_run]
+    # switch k: between solid run k and solid run k + 1
+    a_frame, b_frame = last_frame[:-1], first_frame[1:]
+    q = 0.5 * (x[a_frame] + x[b_frame])
+    pairs = cKDTree(q).query_pairs(max_gap, output_type="ndarray")
+    if pairs.size == 0:
+        return []
+    pairs = np.sort(pairs, axis=1)
+    length = s[b_frame[pairs[:, 1]]] - s[a_frame[pairs[:, 0]]]
+    found = _MinTree(q.shape[0])
+    out = []
+    for k in np.lexsort((pairs[:, 0], length)):
+        a, b = int(pairs[k, 0]), int(pairs[k, 1])
+        if found.min(a, b) <= b:  # an excursion already found lies inside: not innermost
+            continue
+        mid = 0.5 * (q[a] + q[b])
+        depth = float(np.linalg.norm(x[b_frame[a] : a_frame[b] + 1] - mid, axis=1).max())
+        allowed = min(fraction * depth, max_gap)
+        gap = float(np.linalg.norm(q[a] - q[b]))
+        if depth >= min_depth and allowed > 0 and gap <= allowed:
+            found.insert(a, b)
+            out.append((np.unique(run_piece[a + 1 : b + 1]), gap / allowed))
+    return out
+
+
+def _visit_links(
+    p: np.ndarray, x: np.ndarray, s: np.ndarray, casts: np.ndarray, prm: dict[str, float]
+) -> np.ndarray:
+    """Dissimilarity (<= 1: linked) of pieces inside one innermost closed excursion, else inf.
+
+    Pieces that cast no link (shorter than ``min_extent``) neither bound nor join a visit.
+    """
+    n = int(p.max()) + 1
+    out = np.full((n, n), np.inf)
+    for inside, ratio in _visits(
+        p, x, s, casts, prm["visit_fraction"], prm["max_offset"], prm["visit_depth"]
+    ):
+        if inside.size > 1:
+            block = np.ix_(inside, inside)
+            out[block] = np.minimum(out[block], ratio)
+    return out
+
+
 def _merge_robust(
     p: np.ndarray,
     x: np.ndarray,
@@ -521,38 +656,76 @@ def _merge_robust(
     weights = np.empty(p.size)
     for m in members:
         weights[m] = _path_weights(x[m])
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))]  # path length
     allowed = np.minimum(prm["offset_fraction"] * extents, prm["max_offset"])
     casts = (extents >= prm["min_extent"]) & (allowed > 0)
+    # Counter-pass allowance; only pieces for which it exceeds the retrace one test it.
+    counter = np.minimum(
+        prm["offset_fraction"] * extents,
+        np.maximum(prm["max_offset"], prm["counter_fraction"] * extents),
+    )
+    counters = casts & (counter > allowed)
+    # Offsets are measured up to max_offset (beyond, inf), or up to the counter allowance.
+    reach = np.where(counters, np.maximum(counter, prm["max_offset"]), prm["max_offset"])
+    heading = np.gradient(x, axis=0) if p.size > 1 else np.zeros_like(x)
+    heading /= np.maximum(np.linalg.norm(heading, axis=1, keepdims=True), 1e-12)
 
     # median[a, b]: path-weighted median distance from a's frames to b's nearest frame, only
-    # computed where a may link to b (a casts links, b is at least as large). Distances beyond
-    # max_offset can never pass, so the k-d tree stops there (inf).
+    # computed where a may link to b (a casts links, b is at least as large); distances beyond
+    # max_offset are inf. cmedian[a, b]: the same counting only frames that b's nearest frame
+    # passes the other way. gaps[a, b] / cgaps[a, b]: path-weighted median path length between
+    # a's frames and those nearest frames, over the frames that support each link.
     median = np.full((n_pieces, n_pieces), np.inf)
+    cmedian = np.full((n_pieces, n_pieces), np.inf)
+    gaps = np.zeros((n_pieces, n_pieces))
+    cgaps = np.zeros((n_pieces, n_pieces))
+    lo = np.array([x[m].min(axis=0) for m in members])
+    hi = np.array([x[m].max(axis=0) for m in members])
     source = casts[p]
-    lo = np.array([x[m].min(axis=0) for m in members]) - prm["max_offset"]
-    hi = np.array([x[m].max(axis=0) for m in members]) + prm["max_offset"]
+    pad = reach[p][:, None]
     for b in range(n_pieces):
         cand = source & (extents[p] <= extents[b]) & (p != b)
-        cand &= np.all((x >= lo[b]) & (x <= hi[b]), axis=1)
+        cand &= np.all((x >= lo[b] - pad) & (x <= hi[b] + pad), axis=1)
         if not cand.any():
             continue
         owners = np.unique(p[cand])
         frames = np.concatenate([members[a] for a in owners])
         d = np.full(frames.size, np.inf)
-        near = cand[frames]  # frames outside b's padded box are farther than max_offset
-        d[near], _ = cKDTree(x[members[b]]).query(
-            x[frames[near]], distance_upper_bound=prm["max_offset"]
+        j = np.zeros(frames.size, dtype=np.int64)
+        near = cand[frames]  # frames outside b's padded box are out of reach
+        d[near], j[near] = cKDTree(x[members[b]]).query(
+            x[frames[near]], distance_upper_bound=float(reach[owners].max())
         )
-        median[:, b] = _weighted_medians(d, weights[frames], p[frames], n_pieces)
+        j = members[b][np.minimum(j, members[b].size - 1)]
+        owner, w = p[frames], weights[frames]
+        dd = np.where(d <= prm["max_offset"], d, np.inf)
+        median[:, b] = _weighted_medians(dd, w, owner, n_pieces)
+        gap = np.abs(s[frames] - s[j])
+        ok = dd <= allowed[owner]
+        gaps[:, b] = _weighted_medians(gap[ok], w[ok], owner[ok], n_pieces)
+        anti = counters[owner] & (d <= counter[owner])
+        anti &= np.einsum("ij,ij->i", heading[frames], heading[j]) < -0.8
+        if anti.any():
+            cmedian[:, b] = _weighted_medians(np.where(anti, d, np.inf), w, owner, n_pieces)
+            cgaps[:, b] = _weighted_medians(gap[anti], w[anti], owner[anti], n_pieces)
 
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(casts[:, None], median / allowed[:, None], np.inf)
+        cratio = np.where(counters[:, None], cmedian / counter[:, None], np.inf)
+    if prm["path_fraction"] > 0:  # passes far apart along the path: odometry may have drifted
+        near_in_path = extents[:, None] >= prm["path_fraction"] * gaps
+        ratio = np.where(near_in_path, ratio, np.inf)
+        cratio = np.where(extents[:, None] >= prm["path_fraction"] * cgaps, cratio, np.inf)
+    if prm["counter_fraction"] > 0:
+        ratio = np.minimum(ratio, cratio)
     # The smaller piece decides (both directions were computed only for equal extents).
     dissim = np.minimum(ratio, ratio.T)
     if prm["centroid_fraction"] > 0 and n_pieces > 1:
         dissim = np.minimum(dissim, _loop_links(p, x, members, extents, casts, centroids, prm))
     if prm["excursion_fraction"] > 0 and n_pieces > 2:
         dissim = np.minimum(dissim, _excursion_links(p, x, members, casts, prm))
+    if prm["visit_fraction"] > 0 and n_pieces > 1:
+        dissim = np.minimum(dissim, _visit_links(p, x, s, casts, prm))
     np.fill_diagonal(dissim, 0.0)
 
     if n_pieces < 2:
@@ -695,6 +868,241 @@ def back_merge(
     graph = coo_matrix((np.ones(rows.size), (rows, cols)), shape=(size, size))
     _, component = connected_components(graph, directed=False)
     return _number_by_first(component[:n_pieces][p])
+
+
+def split_regions(
+    regions: np.ndarray,
+    pieces: np.ndarray,
+    groups: np.ndarray,
+    positions: np.ndarray,
+    *,
+    contact: float = 1.0,
+) -> np.ndarray:
+    """Split every region into parts whose frames touch in space or follow each other in time.
+
+    A region of :func:`back_merge` is a union of agglomerative groups, some joined only
+    because they share a Louvain community. Rooms that look alike (offices of one kind) share
+    communities, and so do a room and the few frames of it that Louvain gave another room's
+    community: the union joins places that lie apart. Within each region, two groups are
+    connected when a frame of one lies within ``contact`` metres of a frame of the other or
+    when the sequence passes directly from one to the other; the region is split into the
+    connected components. One place is connected (its paths overlap or follow on), two rooms
+    joined only by a community are not. Not in the paper (``contact=0`` returns ``regions``).
+
+    Parameters
+    ----------
+    regions : (N,) int
+        Region of each frame (``back_merge``).
+    pieces : (N,) int
+        Piece of each frame, ids 0..P-1.
+    groups : (P,) int
+        Agglomerative group of each piece; each group lies within one region.
+    positions : (N, 2) or (N, 3) float
+        Odometry positions in metres.
+    contact : float, default 1.0
+        Metres; the same scale as the robust merge's ``max_offset`` (two passes through one
+        place lie within it, paths in two rooms are a wall and two clearances apart). Frames
+        are thinned to one per ``contact / 4`` metres of path per group (plus every piece's
+        first and last frame) before the pairs within ``contact`` are found, so a contact is
+        missed only by less than ``contact / 8``.
+
+    Returns
+    -------
+    regions : (N,) int64
+        Refined regions, numbered 0, 1, ... in order of first frame. Every new region lies
+        within one input region; groups are never split.
+
+    Raises
+    ------
+    InputError
+        Length mismatches, a group spanning two regions, a negative ``contact``.
+
+    Examples
+    --------
+    Two rooms (pieces 0 and 2) that share a community and so one region, with a corridor piece
+    between them in another region:
+
+    >>> import numpy as np
+    >>> x = np.r_[np.linspace(0, 2, 5), np.linspace(2, 8, 13), np.linspace(8, 10, 5)]
+    >>> positions = np.column_stack([x, np.zeros(x.size)])
+    >>> pieces = np.repeat([0, 1, 2], [5, 13, 5])
+    >>> regions = np.repeat([0, 1, 0], [5, 13, 5])
+    >>> split_regions(regions, pieces, np.array([0, 1, 2]), positions).tolist() == (
+    ...     np.repeat([0, 1, 2], [5, 13, 5]).tolist()
+    ... )
+    True
+    """
+    r = _as_labels(regions, "regions")
+    p, n_pieces = _check_pieces(pieces)
+    if p.size != r.size:
+        raise InputError(None, f"pieces has {p.size} entries for {r.size} regions")
+    g = _as_labels(groups, "groups", n_pieces)
+    x = _check_positions(positions, r.size)
+    if not (np.isfinite(contact) and contact >= 0):
+        raise InputError(None, f"contact must be a finite number >= 0 metres, got {contact}")
+    if r.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    _, gi = np.unique(g, return_inverse=True)
+    fg = gi.ravel()[p]  # group of each frame
+    n_g = int(fg.max()) + 1
+    region_of = np.full(n_g, -1, dtype=np.int64)
+    region_of[fg] = r
+    if np.any(region_of[fg] != r):
+        f = int(np.flatnonzero(region_of[fg] != r)[0])
+        raise InputError(None, f"group of frame {f} spans regions {region_of[fg[f]]} and {r[f]}")
+    if contact == 0:
+        return _number_by_first(r)
+
+    # temporal adjacency: the sequence passes from one group to another of the same region
+    step = np.flatnonzero(fg[1:] != fg[:-1])
+    step = step[r[step] == r[step + 1]]
+    rows, cols = [fg[step]], [fg[step + 1]]
+    # spatial contact, on frames thinned along the path of each piece
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))]
+    cell = np.floor(s / (contact / 4)).astype(np.int64)
+    cut = np.r_[True, p[1:] != p[:-1]]
+    keep = cut | np.r_[True, cell[1:] != cell[:-1]]
+    keep[np.r_[np.flatnonzero(cut[1:]), p.size - 1]] = True  # last frame of every run
+    for k in np.unique(r):
+        idx = np.flatnonzero(keep & (r == k))
+        if np.unique(fg[idx]).size < 2:
+            continue
+        pairs = cKDTree(x[idx]).query_pairs(contact, output_type="ndarray")
+        a, b = fg[idx[pairs[:, 0]]], fg[idx[pairs[:, 1]]]
+        rows.append(a[a != b])
+        cols.append(b[a != b])
+    u, v = np.concatenate(rows), np.concatenate(cols)
+    graph = coo_matrix((np.ones(u.size), (u, v)), shape=(n_g, n_g))
+    _, part = connected_components(graph, directed=False)
+    return _number_by_first(part[fg])
+
+
+#: Back-merge share and region contact of :func:`regions_from_communities` with the robust
+#: merge (the paper's back-merge is share 0 and no split). Chosen on random buildings
+#: (``benchmarks/bench_merge_synthetic.py``, world seeds 0-199); see the function's Notes.
+ROBUST_SHARE = 0.3
+ROBUST_CONTACT = 1.0
+
+
+@dataclass(frozen=True)
+class RegionResult:
+    """Output of :func:`regions_from_communities`.
+
+    Attributes
+    ----------
+    pieces : (N,) int64
+        Temporal piece of each frame (``temporal_split``).
+    merge : MergeResult
+        The odometry merge of the pieces; ``merge.groups`` is the group of each piece.
+    regions : (N,) int64
+        Final region of each frame, numbered 0, 1, ... in order of first frame.
+    """
+
+    pieces: np.ndarray
+    merge: MergeResult
+    regions: np.ndarray
+
+    @property
+    def n_regions(self) -> int:
+        """Number of regions."""
+        return int(self.regions.max()) + 1 if self.regions.size else 0
+
+
+def regions_from_communities(
+    communities: np.ndarray,
+    positions: np.ndarray,
+    *,
+    method: str = "robust",
+    tolerance: int = 0,
+    share: float | None = None,
+    contact: float | None = None,
+    threshold: float = 0.78,
+    linkage: str = "single",
+    depth: int = 2,
+    distance: float | None = None,
+    **robust_params: float,
+) -> RegionResult:
+    """Regions from Louvain communities and odometry: temporal split, merge, back-merge, split.
+
+    The stages after Louvain (METHODS.md §5-§7) in one call:
+    :func:`topomap.temporal.temporal_split` (``tolerance``), :func:`merge_pieces`
+    (``method`` and its parameters), :func:`back_merge` (``share``) and, with the robust
+    merge, :func:`split_regions` (``contact``). Boundary refinement
+    (:func:`topomap.temporal.refine_boundaries`) comes before, on the communities.
+
+    Parameters
+    ----------
+    communities : (N,) int
+        Louvain community of each frame, in sequence order.
+    positions : (N, 2) or (N, 3) float
+        Odometry positions in metres.
+    method : {"robust", "paper", "distance"}
+        Merge method (:func:`merge_pieces`).
+    tolerance : int, default 0
+        ``temporal_split`` tolerance in frames (0 = paper).
+    share : float, optional
+        Back-merge share; default :data:`ROBUST_SHARE` with ``"robust"``, 0 (the paper's union)
+        otherwise.
+    contact : float, optional
+        :func:`split_regions` contact in metres; default :data:`ROBUST_CONTACT` with
+        ``"robust"``, 0 (no split, the paper) otherwise.
+    threshold, linkage, depth, distance, **robust_params
+        Passed to :func:`merge_pieces`.
+
+    Returns
+    -------
+    RegionResult
+        Pieces, merge result and regions.
+
+    Raises
+    ------
+    InputError
+        As the stages it calls.
+
+    Notes
+    -----
+    ``method="paper"`` with the defaults is exactly Balaska §3.1.3-§3.1.5 (union back-merge,
+    no split). The robust defaults were chosen on simulated Louvain output of random
+    buildings (world seeds 0-199, ``benchmarks/bench_merge_synthetic.py``); held out: world
+    seeds 1000-1099 and the five COLD trajectories (``benchmarks/bench_cold_merge.py``).
+
+    Examples
+    --------
+    Two passes along a corridor in opposite directions (communities 0 and 1, as Louvain splits
+    a corridor by viewing direction) with a room visit (community 2) between them:
+
+    >>> import numpy as np
+    >>> x = np.r_[np.linspace(0, 6, 31), np.full(21, 6.0), np.linspace(6, 0, 31)]
+    >>> y = np.r_[np.zeros(31), np.r_[np.linspace(0.2, 4, 11), np.linspace(4, 0.2, 10)],
+    ...           np.full(31, 0.3)]
+    >>> communities = np.repeat([0, 2, 1], [31, 21, 31])
+    >>> res = regions_from_communities(communities, np.column_stack([x, y]))
+    >>> res.n_regions, res.regions[0] == res.regions[-1]
+    (2, np.True_)
+    """
+    if method not in _METHODS:
+        raise InputError(None, f"method must be one of {_METHODS}, got {method!r}")
+    robust = method == "robust"
+    share = (ROBUST_SHARE if robust else 0.0) if share is None else share
+    contact = (ROBUST_CONTACT if robust else 0.0) if contact is None else contact
+    if not (np.isfinite(contact) and contact >= 0):
+        raise InputError(None, f"contact must be a finite number >= 0 metres, got {contact}")
+    c = _as_labels(communities, "communities")
+    pieces = temporal_split(c, tolerance=tolerance)
+    merged = merge_pieces(
+        pieces,
+        positions,
+        method=method,
+        threshold=threshold,
+        linkage=linkage,
+        depth=depth,
+        distance=distance,
+        **robust_params,
+    )
+    regions = back_merge(c, pieces, merged.groups, share=share)
+    if contact > 0:
+        regions = split_regions(regions, pieces, merged.groups, positions, contact=contact)
+    return RegionResult(pieces=pieces, merge=merged, regions=regions)
 
 
 # --------------------------------------------------------------------------------------------

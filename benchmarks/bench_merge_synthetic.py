@@ -217,12 +217,18 @@ def legacy(refine: float = 0.0) -> Stage:
     return stages("robust", refine=refine, share=0.0, contact=0.0, **off)
 
 
-def scores(stage: Stage, worlds: Sequence[int], variant: str) -> np.ndarray:
-    out = []
-    for w in worlds:
-        case = make_case(w, variant)
-        out.append(adjusted_rand_score(case.labels, stage(case.communities, case.positions)))
-    return np.array(out)
+def score_table(
+    methods: dict[str, Stage], worlds: Sequence[int], variants: Sequence[str]
+) -> dict[str, dict[str, np.ndarray]]:
+    """ARI of every method on every (variant, world): ``table[variant][method]`` (W,)."""
+    out: dict[str, dict[str, list[float]]] = {v: {m: [] for m in methods} for v in variants}
+    for w in worlds:  # world-major: a world's runs are simulated once for all variants
+        for v in variants:
+            case = make_case(w, v)
+            for name, stage in methods.items():
+                regions = stage(case.communities, case.positions)
+                out[v][name].append(adjusted_rand_score(case.labels, regions))
+    return {v: {m: np.array(a) for m, a in row.items()} for v, row in out.items()}
 
 
 def summary(ari: np.ndarray) -> dict[str, float]:
@@ -265,10 +271,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.compare:
         methods["legacy"] = legacy(args.refine)
     t0 = time.perf_counter()
-    table = {
-        v: {name: scores(stage, worlds, v) for name, stage in methods.items()}
-        for v in args.variants
-    }
+    table = score_table(methods, worlds, args.variants)
     seconds = time.perf_counter() - t0
     doc = {
         "world_seeds": list(args.world_seeds),

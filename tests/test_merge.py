@@ -10,11 +10,15 @@ from hypothesis import strategies as st
 
 from topomap.errors import InputError
 from topomap.merge import (
+    ROBUST_CONTACT,
     ROBUST_DEFAULTS,
+    ROBUST_SHARE,
     back_merge,
     merge_pieces,
     oversegment_by_heading,
     perturb_communities,
+    regions_from_communities,
+    split_regions,
 )
 from topomap.temporal import temporal_split
 
@@ -487,3 +491,241 @@ def test_back_merge_share_properties(c: list[int], seed: int, share: float) -> N
     for k in np.unique(g):
         assert np.unique(r[np.isin(p, np.flatnonzero(g == k))]).size == 1
     assert len({(a, b) for a, b in zip(union.tolist(), r.tolist(), strict=True)}) == r.max() + 1
+
+
+# ------------------------------------------------------------- path gap (odometry drift)
+
+
+def _drifted_revisit(trip: float) -> tuple[np.ndarray, np.ndarray]:
+    """A 2 m room piece, a trip of ``trip`` metres elsewhere (one piece, a loop that retraces
+    nothing), then a corridor pass whose odometry has drifted onto the room's path (0.2 m)."""
+    room = _line(0, 0, 2, 0)
+    side = trip / 4
+    away = np.vstack(
+        [
+            _line(2, 3, 2 + side, 3),
+            _line(2 + side, 3, 2 + side, 3 + side),
+            _line(2 + side, 3 + side, 2, 3 + side),
+            _line(2, 3 + side, 2, 3),
+        ]
+    )
+    return _pieces_from_paths(room, away, _line(3, 0.2, -3, 0.2))
+
+
+def test_path_fraction_ignores_passes_far_apart_along_the_path() -> None:
+    # After a 60 m trip the pass lies > 50 m of path from the room (2 m < 0.04 x 60 m).
+    pieces, pos = _drifted_revisit(60.0)
+    assert merge_pieces(pieces, pos).groups.tolist() == [0, 1, 2]
+    linked = merge_pieces(pieces, pos, path_fraction=0.0)
+    assert linked.groups.tolist() == [0, 1, 0]
+    np.testing.assert_allclose(linked.dissimilarity[0, 2], 0.2 / (2 / 3), atol=1e-9)
+    # After a 30 m trip it is within 2 / 0.04 = 50 m: linked.
+    pieces, pos = _drifted_revisit(30.0)
+    assert merge_pieces(pieces, pos).groups.tolist() == [0, 1, 0]
+
+
+# ---------------------------------------------------------------------- counter-pass link
+
+
+def _corridor_both_ways(lateral: float, length: float = 30.0, same_way: bool = False):
+    out = _line(0, 0, length, 0)
+    back = _line(0, lateral, length, lateral) if same_way else _line(length, lateral, 0, lateral)
+    # a 5 m turn-around loop at the far end keeps the two passes apart in time only
+    turn = np.vstack(
+        [
+            _line(length, 0.1, length + 2, 0.1),
+            _line(length + 2, lateral - 0.1, length, lateral - 0.1),
+        ]
+    )
+    return _pieces_from_paths(out, turn, back)
+
+
+def test_counter_pass_joins_a_corridor_driven_both_ways_beyond_max_offset() -> None:
+    # 30 m passes 1.5 m apart: the retrace allowance is min(10, 1) = 1 m; the counter-pass
+    # allowance min(10, max(1, 0.1 x 30)) = 3 m and the motion is antiparallel.
+    pieces, pos = _corridor_both_ways(1.5)
+    res = merge_pieces(pieces, pos, visit_fraction=0.0, excursion_fraction=0.0)
+    assert res.groups[0] == res.groups[2]
+    np.testing.assert_allclose(res.dissimilarity[0, 2], 1.5 / 3.0, atol=1e-9)
+    off = merge_pieces(pieces, pos, counter_fraction=0.0, visit_fraction=0.0)
+    assert off.groups[0] != off.groups[2] and off.dissimilarity[0, 2] > 1
+
+
+def test_counter_pass_needs_opposite_directions_and_length() -> None:
+    # Two parallel paths driven the same way 1.5 m apart (two rooms side by side, two lanes):
+    # no counter-pass link. A 6 m pass has counter allowance max(1, 0.6) = 1 m: none either.
+    pieces, pos = _corridor_both_ways(1.5, same_way=True)
+    res = merge_pieces(pieces, pos, visit_fraction=0.0, excursion_fraction=0.0)
+    assert res.groups[0] != res.groups[2]
+    pieces, pos = _corridor_both_ways(1.5, length=6.0)
+    res = merge_pieces(pieces, pos, visit_fraction=0.0, excursion_fraction=0.0)
+    assert res.groups[0] != res.groups[2]
+
+
+# ----------------------------------------------------------------------------- visit link
+
+
+def _room_loop_quarters(x0: float, y0: float, w: float = 3.0, h: float = 4.0) -> list:
+    """Through a door at (x0, y0) 1.5 m north into a room, a loop round it (w x h), back out:
+    four pieces, one per side, as Louvain splits a loop by heading."""
+    return [
+        _line(x0, y0, x0, y0 + 1.5 + h),
+        _line(x0 + 0.1, y0 + 1.5 + h, x0 + w, y0 + 1.5 + h),
+        _line(x0 + w, y0 + 1.4 + h, x0 + w, y0 + 1.5),
+        np.vstack(
+            [
+                _line(x0 + w - 0.1, y0 + 1.5, x0 + 0.2, y0 + 1.5),
+                _line(x0 + 0.2, y0 + 1.4, x0 + 0.2, y0),
+            ]
+        ),
+    ]
+
+
+def test_visit_link_joins_the_sides_of_a_room_loop() -> None:
+    # corridor -> 4 sides of a loop (4 pieces, as Louvain splits by heading) -> corridor.
+    # The sides neither retrace one another nor close a loop pairwise; the visit (leaving
+    # the corridor at (5, 0.5) and coming back there) holds all four.
+    sides = _room_loop_quarters(5.0, 0.6)
+    pieces, pos = _pieces_from_paths(_line(0, 0.5, 5, 0.5), *sides, _line(5.1, 0.5, 10, 0.5))
+    base = {"centroid_fraction": 0.0, "excursion_fraction": 0.0}
+    res = merge_pieces(pieces, pos, **base)
+    assert res.groups.tolist() == [0, 1, 1, 1, 1, 2]
+    off = merge_pieces(pieces, pos, visit_fraction=0.0, **base)
+    assert off.groups.tolist() == [0, 1, 2, 3, 1, 4]  # only the way in and out retrace
+
+
+def test_visit_link_keeps_a_room_behind_a_room_apart() -> None:
+    # corridor -> room A (two pieces) -> room B behind A (two pieces, entered and left at
+    # A's far wall) -> back through A -> corridor. B's visit is the innermost closed loop: its
+    # pieces join; A's visit holds B's, so it is not innermost and links nothing.
+    a_in = _line(5, 0.6, 5, 3.0)
+    b = _room_loop_quarters(5.0, 3.1, w=2.0, h=2.0)
+    a_out = _line(5.2, 3.0, 5.2, 0.6)
+    pieces, pos = _pieces_from_paths(
+        _line(0, 0.5, 5, 0.5),
+        a_in,
+        np.vstack(b[:2]),
+        np.vstack(b[2:]),
+        a_out,
+        _line(5.3, 0.5, 10, 0.5),
+    )
+    res = merge_pieces(pieces, pos, centroid_fraction=0.0, excursion_fraction=0.0)
+    g = res.groups.tolist()
+    assert g[2] == g[3]  # B's two halves
+    assert g[1] != g[2] and g[4] != g[3]  # A never joins B
+
+
+def test_visit_link_ignores_shallow_loops_and_stray_frames() -> None:
+    # The visit's depth is its far corner (8, 6.1) from the door (5.075, 0.55), 6.27 m: with
+    # visit_depth above that it is no visit.
+    sides = _room_loop_quarters(5.0, 0.6)
+    paths = [_line(0, 0.5, 5, 0.5), *sides, _line(5.1, 0.5, 10, 0.5)]
+    pieces, pos = _pieces_from_paths(*paths)
+    base = {"centroid_fraction": 0.0, "excursion_fraction": 0.0}
+    assert merge_pieces(pieces, pos, visit_depth=6.4, **base).n_groups == 5
+    assert merge_pieces(pieces, pos, visit_depth=6.2, **base).n_groups == 3
+    # A single stray frame (another community) inside the visit neither bounds nor joins it.
+    top = sides[1]
+    paths = [paths[0], sides[0], top[:10], top[10:11], top[11:], *sides[2:], paths[-1]]
+    pieces, pos = _pieces_from_paths(*paths)
+    g = merge_pieces(pieces, pos, **base).groups
+    assert np.unique(g[[1, 2, 4, 5, 6]]).size == 1  # the loop, around the stray frame
+    assert g[3] not in (g[0], g[1])  # the stray frame casts no link and joins nothing
+
+
+# -------------------------------------------------------------------------- region split
+
+
+def test_split_regions_exact() -> None:
+    # Two rooms 6 m apart share a community (one region); a corridor piece between is another
+    # region. The rooms touch neither each other nor in time: two regions.
+    x = np.r_[np.linspace(0, 2, 5), np.linspace(2, 8, 13), np.linspace(8, 10, 5)]
+    pos = np.column_stack([x, np.zeros(x.size)])
+    pieces = np.repeat([0, 1, 2], [5, 13, 5])
+    regions = np.repeat([0, 1, 0], [5, 13, 5])
+    out = split_regions(regions, pieces, np.arange(3), pos)
+    assert out.tolist() == np.repeat([0, 1, 2], [5, 13, 5]).tolist()
+    # Following each other in time keeps parts together, whatever the distance (a jump).
+    pieces2 = np.repeat([0, 1], [5, 5])
+    pos2 = np.column_stack([np.r_[np.zeros(5), np.full(5, 9.0)], np.zeros(10)])
+    assert split_regions(np.zeros(10, int), pieces2, np.arange(2), pos2).tolist() == [0] * 10
+    # Within contact in space (a revisit) keeps them together too.
+    pieces3 = np.repeat([0, 1, 2], [5, 5, 5])
+    pos3 = np.column_stack([np.r_[np.zeros(5), np.full(5, 9.0), np.full(5, 0.8)], np.zeros(15)])
+    r3 = split_regions(np.repeat([0, 1, 0], 5), pieces3, np.arange(3), pos3)
+    assert r3.tolist() == np.repeat([0, 1, 0], 5).tolist()
+    assert (
+        split_regions(np.repeat([0, 1, 0], 5), pieces3, np.arange(3), pos3, contact=0.5).max() == 2
+    )
+    # contact 0: unchanged (renumbered by first frame)
+    assert split_regions(regions, pieces, np.arange(3), pos, contact=0.0).tolist() == (
+        regions.tolist()
+    )
+
+
+def test_split_regions_bad_input() -> None:
+    pieces, pos = np.repeat([0, 1], 3), np.zeros((6, 2))
+    with pytest.raises(InputError, match="spans regions"):
+        split_regions(np.array([0, 0, 1, 1, 1, 1]), pieces, np.arange(2), pos)
+    with pytest.raises(InputError, match="contact"):
+        split_regions(np.zeros(6, int), pieces, np.arange(2), pos, contact=-1.0)
+    with pytest.raises(InputError, match="entries"):
+        split_regions(np.zeros(5, int), pieces, np.arange(2), pos)
+    with pytest.raises(InputError, match="positions"):
+        split_regions(np.zeros(6, int), pieces, np.arange(2), np.zeros((5, 2)))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    c=st.lists(st.integers(0, 4), min_size=2, max_size=80),
+    seed=st.integers(0, 1000),
+    contact=st.floats(0.0, 3.0),
+)
+def test_split_regions_properties(c: list[int], seed: int, contact: float) -> None:
+    comm = np.array(c)
+    rng = np.random.default_rng(seed)
+    pos = np.cumsum(rng.normal(size=(comm.size, 2)) * 0.4, axis=0)
+    p = temporal_split(comm)
+    g = merge_pieces(p, pos).groups
+    r = back_merge(comm, p, g, share=0.3)
+    out = split_regions(r, p, g, pos, contact=contact)
+    # a refinement of the input that never splits a group, numbered by first frame
+    assert len({(a, b) for a, b in zip(r.tolist(), out.tolist(), strict=True)}) == out.max() + 1
+    for k in np.unique(g):
+        assert np.unique(out[np.isin(p, np.flatnonzero(g == k))]).size == 1
+    _, first = np.unique(out, return_index=True)
+    assert np.all(np.diff(first) > 0)
+    # more contact never splits more (contact 0 is no split at all); splitting again changes
+    # nothing
+    if contact > 0:
+        assert split_regions(r, p, g, pos, contact=contact + 1.0).max() <= out.max()
+    np.testing.assert_array_equal(split_regions(out, p, g, pos, contact=contact), out)
+
+
+# -------------------------------------------------------------- the stages in one call
+
+
+def test_regions_from_communities_is_the_composition() -> None:
+    rng = np.random.default_rng(7)
+    c = np.repeat(rng.integers(0, 5, size=40), rng.integers(3, 20, size=40))
+    pos = np.cumsum(rng.normal(size=(c.size, 2)) * 0.15, axis=0)
+    res = regions_from_communities(c, pos)
+    p = temporal_split(c)
+    g = merge_pieces(p, pos).groups
+    expected = split_regions(
+        back_merge(c, p, g, share=ROBUST_SHARE), p, g, pos, contact=ROBUST_CONTACT
+    )
+    np.testing.assert_array_equal(res.pieces, p)
+    np.testing.assert_array_equal(res.merge.groups, g)
+    np.testing.assert_array_equal(res.regions, expected)
+    assert res.n_regions == int(expected.max()) + 1
+    # the paper: union back-merge, no split
+    paper = regions_from_communities(c, pos, method="paper")
+    gp = merge_pieces(p, pos, method="paper").groups
+    np.testing.assert_array_equal(paper.regions, back_merge(c, p, gp))
+    with pytest.raises(InputError, match="method"):
+        regions_from_communities(c, pos, method="nope")
+    with pytest.raises(InputError, match="contact"):
+        regions_from_communities(c, pos, contact=float("nan"))
+    with pytest.raises(InputError, match="robust"):
+        regions_from_communities(c, pos, method="paper", path_fraction=0.1)

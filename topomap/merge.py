@@ -959,7 +959,7 @@ def split_regions(
     rows, cols = [fg[step]], [fg[step + 1]]
     # spatial contact, on frames thinned along the path of each piece
     s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))]
-    cell = np.floor(s / (contact / 4)).astype(np.int64)
+    cell = np.floor(s / max(contact / 4, 1e-6)).astype(np.int64)
     cut = np.r_[True, p[1:] != p[:-1]]
     keep = cut | np.r_[True, cell[1:] != cell[:-1]]
     keep[np.r_[np.flatnonzero(cut[1:]), p.size - 1]] = True  # last frame of every run

@@ -659,14 +659,6 @@ def _merge_robust(
     s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))]  # path length
     allowed = np.minimum(prm["offset_fraction"] * extents, prm["max_offset"])
     casts = (extents >= prm["min_extent"]) & (allowed > 0)
-    # Counter-pass allowance; only pieces for which it exceeds the retrace one test it.
-    counter = np.minimum(
-        prm["offset_fraction"] * extents,
-        np.maximum(prm["max_offset"], prm["counter_fraction"] * extents),
-    )
-    counters = casts & (counter > allowed)
-    # Offsets are measured up to max_offset (beyond, inf), or up to the counter allowance.
-    reach = np.where(counters, np.maximum(counter, prm["max_offset"]), prm["max_offset"])
     heading = np.gradient(x, axis=0) if p.size > 1 else np.zeros_like(x)
     heading /= np.maximum(np.linalg.norm(heading, axis=1, keepdims=True), 1e-12)
 
@@ -682,9 +674,21 @@ def _merge_robust(
     lo = np.array([x[m].min(axis=0) for m in members])
     hi = np.array([x[m].max(axis=0) for m in members])
     source = casts[p]
-    pad = reach[p][:, None]
+    counter = np.zeros((n_pieces, n_pieces))  # counter-pass allowance of a towards b
     for b in range(n_pieces):
+        # Counter-pass allowance: the smaller piece's offset fraction, capped by max_offset or
+        # by counter_fraction of the larger piece (b), whichever is larger; only pieces for
+        # which it exceeds the retrace allowance test it.
+        cnt = np.minimum(
+            prm["offset_fraction"] * extents,
+            max(prm["max_offset"], prm["counter_fraction"] * extents[b]),
+        )
+        counter[:, b] = cnt
+        counters = casts & (cnt > allowed)
+        # offsets are measured up to max_offset (beyond, inf), or up to the counter allowance
+        reach = np.where(counters, np.maximum(cnt, prm["max_offset"]), prm["max_offset"])
         cand = source & (extents[p] <= extents[b]) & (p != b)
+        pad = reach[p][:, None]
         cand &= np.all((x >= lo[b] - pad) & (x <= hi[b] + pad), axis=1)
         if not cand.any():
             continue
@@ -703,7 +707,7 @@ def _merge_robust(
         gap = np.abs(s[frames] - s[j])
         ok = dd <= allowed[owner]
         gaps[:, b] = _weighted_medians(gap[ok], w[ok], owner[ok], n_pieces)
-        anti = counters[owner] & (d <= counter[owner])
+        anti = counters[owner] & (d <= cnt[owner])
         anti &= np.einsum("ij,ij->i", heading[frames], heading[j]) < -0.8
         if anti.any():
             cmedian[:, b] = _weighted_medians(np.where(anti, d, np.inf), w, owner, n_pieces)
@@ -711,7 +715,7 @@ def _merge_robust(
 
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(casts[:, None], median / allowed[:, None], np.inf)
-        cratio = np.where(counters[:, None], cmedian / counter[:, None], np.inf)
+        cratio = np.where(counter > allowed[:, None], cmedian / counter, np.inf)
     if prm["path_fraction"] > 0:  # passes far apart along the path: odometry may have drifted
         near_in_path = extents[:, None] >= prm["path_fraction"] * gaps
         ratio = np.where(near_in_path, ratio, np.inf)

@@ -14,7 +14,7 @@ Usage (from the project root, topomap installed or ``PYTHONPATH=.``)::
 
     python benchmarks/bench_cold_merge.py [FOLDER_OR_FILES ...] [--bins 2] [--offset 1.5708]
         [--hysteresis 0] [--noise random|runs --fraction 0.05 --seeds 5] [--tolerance 0]
-        [--share 0.3] [--contact 1.0] [--param min_extent=1.0 ...] [--family] [--loo] [--json]
+        [--share 0.25] [--contact 1.0] [--param min_extent=1.0 ...] [--family] [--loo] [--json]
 
 ``FOLDER`` defaults to the shared ``cold_labels``. Mis-clustered % only sees rooms split apart,
 not rooms joined together (a region holding two whole rooms scores 0%), hence the ARI and the

@@ -40,7 +40,7 @@ union back-merge, ``legacy``).
 Usage (from the project root, ``PYTHONPATH=.``)::
 
     python benchmarks/bench_merge_synthetic.py --world-seeds 0 199 [--variants clean runs]
-        [--param path_fraction=0.05 ...] [--share 0.3] [--contact 1.0] [--refine 0]
+        [--param path_fraction=0.05 ...] [--share 0.25] [--contact 1.0] [--refine 0]
         [--compare] [--json]
 
 World seeds 0-199 are the training set (constants are chosen there), 1000-1099 held out.

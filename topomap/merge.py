@@ -14,12 +14,22 @@ community. That union amplifies any mistake: one wrong centroid link joins two w
     Same dendrogram, cut at a plain distance in metres.
 ``"robust"`` (default)
     Pieces are joined only where the *path* of one retraces the path of the other, judged on
-    all their frames, not on two centroids. See :func:`merge_pieces`.
+    all their frames, not on two centroids, by passes near each other along the path (odometry
+    drifts), or inside one visit of a room. See :func:`merge_pieces`.
+
+After the merge, :func:`back_merge` (the paper's union, or a share of overlap) and
+:func:`split_regions` (a region whose parts neither touch nor follow each other in time is
+split) give the regions; :func:`regions_from_communities` runs the four stages as the pipeline
+does. Every scale is a fraction of the pieces' own extents and path lengths, except three in
+metres that are properties of a robot in a building, not of a data set: ``max_offset`` and
+``contact`` (1 m: two passes through one place lie closer, paths in two rooms farther apart)
+and ``min_extent`` / ``visit_depth`` (0.5 m / 1 m: a turn in a doorway is no place). None
+counts frames, so the frame rate does not matter.
 
 The module also holds two helpers that *simulate* Louvain output from ground truth, used only to
 evaluate this stage on real trajectories without images (``tests/test_cold_trajectories.py``,
-``benchmarks/bench_cold_merge.py``): :func:`oversegment_by_heading` and
-:func:`perturb_communities`.
+``benchmarks/bench_cold_merge.py``, ``benchmarks/bench_merge_synthetic.py``):
+:func:`oversegment_by_heading` and :func:`perturb_communities`.
 """
 
 from __future__ import annotations
@@ -274,8 +284,10 @@ def merge_pieces(
         cannot tell a good join from a bad one here.
     **robust_params
         ``offset_fraction`` (default 1/3), ``max_offset`` (metres, default 1.0),
-        ``min_extent`` (metres, default 0.5), ``centroid_fraction`` (default 0.6): see Notes
-        and :data:`ROBUST_DEFAULTS`.
+        ``min_extent`` (metres, default 0.5), ``centroid_fraction`` (default 0.6),
+        ``excursion_fraction`` (0.25), ``path_fraction`` (0.04), ``counter_fraction`` (0.1),
+        ``visit_fraction`` (0.25), ``visit_depth`` (metres, 1.0): see Notes and
+        :data:`ROBUST_DEFAULTS`.
 
     Returns
     -------
@@ -327,6 +339,35 @@ def merge_pieces(
     0-3 that split the corridor (ARI 0.71 -> 0.86) and changed no other; the COLD family
     is unchanged (``bench_cold_merge.py --family``).
 
+    Odometry drifts with the distance driven, so a pass driven long after another may lie on
+    it in odometry without being in the same place: on random buildings a late corridor pass
+    drifted onto an early room visit was the most common wrong link. With ``path_fraction``
+    p > 0 a retrace (or counter-pass) link from a also needs extent(a) >= p * G, G being the
+    path-weighted median, over a's frames within the allowed offset of b, of the path length
+    driven between each frame and its nearest frame of b. A short piece is trusted against
+    passes near it along the path only; a long one (a corridor) against any, since nothing
+    else in a building retraces 20 m of it.
+
+    A *counter-pass link* handles the two directions of one corridor when they lie farther
+    apart than ``max_offset`` (a wide corridor driven on the right, a metre of drift over
+    70 m): a's frames whose nearest frame of b is driven the other way (cosine of the two
+    headings below -0.8) count, the others do not, and the path-weighted median of those
+    offsets must be within min(offset_fraction * extent(a), max(max_offset,
+    counter_fraction * extent(b))), b the longer piece: 1 m beside passes up to 10 m long,
+    2 m beside a 20 m pass, still at most a third of a's own extent. Two rooms' paths side by
+    side are short and rarely driven against each other over half their length.
+
+    A *visit link* joins the pieces of one visit to a room. Leaving the rest of the building
+    through a door and coming back through it, the robot passes the same spot twice: two
+    switches between pieces (the midpoint between one piece's last frame and the next one's
+    first frame; pieces that cast no link are skipped) within min(visit_fraction * depth,
+    max_offset) of each other, depth (the farthest frame in between from their middle) at
+    least ``visit_depth``. Among such pairs, shortest (in path) first, only the innermost
+    count (no shorter closed loop inside): a room behind a room is its own visit, and the outer
+    room's pieces around it are not joined by it. The pieces inside are one place: the sides of
+    a loop round a room that Louvain split by heading, which neither retrace nor close a loop
+    pairwise.
+
     Compared with ``"paper"``, a group can no longer form from one pair of centroids that
     happen to be close (a room's centroid next to a corridor piece's centroid): it needs half
     of one piece's path to lie along the other's. It is still a single link in the sense that
@@ -335,10 +376,22 @@ def merge_pieces(
 
     On the five COLD trajectories of ``data/cold_labels`` (rooms split by heading as Louvain
     would, ``benchmarks/bench_cold_merge.py``) ARI goes from 0.26 / 0.85 / 1.00 / 1.00 / 0.57
-    (``"paper"``) to 0.99 / 1.00 / 1.00 / 1.00 / 1.00. With noisy communities the union in
-    :func:`back_merge` remains the weak point whatever the merge: a community holding a few
-    frames of another room bridges the two rooms as soon as those frames are grouped, correctly,
-    with that room.
+    (``"paper"``) to 0.99 / 1.00 / 1.00 / 1.00 / 1.00 with the paper's union back-merge. With
+    noisy communities the union in :func:`back_merge` remains the weak point whatever the
+    merge: a community holding a few frames of another room bridges the two rooms as soon as
+    those frames are grouped, correctly, with that room; :func:`regions_from_communities`
+    (share and region split) takes 5 % of frames in wrong runs from 0.59 / 0.78 / 0.46 /
+    0.86 / 0.41 to 0.95 / 0.90 / 0.88 / 0.92 / 0.97 (mean of 5 draws).
+
+    The path, counter-pass and visit links are topomap's, chosen on simulated Louvain output of
+    random buildings (``benchmarks/bench_merge_synthetic.py``, even world seeds 0-198; mean
+    ARI over seven stand-ins with the stages of :func:`regions_from_communities`): without
+    the path rule 0.74, 0.84 / 0.87 / 0.87 at path_fraction 0.02 / 0.04 / 0.06 (passes far
+    apart along the path joined rooms to corridors); without visit links 0.82, 0.86 / 0.87 /
+    0.88 at visit_fraction 0.15 / 0.25 / 0.45 (a plateau; 0.25 is the excursion link's),
+    visit_depth 0.5 and 1 m equal, 1.5 / 2 m 0.869 / 0.849. The counter-pass link changes
+    nothing there up to counter_fraction 0.1 (0.15: 0.870, 0.2: 0.849): 0.1 is the largest
+    value that costs nothing, for corridors whose two directions lie apart (its tests).
 
     Examples
     --------
@@ -981,10 +1034,16 @@ def split_regions(
     return _number_by_first(part[fg])
 
 
-#: Back-merge share and region contact of :func:`regions_from_communities` with the robust
-#: merge (the paper's back-merge is share 0 and no split). Chosen on random buildings
-#: (``benchmarks/bench_merge_synthetic.py``, world seeds 0-199); see the function's Notes.
-ROBUST_SHARE = 0.3
+#: Back-merge share of :func:`regions_from_communities` with the robust merge (the paper's is
+#: 0, the union). Chosen on random buildings (``benchmarks/bench_merge_synthetic.py``, the
+#: even world seeds 0-198, seven Louvain stand-ins; mean ARI over them 0.869 / 0.879 / 0.882
+#: / 0.875 / 0.858 at 0.15 / 0.2 / 0.25 / 0.3 / 0.4): low shares keep the stray runs that
+#: bridge two rooms, high ones drop the joins of a place that Louvain cut into many
+#: communities.
+ROBUST_SHARE = 0.25
+#: Contact (metres) of :func:`split_regions` in :func:`regions_from_communities`: the robust
+#: merge's ``max_offset`` scale. Same training set: 0.864 / 0.875 / 0.880 at 0.5 / 1 / 1.5 m,
+#: but 1.5 m lowers the real Louvain dumps of training worlds 0-9 (0.454 -> 0.441).
 ROBUST_CONTACT = 1.0
 
 

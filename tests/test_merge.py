@@ -370,7 +370,8 @@ def test_robust_defaults_are_documented_values() -> None:
         "excursion_fraction": 0.25,
         "path_fraction": 0.04,
         "counter_fraction": 0.1,
-        "visit_fraction": 0.25,
+        "counter_drift": 0.01,
+        "visit_fraction": 0.35,
         "visit_depth": 1.0,
     }
 
@@ -560,6 +561,25 @@ def test_counter_pass_needs_opposite_directions_and_length() -> None:
     pieces, pos = _corridor_both_ways(1.5, length=6.0)
     res = merge_pieces(pieces, pos, visit_fraction=0.0, excursion_fraction=0.0)
     assert res.groups[0] != res.groups[2]
+
+
+def test_counter_drift_widens_the_allowance_with_the_path_between_the_passes() -> None:
+    # A 10 m corridor piece, a 100 m trip elsewhere, the corridor driven back 1.5 m off (the
+    # odometry drifted over the trip). counter_fraction alone allows max(1, 0.1 x 10) = 1 m;
+    # counter_drift 0.02 of the ~110 m driven between the passes allows 2.2 m (at most 10/3).
+    out = _line(0, 0, 10, 0)
+    trip = np.vstack([_line(10, 5, 35, 5), _line(35, 5, 35, 30), _line(35, 30, 10, 30),
+                      _line(10, 30, 10, 5)])  # fmt: skip
+    back = _line(10, 1.5, 0, 1.5)
+    pieces, pos = _pieces_from_paths(out, trip, back)
+    off = {"visit_fraction": 0.0, "excursion_fraction": 0.0, "centroid_fraction": 0.0}
+    assert merge_pieces(pieces, pos, counter_drift=0.0, **off).groups.tolist() == [0, 1, 2]
+    res = merge_pieces(pieces, pos, counter_drift=0.02, **off)
+    assert res.groups.tolist() == [0, 1, 0]
+    assert 1.5 / (10 / 3) <= res.dissimilarity[0, 2] <= 1.0
+    # the same passes one after the other (no trip): 1 m allowance, no link
+    pieces, pos = _pieces_from_paths(out, _line(10, 0.1, 10, 1.4), back)
+    assert merge_pieces(pieces, pos, counter_drift=0.02, **off).groups[2] != 0
 
 
 # ----------------------------------------------------------------------------- visit link

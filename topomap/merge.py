@@ -103,17 +103,20 @@ ROBUST_DEFAULTS: dict[str, float] = {
     "path_fraction": 0.04,
     # Counter-pass link: two passes along one corridor in opposite directions lie farther
     # apart than max_offset when the robot keeps to one side or the odometry drifts a metre
-    # over the corridor. A piece retraces another driven the other way (motion antiparallel,
-    # cosine below -0.8, on half its path) within min(offset_fraction, max(max_offset,
-    # counter_fraction * extent)): 1 m up to 10 m pieces, 2 m at 20 m, 7 m at 70 m. 0 disables.
+    # over the corridor. A piece a retraces a longer piece b driven the other way (motion
+    # antiparallel, cosine below -0.8, on half a's path) within min(offset_fraction *
+    # extent(a), max(max_offset, counter_fraction * extent(b), counter_drift * G)), G the path
+    # driven between the two passes: beside a 20 m pass 2 m, and 0.01 m per metre driven
+    # between them (a metre after 100 m), never more than a third of a's extent. 0 disables.
     "counter_fraction": 0.1,
+    "counter_drift": 0.01,
     # Visit link: a visit into a room through one door leaves and re-enters the rest of the
     # building at the same spot. The pieces between two piece switches that close such a loop
     # (gap within visit_fraction of its depth and within max_offset; depth at least
     # visit_depth metres) are one place, when no shorter closed loop lies inside (a room
     # behind the room is its own visit). Joins the halves of a room that Louvain split by
     # heading and that neither retrace nor close a loop pairwise. 0 disables.
-    "visit_fraction": 0.25,
+    "visit_fraction": 0.35,
     "visit_depth": 1.0,
 }
 
@@ -286,8 +289,8 @@ def merge_pieces(
         ``offset_fraction`` (default 1/3), ``max_offset`` (metres, default 1.0),
         ``min_extent`` (metres, default 0.5), ``centroid_fraction`` (default 0.6),
         ``excursion_fraction`` (0.25), ``path_fraction`` (0.04), ``counter_fraction`` (0.1),
-        ``visit_fraction`` (0.25), ``visit_depth`` (metres, 1.0): see Notes and
-        :data:`ROBUST_DEFAULTS`.
+        ``counter_drift`` (0.01), ``visit_fraction`` (0.35), ``visit_depth`` (metres, 1.0):
+        see Notes and :data:`ROBUST_DEFAULTS`.
 
     Returns
     -------
@@ -353,9 +356,11 @@ def merge_pieces(
     70 m): a's frames whose nearest frame of b is driven the other way (cosine of the two
     headings below -0.8) count, the others do not, and the path-weighted median of those
     offsets must be within min(offset_fraction * extent(a), max(max_offset,
-    counter_fraction * extent(b))), b the longer piece: 1 m beside passes up to 10 m long,
-    2 m beside a 20 m pass, still at most a third of a's own extent. Two rooms' paths side by
-    side are short and rarely driven against each other over half their length.
+    counter_fraction * extent(b), counter_drift * G)), b the longer piece and G the
+    path-weighted median path driven between a's frames and their antiparallel nearest frames
+    of b: 1 m beside passes up to 10 m long, 2 m beside a 20 m pass, 1 m more per 100 m driven
+    in between, still at most a third of a's own extent. Two rooms' paths side by side are
+    short and rarely driven against each other over half their length.
 
     A *visit link* joins the pieces of one visit to a room. Leaving the rest of the building
     through a door and coming back through it, the robot passes the same spot twice: two
@@ -384,14 +389,16 @@ def merge_pieces(
     0.86 / 0.41 to 0.95 / 0.90 / 0.88 / 0.92 / 0.97 (mean of 5 draws).
 
     The path, counter-pass and visit links are topomap's, chosen on simulated Louvain output of
-    random buildings (``benchmarks/bench_merge_synthetic.py``, even world seeds 0-198; mean
-    ARI over seven stand-ins with the stages of :func:`regions_from_communities`): without
-    the path rule 0.74, 0.84 / 0.87 / 0.87 at path_fraction 0.02 / 0.04 / 0.06 (passes far
-    apart along the path joined rooms to corridors); without visit links 0.82, 0.86 / 0.87 /
-    0.88 at visit_fraction 0.15 / 0.25 / 0.45 (a plateau; 0.25 is the excursion link's),
-    visit_depth 0.5 and 1 m equal, 1.5 / 2 m 0.869 / 0.849. The counter-pass link changes
-    nothing there up to counter_fraction 0.1 (0.15: 0.870, 0.2: 0.849): 0.1 is the largest
-    value that costs nothing, for corridors whose two directions lie apart (its tests).
+    random buildings (``benchmarks/bench_merge_synthetic.py``, even world seeds 0-198, seven
+    stand-ins for Louvain; mean ARI over them with the stages of
+    :func:`regions_from_communities`, one value changed at a time). From visit_fraction 0.25
+    and no counter_drift (0.882): path_fraction 0 / 0.02 / 0.03 / 0.05 / 0.06 give 0.722 /
+    0.837 / 0.870 / 0.882 / 0.879 (without it late passes drifted onto rooms join them to
+    corridors); visit_fraction 0 / 0.15 / 0.35: 0.833 / 0.866 / 0.884; visit_depth 0.5 m
+    equal, 1.5 m 0.876; counter_fraction 0 / 0.15 / 0.2: 0.882 / 0.878 / 0.856. Then with
+    visit_fraction 0.35, counter_drift 0 / 0.01 / 0.02 / 0.03 / 0.05: 0.884 / 0.885 / 0.879
+    / 0.874 / 0.861. The counter-pass terms change little there (its corridors are driven
+    close to both ways); they are for corridors whose directions lie apart, see their tests.
 
     Examples
     --------
@@ -726,30 +733,36 @@ def _merge_robust(
     cgaps = np.zeros((n_pieces, n_pieces))
     lo = np.array([x[m].min(axis=0) for m in members])
     hi = np.array([x[m].max(axis=0) for m in members])
-    source = casts[p]
     counter = np.zeros((n_pieces, n_pieces))  # counter-pass allowance of a towards b
+    top = prm["offset_fraction"] * extents  # no allowance exceeds a third of a's extent
     for b in range(n_pieces):
-        # Counter-pass allowance: the smaller piece's offset fraction, capped by max_offset or
-        # by counter_fraction of the larger piece (b), whichever is larger; only pieces for
-        # which it exceeds the retrace allowance test it.
-        cnt = np.minimum(
-            prm["offset_fraction"] * extents,
-            max(prm["max_offset"], prm["counter_fraction"] * extents[b]),
-        )
-        counter[:, b] = cnt
-        counters = casts & (cnt > allowed)
+        # Counter-pass allowance of a towards b: max_offset, counter_fraction of the longer
+        # piece b, or counter_drift of the path driven between the two passes, whichever is
+        # largest, but at most a third of a's extent. Only pieces for which it can exceed the
+        # retrace allowance test it.
+        floor = max(prm["max_offset"], prm["counter_fraction"] * extents[b])
+        cap = top if prm["counter_drift"] > 0 else np.minimum(top, floor)
+        counters = casts & (cap > allowed)
         # offsets are measured up to max_offset (beyond, inf), or up to the counter allowance
-        reach = np.where(counters, np.maximum(cnt, prm["max_offset"]), prm["max_offset"])
-        cand = source & (extents[p] <= extents[b]) & (p != b)
-        pad = reach[p][:, None]
-        cand &= np.all((x >= lo[b] - pad) & (x <= hi[b] + pad), axis=1)
-        if not cand.any():
+        reach = np.where(counters, np.maximum(cap, prm["max_offset"]), prm["max_offset"])
+        # sources: pieces that cast links, no larger than b, whose box comes within reach of
+        # b's box (O(P) per b); then their frames within reach of b's box
+        pad = reach[:, None]
+        owners = np.flatnonzero(
+            casts
+            & (extents <= extents[b])
+            & (np.arange(n_pieces) != b)
+            & np.all((hi >= lo[b] - pad) & (lo <= hi[b] + pad), axis=1)
+        )
+        if owners.size == 0:
             continue
-        owners = np.unique(p[cand])
         frames = np.concatenate([members[a] for a in owners])
+        fpad = reach[p[frames]][:, None]
+        near = np.all((x[frames] >= lo[b] - fpad) & (x[frames] <= hi[b] + fpad), axis=1)
+        if not near.any():
+            continue
         d = np.full(frames.size, np.inf)
         j = np.zeros(frames.size, dtype=np.int64)
-        near = cand[frames]  # frames outside b's padded box are out of reach
         d[near], j[near] = cKDTree(x[members[b]]).query(
             x[frames[near]], distance_upper_bound=float(reach[owners].max())
         )
@@ -760,8 +773,15 @@ def _merge_robust(
         gap = np.abs(s[frames] - s[j])
         ok = dd <= allowed[owner]
         gaps[:, b] = _weighted_medians(gap[ok], w[ok], owner[ok], n_pieces)
-        anti = counters[owner] & (d <= cnt[owner])
+        anti = counters[owner] & (d <= cap[owner])
         anti &= np.einsum("ij,ij->i", heading[frames], heading[j]) < -0.8
+        cnt = np.minimum(cap, floor)
+        if prm["counter_drift"] > 0 and anti.any():
+            driven = _weighted_medians(gap[anti], w[anti], owner[anti], n_pieces)
+            with np.errstate(invalid="ignore"):
+                cnt = np.minimum(cap, np.maximum(floor, prm["counter_drift"] * driven))
+        counter[:, b] = cnt
+        anti &= d <= cnt[owner]
         if anti.any():
             cmedian[:, b] = _weighted_medians(np.where(anti, d, np.inf), w, owner, n_pieces)
             cgaps[:, b] = _weighted_medians(gap[anti], w[anti], owner[anti], n_pieces)

@@ -653,6 +653,34 @@ def test_visit_link_ignores_shallow_loops_and_stray_frames() -> None:
     assert g[3] not in (g[0], g[1])  # the stray frame casts no link and joins nothing
 
 
+def _visit_through(wander: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Corridor, a closed visit of three pieces through a door at (5, 0.5), corridor. The visit
+    is a tour (14.8 m of path, diameter 5.9 m) or a wander (22.4 m, more than pi x 5.9 m)."""
+    a = _line(5, 0.6, 5, 5)
+    if wander:
+        b = np.vstack([_line(5.1, 5, 9, 5), _line(9, 4.9, 9, 1), _line(8.9, 1, 7.5, 1),
+                       _line(7.5, 1.1, 7.5, 4), _line(7.6, 4, 8.2, 4)])  # fmt: skip
+        c = np.vstack([_line(8.2, 3.9, 8.2, 3.0), _line(8.1, 3.0, 5.3, 0.6)])
+    else:
+        b = np.vstack([_line(5.1, 5, 9, 5), _line(9, 4.9, 9, 3.0)])
+        c = _line(8.9, 3.0, 5.3, 0.6)
+    return _pieces_from_paths(_line(0, 0.5, 5, 0.5), a, b, c, _line(5.4, 0.5, 10, 0.5))
+
+
+def test_visit_link_needs_a_tour_not_a_wander() -> None:
+    # A convex loop is at most pi times its diameter long: the tour joins its three pieces,
+    # the wander (longer than that: several places) joins nothing the other links do not.
+    base = {"centroid_fraction": 0.0, "excursion_fraction": 0.0}
+    pieces, pos = _visit_through(wander=False)
+    assert merge_pieces(pieces, pos, **base).groups.tolist() == [0, 1, 1, 1, 2]
+    assert merge_pieces(pieces, pos, visit_fraction=0.0, **base).n_groups == 5
+    pieces, pos = _visit_through(wander=True)
+    np.testing.assert_array_equal(
+        merge_pieces(pieces, pos, **base).groups,
+        merge_pieces(pieces, pos, visit_fraction=0.0, **base).groups,
+    )
+
+
 # -------------------------------------------------------------------------- region split
 
 

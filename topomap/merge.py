@@ -369,9 +369,13 @@ def merge_pieces(
     max_offset) of each other, depth (the farthest frame in between from their middle) at
     least ``visit_depth``. Among such pairs, shortest (in path) first, only the innermost
     count (no shorter closed loop inside): a room behind a room is its own visit, and the outer
-    room's pieces around it are not joined by it. The pieces inside are one place: the sides of
-    a loop round a room that Louvain split by heading, which neither retrace nor close a loop
-    pairwise.
+    room's pieces around it are not joined by it. A visit whose path is longer than pi times
+    its diameter (the longest a convex loop can be) is a wander through several places (a
+    corridor and rooms driven through by two doors) and joins nothing. The pieces inside a visit
+    are one place: the sides of a loop round a room that Louvain split by heading, which
+    neither retrace nor close a loop pairwise. On the training set below the pi bound lifts the
+    mean ARI from 0.885 to 0.897 and the real Louvain dumps of training worlds from 0.466 to
+    0.485.
 
     Compared with ``"paper"``, a group can no longer form from one pair of centroids that
     happen to be close (a room's centroid next to a corridor piece's centroid): it needs half
@@ -646,7 +650,9 @@ def _visits(
     of each other, depth being the largest distance of the frames in between from the middle
     of the two switches, and depth >= ``min_depth``. Pairs are taken shortest (in path length)
     first; one that contains an excursion already found is not innermost and is skipped. The
-    pieces of the solid runs between the two switches lie inside.
+    pieces of the solid runs between the two switches lie inside, and are returned when the
+    path between the switches is at most pi times the diameter of its frames (a tour of one
+    room; a longer closed path still counts as found, so no excursion around it is innermost).
     """
     starts = np.flatnonzero(np.r_[True, p[1:] != p[:-1]])
     ends = np.r_[starts[1:], p.size] - 1
@@ -680,7 +686,11 @@ def _visits(
         gap = float(np.linalg.norm(q[a] - q[b]))
         if depth >= min_depth and allowed > 0 and gap <= allowed:
             found.insert(a, b)
-            out.append((np.unique(run_piece[a + 1 : b + 1]), gap / allowed))
+            # One tour of one room: a convex loop is at most pi times its diameter long
+            # (Barbier); a longer closed path wandered through several places.
+            inside = slice(b_frame[a], a_frame[b] + 1)
+            if s[a_frame[b]] - s[b_frame[a]] <= np.pi * _diameter(x[inside]):
+                out.append((np.unique(run_piece[a + 1 : b + 1]), gap / allowed))
     return out
 
 

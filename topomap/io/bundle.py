@@ -1,8 +1,28 @@
 """Versioned array bundles: one zip holding ``manifest.json`` and plain ``.npy`` arrays.
 
-Maps and vocabularies are stored this way: data, not code (no pickle), checked on load
-(format name, version, SHA-256 of every array) and written atomically (temp file + rename),
-so a crash never leaves half a file and a tampered file gives a clear error.
+Maps and vocabularies are stored this way: data, not code (no pickle), written atomically
+(temp file + rename, so a crash never leaves half a file), and read by a loader that trusts
+nothing in the file.
+
+What protects what
+------------------
+* **Digests catch accidents.** Every member carries the zip's CRC-32, checked as it streams
+  (the manifest is covered by its own CRC-32), and the manifest holds the SHA-256 of every
+  array, checked against the bytes read. A flipped bit, a truncated copy or an array taken
+  from another file gives a clear error. These digests are not keyed: whoever edits a file
+  can recompute them, so they prove nothing about a file made to deceive.
+* **Limits and checks make crafted files harmless.** Before a byte of an array is inflated,
+  the loader checks the zip's directory (member names, count, duplicates, overlaps,
+  compression method, encryption), the declared sizes against :class:`BundleLimits` (per
+  member, in total, compression ratio), and every ``.npy`` header (dtype allowed, C order,
+  shape whose bytes are exactly what the member declares). It then streams each member into
+  its preallocated array, never reading past what was declared. Only arrays named in the
+  manifest are read; any other member is refused. The kind's own loader (e.g.
+  :func:`topomap.io.mapfile.load_map`) then checks every array's shape, dtype and values
+  against the others, through the ``check`` hook before reading and after it, before any
+  library sees them.
+
+Every failure is a :class:`~topomap.errors.MapFileError` naming the file and the problem.
 """
 
 from __future__ import annotations
@@ -10,18 +30,166 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import math
 import os
+import re
+import struct
 import tempfile
+import warnings
 import zipfile
 import zlib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from topomap.errors import MapFileError
 
+__all__ = [
+    "ArrayHeader",
+    "BundleLimits",
+    "atomic_write_bytes",
+    "check_array_dtype",
+    "load_bundle",
+    "save_bundle",
+]
+
 _MANIFEST = "manifest.json"
+_MANIFEST_KEYS = {"kind", "version", "meta", "arrays"}
+# array names: what the writers use (``sigstate_vocabulary/centres_1``), nothing a shell or a
+# path could misread
+_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]*(/[A-Za-z0-9_][A-Za-z0-9_.\-]*)*")
+_MAX_NAME = 200
+_DIGEST = re.compile(r"[0-9a-f]{64}")
+_CHUNK = 4 << 20  # bytes per streamed read: bounded copies, few calls
+_LOCAL_HEADER = 30  # fixed part of a zip local file header
+# a JSON string (an unterminated one runs to the end, so the scan stays linear)
+_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"?', re.DOTALL)
+_JSON_NON_BRACKETS = bytes(b for b in range(256) if b not in b"[]{}")
+
+
+@dataclass(frozen=True)
+class BundleLimits:
+    """What a bundle may claim before any of it is inflated.
+
+    Sizes are checked twice: on the zip directory's declared sizes before reading, and on
+    the bytes as they stream (a member never yields more than it declared, and one that
+    yields less is truncated). Every ``.npy`` member must also hold exactly the bytes its
+    header's shape and dtype need, so the per-member limit is tied to the declared shapes.
+
+    Attributes
+    ----------
+    max_total_bytes : int
+        All members together, inflated (default 4 GiB).
+    max_member_bytes : int or None
+        One member, inflated; None: ``max_total_bytes``.
+    max_manifest_bytes : int
+        ``manifest.json`` (default 16 MiB: the names of ~300k frames).
+    max_members : int
+        Members in the zip.
+    max_ratio : float
+        Largest inflated / compressed size of a deflated member bigger than
+        ``ratio_exempt_bytes`` (the writer stores members uncompressed; zeros deflate about
+        1000:1, real arrays rarely beyond 10:1).
+    ratio_exempt_bytes : int
+        Members up to this inflated size skip the ratio check (small arrays of zeros are
+        normal).
+    max_json_depth : int
+        Nesting of lists and objects in the manifest.
+    max_header_bytes : int
+        One ``.npy`` header (NumPy's own safety limit).
+    max_ndim : int
+        Dimensions of one array.
+
+    Examples
+    --------
+    >>> BundleLimits().max_total_bytes == 4 << 30
+    True
+    >>> BundleLimits(max_total_bytes=1 << 20).member_limit
+    1048576
+    """
+
+    max_total_bytes: int = 4 << 30
+    max_member_bytes: int | None = None
+    max_manifest_bytes: int = 16 << 20
+    max_members: int = 10_000
+    max_ratio: float = 200.0
+    ratio_exempt_bytes: int = 16 << 20
+    max_json_depth: int = 64
+    max_header_bytes: int = 10_000
+    max_ndim: int = 32
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is None and f.name == "max_member_bytes":
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+                raise ValueError(f"BundleLimits.{f.name} must be a positive number, got {v!r}")
+
+    @property
+    def member_limit(self) -> int:
+        """The inflated size one member may have."""
+        if self.max_member_bytes is None:
+            return int(self.max_total_bytes)
+        return int(min(self.max_member_bytes, self.max_total_bytes))
+
+
+@dataclass(frozen=True)
+class ArrayHeader:
+    """Shape and dtype of a stored array, from its ``.npy`` header, before its data is read.
+
+    Has the ``shape``, ``dtype`` and ``ndim`` of an array, so shape checks written for
+    arrays run unchanged on headers.
+
+    Examples
+    --------
+    >>> h = ArrayHeader((3, 4), np.dtype(np.float32))
+    >>> h.ndim, h.size, h.nbytes
+    (2, 12, 48)
+    """
+
+    shape: tuple[int, ...]
+    dtype: np.dtype
+
+    @property
+    def ndim(self) -> int:
+        return len(self.shape)
+
+    @property
+    def size(self) -> int:
+        return math.prod(self.shape)
+
+    @property
+    def nbytes(self) -> int:
+        return self.size * self.dtype.itemsize
+
+
+def check_array_dtype(dtype: np.dtype) -> str | None:
+    """Why ``dtype`` cannot be stored in a bundle, or None when it can.
+
+    Bundles hold plain numbers only: bool, signed and unsigned integers of 1-8 bytes and
+    floats of 2-8 bytes. Objects (pickle), strings, complex, structured and sub-array dtypes,
+    dates and ``longdouble`` are refused.
+
+    Examples
+    --------
+    >>> check_array_dtype(np.dtype("<i8")) is None
+    True
+    >>> check_array_dtype(np.dtype(complex))
+    'dtype complex128 is not allowed (plain bool, integer or float only)'
+    """
+    dt = np.dtype(dtype)
+    ok = (
+        dt.fields is None
+        and dt.subdtype is None
+        and dt.kind in "biuf"
+        and dt.itemsize <= 8
+        and not (dt.kind == "f" and dt.itemsize < 2)
+    )
+    return None if ok else f"dtype {dt} is not allowed (plain bool, integer or float only)"
 
 
 def _array_bytes(a: np.ndarray) -> bytes:
@@ -56,6 +224,9 @@ def save_bundle(
 ) -> None:
     """Save ``meta`` (JSON-serialisable) and ``arrays`` as one bundle file.
 
+    Only what :func:`load_bundle` accepts can be written: array names of letters, digits,
+    ``_ . -`` and ``/`` between parts, and the dtypes of :func:`check_array_dtype`.
+
     Examples
     --------
     >>> import tempfile, numpy as np
@@ -66,8 +237,14 @@ def save_bundle(
     (1, [0, 1, 2])
     """
     for name, a in arrays.items():
-        if np.asarray(a).dtype == object:
+        dtype = np.asarray(a).dtype
+        if dtype.kind == "O":
             raise TypeError(f"array {name!r}: object arrays cannot be stored (they need pickle)")
+        problem = check_array_dtype(dtype)
+        if problem is not None:
+            raise TypeError(f"array {name!r}: {problem}")
+        if not _NAME.fullmatch(name) or len(name) > _MAX_NAME:
+            raise ValueError(f"array name {name!r} cannot be stored")
     blobs = {name: _array_bytes(np.asarray(a)) for name, a in arrays.items()}
     manifest = {
         "kind": kind,
@@ -90,47 +267,346 @@ def save_bundle(
 
 
 def load_bundle(
-    path: str | Path, *, kind: str, version: int
+    path: str | Path,
+    *,
+    kind: str,
+    version: int,
+    limits: BundleLimits | None = None,
+    check: Callable[[dict[str, Any], Mapping[str, ArrayHeader]], None] | None = None,
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """Load a bundle saved by :func:`save_bundle`, checking kind, version and checksums."""
+    """Load a bundle saved by :func:`save_bundle`, trusting nothing in it.
+
+    Parameters
+    ----------
+    path : str or Path
+    kind, version : str, int
+        What the manifest must say.
+    limits : BundleLimits, optional
+        Size limits (default :class:`BundleLimits`).
+    check : callable, optional
+        ``check(meta, headers)`` runs once every array's header is read and before any
+        array's data is: the kind's own shape and dtype rules (it raises
+        :class:`~topomap.errors.MapFileError` to refuse the file).
+
+    Returns
+    -------
+    meta : dict
+    arrays : dict of str -> ndarray
+        C-ordered, native byte order, dtypes as in :func:`check_array_dtype`.
+
+    Raises
+    ------
+    MapFileError
+        Missing, truncated, altered, oversized or malformed file, with one line naming the
+        file and the problem (the module docstring lists the checks).
+
+    Examples
+    --------
+    >>> import tempfile, numpy as np
+    >>> p = Path(tempfile.mkdtemp()) / "x.bundle"
+    >>> save_bundle(p, kind="demo", version=1, meta={}, arrays={"v": np.zeros(1000)})
+    >>> try:
+    ...     load_bundle(p, kind="demo", version=1, limits=BundleLimits(max_total_bytes=4000))
+    ... except MapFileError as e:
+    ...     print(e.problem)
+    member 'v.npy' declares 8128 bytes, over the limit of 4000
+    """
     path = Path(path)
+    limits = BundleLimits() if limits is None else limits
     if not path.is_file():
         raise MapFileError(path, "no such file")
     try:
         with zipfile.ZipFile(path) as zf:
-            try:
-                manifest = json.loads(zf.read(_MANIFEST))
-            except KeyError:
-                raise MapFileError(path, f"not a topomap {kind} file (no manifest)") from None
-            if not isinstance(manifest, dict) or manifest.get("kind") != kind:
-                found = manifest.get("kind") if isinstance(manifest, dict) else None
-                raise MapFileError(path, f"not a topomap {kind} file (kind {found!r})")
-            if manifest.get("version") != version:
-                raise MapFileError(
-                    path,
-                    f"{kind} file version {manifest.get('version')!r}; "
-                    f"this topomap reads version {version}",
-                )
-            arrays: dict[str, np.ndarray] = {}
-            for name, digest in manifest["arrays"].items():
-                try:
-                    data = zf.read(f"{name}.npy")
-                except KeyError:
-                    raise MapFileError(path, f"array {name!r} is missing") from None
-                if hashlib.sha256(data).hexdigest() != digest:
-                    raise MapFileError(path, f"array {name!r} fails its checksum (file altered?)")
-                arrays[name] = np.load(io.BytesIO(data), allow_pickle=False)
+            return _Reader(path, zf, kind, limits).load(version, check)
     except MapFileError:
         raise
     except (
         zipfile.BadZipFile,
         zlib.error,
         NotImplementedError,
+        RuntimeError,
         OSError,
         EOFError,
         ValueError,
         KeyError,
         TypeError,
+        OverflowError,
+        struct.error,
     ) as exc:
-        raise MapFileError(path, f"unreadable or truncated {kind} file ({exc})") from None
-    return manifest["meta"], arrays
+        raise MapFileError(path, f"unreadable or truncated {kind} file ({_clip(exc)})") from None
+
+
+def _clip(x: object, n: int = 120) -> str:
+    """``x`` for a one-line message: repr-escaped when a string, and at most ``n`` characters."""
+    s = repr(x) if isinstance(x, str) else str(x)
+    s = " ".join(s.split())
+    return s if len(s) <= n else s[: n - 1] + "…"
+
+
+class _Reader:
+    """One pass over a bundle's zip: directory checks, manifest, headers, then data."""
+
+    def __init__(self, path: Path, zf: zipfile.ZipFile, kind: str, limits: BundleLimits):
+        self.path = path
+        self.zf = zf
+        self.kind = kind
+        self.limits = limits
+
+    def fail(self, problem: str) -> MapFileError:
+        return MapFileError(self.path, problem)
+
+    # -- the zip directory ----------------------------------------------------------------
+
+    def directory(self) -> dict[str, zipfile.ZipInfo]:
+        infos = self.zf.infolist()
+        if len(infos) > self.limits.max_members:
+            raise self.fail(f"{len(infos)} members, over the limit of {self.limits.max_members}")
+        members: dict[str, zipfile.ZipInfo] = {}
+        for info in infos:
+            name = info.filename
+            if name in members:
+                raise self.fail(f"member {_clip(name)} appears twice")
+            if name != _MANIFEST and not name.endswith(".npy"):
+                raise self.fail(f"unexpected member {_clip(name)} (not part of the format)")
+            members[name] = info
+        # members may not share bytes (overlapping entries inflate one payload many times)
+        spans = sorted(infos, key=lambda i: i.header_offset)
+        end_of_data = getattr(self.zf, "start_dir", None)
+        for info, nxt in zip(spans, [*spans[1:], None], strict=True):
+            limit = end_of_data if nxt is None else nxt.header_offset
+            if (
+                limit is not None
+                and info.header_offset + _LOCAL_HEADER + info.compress_size > limit
+            ):
+                raise self.fail(f"member {_clip(info.filename)} overlaps the next one")
+        return members
+
+    def check_member(self, info: zipfile.ZipInfo, limit: int) -> None:
+        """Refuse a member from its declared sizes, before inflating any of it."""
+        what = f"member {_clip(info.filename)}"
+        if info.flag_bits & 0x1:
+            raise self.fail(f"{what} is encrypted")
+        if info.compress_type == zipfile.ZIP_STORED:
+            if info.compress_size != info.file_size:
+                raise self.fail(f"{what} is stored with two different sizes")
+        elif info.compress_type == zipfile.ZIP_DEFLATED:
+            big = info.file_size > self.limits.ratio_exempt_bytes
+            if big and info.file_size > self.limits.max_ratio * max(info.compress_size, 1):
+                raise self.fail(
+                    f"{what} inflates {info.compress_size} bytes to {info.file_size} "
+                    f"(ratio over {self.limits.max_ratio:g}: a zip bomb?)"
+                )
+        else:
+            raise self.fail(
+                f"{what} uses compression method {info.compress_type} (stored or deflated only)"
+            )
+        if info.file_size > limit:
+            raise self.fail(f"{what} declares {info.file_size} bytes, over the limit of {limit}")
+
+    # -- the manifest ---------------------------------------------------------------------
+
+    def read_small(self, info: zipfile.ZipInfo, limit: int) -> bytes:
+        """A whole small member, never more than ``limit`` bytes whatever it declared."""
+        with self.zf.open(info) as f:
+            data = f.read(limit + 1)
+            if len(data) > limit:
+                raise self.fail(f"member {_clip(info.filename)} is over {limit} bytes")
+            if len(data) != info.file_size:
+                raise self.fail(f"member {_clip(info.filename)} is truncated")
+            f.read(1)  # at the end: the CRC-32 is checked
+        return data
+
+    def manifest(self, members: dict[str, zipfile.ZipInfo], version: int) -> dict[str, Any]:
+        info = members.get(_MANIFEST)
+        if info is None:
+            raise self.fail(f"not a topomap {self.kind} file (no manifest)")
+        self.check_member(info, self.limits.max_manifest_bytes)
+        text = self.read_small(info, self.limits.max_manifest_bytes)
+        depth = _json_depth(text)
+        if depth > self.limits.max_json_depth:
+            raise self.fail(
+                f"manifest nested {depth} levels deep (limit {self.limits.max_json_depth})"
+            )
+        try:
+            manifest = json.loads(text, object_pairs_hook=_unique_keys)
+        except RecursionError:
+            raise self.fail("manifest nested too deeply") from None
+        except (ValueError, UnicodeDecodeError) as exc:  # JSONDecodeError is a ValueError
+            raise self.fail(f"manifest is not valid JSON ({_clip(exc)})") from None
+        if not isinstance(manifest, dict) or manifest.get("kind") != self.kind:
+            found = manifest.get("kind") if isinstance(manifest, dict) else None
+            raise self.fail(f"not a topomap {self.kind} file (kind {_clip(found)})")
+        if manifest.get("version") != version:
+            raise self.fail(
+                f"{self.kind} file version {_clip(manifest.get('version'))}; "
+                f"this topomap reads version {version}"
+            )
+        extra = set(manifest) - _MANIFEST_KEYS
+        if extra:
+            raise self.fail(f"unknown manifest entries {_clip(sorted(extra))}")
+        if not isinstance(manifest.get("meta"), dict):
+            raise self.fail("manifest has no meta object")
+        arrays = manifest.get("arrays")
+        if not isinstance(arrays, dict):
+            raise self.fail("manifest has no arrays object")
+        for name, digest in arrays.items():
+            if not _NAME.fullmatch(name) or len(name) > _MAX_NAME:
+                raise self.fail(f"array name {_clip(name)} is not allowed")
+            if not isinstance(digest, str) or not _DIGEST.fullmatch(digest):
+                raise self.fail(f"array {_clip(name)} has no valid SHA-256 in the manifest")
+        return manifest
+
+    # -- the arrays -----------------------------------------------------------------------
+
+    def header(self, info: zipfile.ZipInfo) -> tuple[ArrayHeader, int]:
+        """The member's array header and the header's length in bytes."""
+        what = f"array member {_clip(info.filename)}"
+        with self.zf.open(info) as f:
+            magic = _read_exactly(f, 10)
+            if len(magic) < 10 or magic[:6] != b"\x93NUMPY":
+                raise self.fail(f"{what} is not a .npy array")
+            major, minor = magic[6], magic[7]
+            if minor != 0:
+                raise self.fail(f"{what} has .npy format version {major}.{minor}")
+            if major == 1:
+                length = magic[8:10]
+                hlen = struct.unpack("<H", length)[0]
+                read_header = np.lib.format.read_array_header_1_0
+            elif major == 2:
+                length = magic[8:10] + _read_exactly(f, 2)
+                hlen = struct.unpack("<I", length)[0] if len(length) == 4 else 0
+                read_header = np.lib.format.read_array_header_2_0
+            else:
+                raise self.fail(f"{what} has .npy format version {major} (1 or 2 only)")
+            if hlen > self.limits.max_header_bytes:
+                raise self.fail(
+                    f"{what} has a {hlen}-byte header (limit {self.limits.max_header_bytes})"
+                )
+            text = _read_exactly(f, hlen)
+        if len(length) < (2 if major == 1 else 4) or len(text) < hlen:
+            raise self.fail(f"{what} is truncated")
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # NumPy warns about Python 2 headers
+                shape, fortran, dtype = read_header(
+                    io.BytesIO(length + text), max_header_size=self.limits.max_header_bytes
+                )
+        except (ValueError, SyntaxError, TypeError, RecursionError, MemoryError, OverflowError):
+            raise self.fail(f"{what} has an unreadable .npy header") from None
+        start = 8 + len(length)
+        problem = check_array_dtype(dtype)
+        if problem is not None:
+            raise self.fail(f"{what}: {problem}")
+        if fortran:
+            raise self.fail(f"{what} is in Fortran order (C order only)")
+        if len(shape) > self.limits.max_ndim or any(s < 0 for s in shape):
+            raise self.fail(f"{what} has shape {_clip(shape)}")
+        h = ArrayHeader(tuple(int(s) for s in shape), dtype)
+        hbytes = start + hlen
+        if hbytes + h.nbytes != info.file_size:
+            raise self.fail(
+                f"{what} declares {dtype} {h.shape} ({h.nbytes} bytes) but holds "
+                f"{info.file_size - hbytes} bytes of data"
+            )
+        return h, hbytes
+
+    def data(self, info: zipfile.ZipInfo, h: ArrayHeader, hbytes: int, digest: str) -> np.ndarray:
+        """The member streamed into a fresh array, its SHA-256 checked."""
+        name = info.filename[: -len(".npy")]
+        sha = hashlib.sha256()
+        out = np.empty(h.shape, h.dtype)
+        view = memoryview(out.reshape(-1).view(np.uint8)) if out.size else memoryview(b"")
+        with self.zf.open(info) as f:
+            head = _read_exactly(f, hbytes)
+            sha.update(head)
+            pos = 0
+            while pos < len(view):
+                chunk = f.read(min(_CHUNK, len(view) - pos))
+                if not chunk:
+                    raise self.fail(f"array {_clip(name)} is truncated")
+                view[pos : pos + len(chunk)] = chunk
+                sha.update(chunk)
+                pos += len(chunk)
+            if len(head) < hbytes or f.read(1):  # reading to the end checks the CRC-32
+                raise self.fail(f"array {_clip(name)} does not match its declared size")
+        if sha.hexdigest() != digest:
+            raise self.fail(f"array {_clip(name)} fails its checksum (file altered?)")
+        if not out.dtype.isnative:
+            out = out.astype(out.dtype.newbyteorder("="))
+        return out
+
+    def load(
+        self,
+        version: int,
+        check: Callable[[dict[str, Any], Mapping[str, ArrayHeader]], None] | None,
+    ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        members = self.directory()
+        manifest = self.manifest(members, version)
+        digests: dict[str, str] = manifest["arrays"]
+        wanted = {f"{n}.npy": n for n in digests}
+        for member in members:
+            if member != _MANIFEST and member not in wanted:
+                raise self.fail(f"unexpected member {_clip(member)} (not in the manifest)")
+        total = members[_MANIFEST].file_size
+        for member, name in wanted.items():
+            info = members.get(member)
+            if info is None:
+                raise self.fail(f"array {_clip(name)} is missing")
+            self.check_member(info, self.limits.member_limit)
+            total += info.file_size
+        if total > self.limits.max_total_bytes:
+            raise self.fail(
+                f"members add up to {total} bytes, over the limit of {self.limits.max_total_bytes}"
+            )
+        # headers first (a few bytes each): the kind's checks see every shape before any
+        # array is allocated
+        order = sorted(wanted, key=lambda m: members[m].header_offset)
+        headers = {wanted[m]: self.header(members[m]) for m in order}
+        if check is not None:
+            check(manifest["meta"], {n: h for n, (h, _) in headers.items()})
+        arrays = {}
+        for m in order:
+            name = wanted[m]
+            h, hbytes = headers[name]
+            arrays[name] = self.data(members[m], h, hbytes, digests[name])
+        return manifest["meta"], {n: arrays[n] for n in digests}
+
+
+def _read_exactly(f: BinaryIO, n: int) -> bytes:
+    """Up to ``n`` bytes (fewer only at the end of the member)."""
+    parts, got = [], 0
+    while got < n:
+        b = f.read(n - got)
+        if not b:
+            break
+        parts.append(b)
+        got += len(b)
+    return b"".join(parts)
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise ValueError(f"duplicate key {k!r}")
+        out[k] = v
+    return out
+
+
+def _json_depth(text: bytes) -> int:
+    """Deepest nesting of lists and objects in JSON ``text``, in linear time and no recursion.
+
+    Strings are dropped first (brackets inside them do not count), then the brackets left are
+    summed as +1 / -1 steps.
+
+    Examples
+    --------
+    >>> _json_depth(b'{"a": [[1], "]]]"], "b": {}}')
+    3
+    """
+    skeleton = _JSON_STRING.sub(b"", text).translate(None, delete=_JSON_NON_BRACKETS)
+    if not skeleton:
+        return 0
+    b = np.frombuffer(skeleton, np.uint8)
+    step = np.where((b == ord("[")) | (b == ord("{")), 1, -1).astype(np.int32)
+    return int(np.cumsum(step, dtype=np.int32).max())

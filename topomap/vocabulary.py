@@ -29,17 +29,18 @@ from __future__ import annotations
 
 import itertools
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, TypeVar, overload
+from typing import Any, Literal, TypeVar, overload
 
 import numpy as np
 import scipy.sparse as sp
 
 from topomap.errors import InputError, MapFileError
 from topomap.io.bundle import load_bundle, save_bundle
+from topomap.io.checks import Shaped, check_finite, check_range, check_shape, meta_int
 from topomap.progress import progress
 
 __all__ = ["VocabularyTree", "flat_words"]
@@ -47,6 +48,21 @@ __all__ = ["VocabularyTree", "flat_words"]
 _T = TypeVar("_T")
 _KIND = "vocabulary"
 _VERSION = 1
+_META_KEYS = frozenset(
+    (
+        "branching",
+        "levels",
+        "seed",
+        "max_descriptors",
+        "n_iter",
+        "node_sample",
+        "binary",
+        "n_features_in",
+        "n_words",
+        "n_training_images",
+    )
+)
+_MAX_LEVELS = 64  # a stored tree deeper than this is not one this library wrote
 # Descriptors per block in the descent. Measured on bow_bench (ORB, K = 10): 1024-4096 are
 # within 15% of each other; 2048 keeps the (K, n, 4) uint64 block (~1.3 MB) in L2 cache.
 _BINARY_CHUNK = 2048
@@ -1004,59 +1020,151 @@ class VocabularyTree:
         >>> bool((back.words(x) == voc.words(x)).all())
         True
         """
-        meta, arrays = load_bundle(path, kind=_KIND, version=_VERSION)
+
+        def layout(meta: dict[str, Any], headers: Mapping[str, Shaped]) -> None:
+            try:
+                cls.check_layout(meta, headers)
+            except InputError as exc:
+                raise MapFileError(path, f"inconsistent vocabulary: {exc.problem}") from None
+
+        meta, arrays = load_bundle(path, kind=_KIND, version=_VERSION, check=layout)
         return cls.from_arrays(meta, arrays, path=path)
+
+    @staticmethod
+    def check_layout(meta: dict[str, Any], arrays: Mapping[str, Shaped]) -> None:
+        """Refuse ``meta`` and ``arrays`` unless they describe one tree, from shapes alone.
+
+        ``arrays`` may hold arrays or :class:`~topomap.io.bundle.ArrayHeader` objects (a file's
+        headers, checked before its data is read). Checks the parameters, the exact set of
+        array names, every level's centres ``(n_l, D)`` and child table ``(n_{l-1}, K)``
+        int32, and the word weights ``(n_L,)`` float32.
+
+        Raises
+        ------
+        InputError
+            Naming the first problem.
+        """
+        what = "vocabulary"
+        if not isinstance(meta, dict):
+            raise InputError(None, f"{what}: no parameters")
+        extra = set(meta) - _META_KEYS
+        missing = _META_KEYS - {"node_sample"} - set(meta)  # older files have no node_sample
+        if extra or missing:
+            raise InputError(
+                None, f"{what}: unknown entries {sorted(extra)} / missing {sorted(missing)}"
+            )
+        levels = meta_int(meta, "levels", 1, _MAX_LEVELS, what=what)
+        k = meta_int(meta, "branching", 2, 1 << 16, what=what)
+        d = meta_int(meta, "n_features_in", 1, None, what=what)
+        n_words = meta_int(meta, "n_words", 1, None, what=what)
+        meta_int(meta, "n_training_images", 0, None, what=what)
+        meta_int(meta, "n_iter", 1, None, what=what)
+        for key, lo in (("seed", None), ("max_descriptors", 1), ("node_sample", k)):
+            if meta.get(key) is not None:
+                meta_int(meta, key, -(1 << 63) if lo is None else lo, None, what=what)
+        if not isinstance(meta["binary"], bool):
+            raise InputError(None, f"{what}: binary must be true or false")
+        names = {"idf"} | {f"{p}_{i + 1}" for p in ("centres", "children") for i in range(levels)}
+        if set(arrays) != names:
+            odd = sorted(set(arrays) ^ names)[:4]
+            raise InputError(None, f"{what}: arrays {odd} missing or not part of a tree")
+        n_parent = 1
+        for i in range(levels):
+            c, ch = arrays[f"centres_{i + 1}"], arrays[f"children_{i + 1}"]
+            where = f"{what} level {i + 1}"
+            check_shape(
+                c, f"{where} centres", np.uint8 if meta["binary"] else np.float32, (None, d)
+            )
+            check_shape(ch, f"{where} children", np.int32, (n_parent, k))
+            if c.shape[0] == 0:
+                raise InputError(None, f"{where}: no nodes")
+            n_parent = c.shape[0]
+        check_shape(arrays["idf"], f"{what} word weights", np.float32, (n_parent,))
+        if n_words != n_parent:
+            raise InputError(None, f"{what}: {n_words} words declared, {n_parent} stored")
 
     @classmethod
     def from_arrays(
-        cls, meta: dict, arrays: dict[str, np.ndarray], *, path: str | Path | None = None
+        cls,
+        meta: dict[str, Any],
+        arrays: Mapping[str, np.ndarray],
+        *,
+        path: str | Path | None = None,
     ) -> VocabularyTree:
-        """Rebuild a tree from :meth:`to_arrays` output, checking its consistency.
+        """Rebuild a tree from :meth:`to_arrays` output, checking everything first.
 
-        ``path`` only names the file in error messages.
+        Beyond :meth:`check_layout`: every child id is a node of the next level and every
+        node has exactly one parent, centres and word weights are finite, weights are
+        ``>= 0``. ``path`` only names the file in error messages.
+
+        Raises
+        ------
+        MapFileError
+            ``"inconsistent vocabulary: <problem>"``.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> x = np.random.default_rng(1).random((50, 8), dtype=np.float32)
+        >>> voc = VocabularyTree(branching=3, levels=2).fit(x, [0, 25, 50])
+        >>> meta, arrays = voc.to_arrays()
+        >>> VocabularyTree.from_arrays(meta, arrays).n_words_ == voc.n_words_
+        True
+        >>> arrays["children_2"] = arrays["children_2"] * 0  # one node, many parents
+        >>> try:
+        ...     VocabularyTree.from_arrays(meta, arrays)
+        ... except MapFileError as e:
+        ...     print(e)
+        inconsistent vocabulary: level 2: every node needs exactly one parent
         """
         try:
+            cls.check_layout(meta, arrays)
             voc = cls(
-                branching=int(meta["branching"]),
-                levels=int(meta["levels"]),
+                branching=meta["branching"],
+                levels=meta["levels"],
                 seed=meta["seed"],
                 max_descriptors=meta["max_descriptors"],
-                n_iter=int(meta["n_iter"]),
+                n_iter=meta["n_iter"],
                 # files written before node sampling existed trained every node on all rows
                 node_sample=meta.get("node_sample"),
             )
-            levels, k = voc.levels, voc.branching
-            binary, d = bool(meta["binary"]), int(meta["n_features_in"])
-            centres = tuple(arrays[f"centres_{i + 1}"] for i in range(levels))
-            children = tuple(arrays[f"children_{i + 1}"] for i in range(levels))
-            idf = arrays["idf"]
-            n_training_images = int(meta["n_training_images"])
-        except (KeyError, TypeError, ValueError) as exc:
-            raise MapFileError(path, f"incomplete vocabulary file ({exc!r})") from None
-        n_parent = 1
-        for i, (c, ch) in enumerate(zip(centres, children, strict=True)):
-            ok = (
-                c.ndim == 2
-                and c.shape[1] == d
-                and c.dtype == (np.uint8 if binary else np.float32)
-                and ch.dtype == np.int32
-                and ch.shape == (n_parent, k)
-                and (ch.size == 0 or (ch.min() >= 0 and ch.max() < len(c)))
-            )
-            if not ok:
-                raise MapFileError(path, f"level {i + 1} of the tree is inconsistent")
-            n_parent = len(c)
-        if idf.shape != (n_parent,) or idf.dtype != np.float32 or meta["n_words"] != n_parent:
-            raise MapFileError(path, "word weights do not match the number of words")
-        voc.binary_ = binary
-        voc.n_features_in_ = d
-        voc.level_centres_ = centres
-        voc.level_children_ = children
-        voc.n_words_ = n_parent
-        voc.idf_ = idf
-        voc.n_training_images_ = n_training_images
-        voc._compile()
+            voc._check_params()
+            levels = voc.levels
+            centres = tuple(np.asarray(arrays[f"centres_{i + 1}"]) for i in range(levels))
+            children = tuple(np.asarray(arrays[f"children_{i + 1}"]) for i in range(levels))
+            idf = np.asarray(arrays["idf"])
+            for i, (c, ch) in enumerate(zip(centres, children, strict=True)):
+                where = f"level {i + 1}"
+                check_range(ch, f"{where} children", 0, len(c))
+                if not _one_parent_each(ch, len(c)):
+                    raise InputError(None, f"{where}: every node needs exactly one parent")
+                if not meta["binary"]:
+                    check_finite(c, f"{where} centres")
+            check_finite(idf, "word weights")
+            if idf.size and float(idf.min()) < 0:
+                raise InputError(None, "word weights must be >= 0")
+            voc.binary_ = bool(meta["binary"])
+            voc.n_features_in_ = int(meta["n_features_in"])
+            voc.level_centres_ = centres
+            voc.level_children_ = children
+            voc.n_words_ = len(centres[-1])
+            voc.idf_ = idf
+            voc.n_training_images_ = int(meta["n_training_images"])
+            voc._compile()
+        except InputError as exc:
+            problem = exc.problem.removeprefix("vocabulary: ").removeprefix("vocabulary ")
+            raise MapFileError(path, f"inconsistent vocabulary: {problem}") from None
         return voc
+
+
+def _one_parent_each(children: np.ndarray, n_nodes: int) -> bool:
+    """Whether the child table names every one of ``n_nodes`` nodes under exactly one parent.
+
+    Padding slots repeat a real child of the same parent, so they are counted once.
+    """
+    rows = np.repeat(np.arange(len(children), dtype=np.int64), children.shape[1])
+    pairs = np.unique(rows * n_nodes + children.ravel())
+    return len(pairs) == n_nodes and len(np.unique(pairs % n_nodes)) == n_nodes
 
 
 # --------------------------------------------------------------------------------------------

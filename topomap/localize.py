@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import itertools
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,6 +48,7 @@ from scipy import sparse
 from threadpoolctl import threadpool_limits
 
 from topomap.errors import InputError
+from topomap.io.checks import Shaped, check_shape
 from topomap.progress import progress
 from topomap.types import FeatureSet, Sequence, TopoMap
 from topomap.vocabulary import _cluster_centres
@@ -60,6 +61,9 @@ __all__ = [
     "localization_accuracy",
     "regions_to_places",
 ]
+
+# what RegionBowLocalizer.to_arrays stores (a map keeps them as rv_<name>)
+_RV_ARRAYS = ("words", "word_regions", "region_ids", "region_sizes", "binary")
 
 _SEARCHES = ("exact", "approx")
 # Elements of one distance block (rows x columns): ~2 MB of uint64 temporaries, inside L2.
@@ -1392,48 +1396,102 @@ class RegionBowLocalizer(_VotingLocalizer):
             "binary": np.array(self.binary_),
         }
 
-    @classmethod
-    def from_arrays(cls, arrays: dict[str, np.ndarray], **params: Any) -> RegionBowLocalizer:
-        """A fitted localizer from :meth:`to_arrays` output; ``params`` go to ``__init__``.
+    @staticmethod
+    def check_layout(arrays: Mapping[str, Shaped]) -> None:
+        """Refuse :meth:`to_arrays` output whose names, shapes or dtypes are wrong.
+
+        ``arrays`` may hold arrays or :class:`~topomap.io.bundle.ArrayHeader` objects (a map
+        file's headers, checked before its data is read).
 
         Raises
         ------
         InputError
-            When arrays are missing or inconsistent (e.g. a map stored without
-            per-region vocabularies).
+            Naming the first problem.
         """
-        need = ("words", "word_regions", "region_ids", "region_sizes", "binary")
-        missing = [k for k in need if k not in arrays]
+        missing = [k for k in _RV_ARRAYS if k not in arrays]
         if missing:
             raise InputError(
                 None, f"no per-region vocabularies stored (missing {', '.join(missing)})"
             )
-        self = cls(**params)
-        self._check_bow_params()
+        extra = sorted(set(arrays) - set(_RV_ARRAYS))
+        try:
+            if extra:
+                raise InputError(None, f"unknown arrays {extra[:4]}")
+            words = arrays["words"]
+            if np.dtype(words.dtype) not in (np.uint8, np.float32):
+                raise InputError(None, f"words dtype {words.dtype} (uint8 or float32)")
+            if len(words.shape) != 2 or words.shape[0] == 0 or words.shape[1] == 0:
+                raise InputError(None, f"words must be (K, D) with K, D > 0, got {words.shape}")
+            check_shape(arrays["word_regions"], "word_regions", "int", (words.shape[0],))
+            check_shape(arrays["region_ids"], "region_ids", "int", (None,))
+            check_shape(arrays["region_sizes"], "region_sizes", "int", arrays["region_ids"].shape)
+            check_shape(arrays["binary"], "binary", "bool", ())
+        except InputError as exc:
+            raise InputError(None, f"bad per-region vocabularies: {exc.problem}") from None
+
+    @staticmethod
+    def check_arrays(arrays: Mapping[str, np.ndarray]) -> None:
+        """Refuse :meth:`to_arrays` output that is not one fitted localizer's.
+
+        Beyond :meth:`check_layout`: ``binary`` matches the words' dtype, words are grouped by
+        region (``word_regions`` sorted), ``region_ids`` are the distinct ``word_regions``
+        (all ``>= 0``), every region has ``1 <= words <= region_sizes`` descriptors, float
+        words are finite.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> x = np.random.default_rng(0).normal(size=(40, 8)).astype(np.float32)
+        >>> arrays = RegionBowLocalizer().fit(x, np.repeat([2, 7], 20), binary=False).to_arrays()
+        >>> RegionBowLocalizer.check_arrays(arrays)
+        >>> arrays["region_sizes"][:] = 0
+        >>> try:
+        ...     RegionBowLocalizer.check_arrays(arrays)
+        ... except InputError as e:
+        ...     print(e)
+        bad per-region vocabularies: a region has more words than descriptors
+        """
+        RegionBowLocalizer.check_layout(arrays)
         words = np.asarray(arrays["words"])
         owners = np.asarray(arrays["word_regions"])
         ids = np.asarray(arrays["region_ids"])
         sizes = np.asarray(arrays["region_sizes"])
         binary = bool(np.asarray(arrays["binary"]))
         problems = []
-        if words.ndim != 2 or len(words) == 0:
-            problems.append(f"words must be (K, D) with K > 0, got {words.shape}")
-        elif binary != (words.dtype == np.uint8) or (not binary and words.dtype != np.float32):
+        if binary != (words.dtype == np.uint8):
             problems.append(f"words dtype {words.dtype} does not match binary={binary}")
-        if owners.shape != (len(words),) or owners.dtype.kind not in "iu":
-            problems.append(f"word_regions must be ({len(words)},) int, got {owners.shape}")
-        elif len(owners) and (np.diff(owners) < 0).any():
+        if not binary and not (np.isfinite(words.min()) and np.isfinite(words.max())):
+            problems.append("words contain NaN or infinite values")
+        if len(owners) and (owners[1:] < owners[:-1]).any():
             problems.append("word_regions must be sorted (words grouped by region)")
         elif not np.array_equal(np.unique(owners), ids):
             problems.append("region_ids do not match word_regions")
-        if sizes.shape != ids.shape:
-            problems.append("region_sizes and region_ids differ in length")
+        elif len(ids) and int(ids[0]) < 0:
+            problems.append("region ids must be >= 0")
+        elif (np.diff(np.r_[np.searchsorted(owners, ids), len(owners)]) > sizes).any():
+            problems.append("a region has more words than descriptors")
         if problems:
             raise InputError(None, "bad per-region vocabularies: " + "; ".join(problems))
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, np.ndarray], **params: Any) -> RegionBowLocalizer:
+        """A fitted localizer from :meth:`to_arrays` output; ``params`` go to ``__init__``.
+
+        Raises
+        ------
+        InputError
+            When arrays are missing or inconsistent (e.g. a map stored without
+            per-region vocabularies; :meth:`check_arrays` lists the checks).
+        """
+        cls.check_layout(arrays)
+        self = cls(**params)
+        self._check_bow_params()
+        cls.check_arrays(arrays)
+        words = np.asarray(arrays["words"])
         self.words_ = words.copy()
-        self.word_regions_ = owners.astype(np.int64)
-        self.region_sizes_ = sizes.astype(np.int64)
-        self._build(self.words_, self.word_regions_, binary)
+        self.word_regions_ = np.asarray(arrays["word_regions"]).astype(np.int64)
+        self.region_sizes_ = np.asarray(arrays["region_sizes"]).astype(np.int64)
+        self._build(self.words_, self.word_regions_, bool(np.asarray(arrays["binary"])))
         return self
 
 

@@ -1425,7 +1425,9 @@ class RegionBowLocalizer(_VotingLocalizer):
             check_shape(arrays["word_regions"], "word_regions", "int", (words.shape[0],))
             check_shape(arrays["region_ids"], "region_ids", "int", (None,))
             check_shape(arrays["region_sizes"], "region_sizes", "int", arrays["region_ids"].shape)
-            check_shape(arrays["binary"], "binary", "bool", ())
+            check_shape(arrays["binary"], "binary", "bool")
+            if tuple(arrays["binary"].shape) not in ((), (1,)):  # files hold (1,)
+                raise InputError(None, f"binary must be one value, got {arrays['binary'].shape}")
         except InputError as exc:
             raise InputError(None, f"bad per-region vocabularies: {exc.problem}") from None
 

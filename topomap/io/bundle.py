@@ -52,6 +52,7 @@ __all__ = [
     "BundleLimits",
     "atomic_write_bytes",
     "check_array_dtype",
+    "clip",
     "load_bundle",
     "save_bundle",
 ]
@@ -333,10 +334,10 @@ def load_bundle(
         OverflowError,
         struct.error,
     ) as exc:
-        raise MapFileError(path, f"unreadable or truncated {kind} file ({_clip(exc)})") from None
+        raise MapFileError(path, f"unreadable or truncated {kind} file ({clip(exc)})") from None
 
 
-def _clip(x: object, n: int = 120) -> str:
+def clip(x: object, n: int = 120) -> str:
     """``x`` for a one-line message: repr-escaped when a string, and at most ``n`` characters."""
     s = repr(x) if isinstance(x, str) else str(x)
     s = " ".join(s.split())
@@ -365,9 +366,9 @@ class _Reader:
         for info in infos:
             name = info.filename
             if name in members:
-                raise self.fail(f"member {_clip(name)} appears twice")
+                raise self.fail(f"member {clip(name)} appears twice")
             if name != _MANIFEST and not name.endswith(".npy"):
-                raise self.fail(f"unexpected member {_clip(name)} (not part of the format)")
+                raise self.fail(f"unexpected member {clip(name)} (not part of the format)")
             members[name] = info
         # members may not share bytes (overlapping entries inflate one payload many times)
         spans = sorted(infos, key=lambda i: i.header_offset)
@@ -378,12 +379,12 @@ class _Reader:
                 limit is not None
                 and info.header_offset + _LOCAL_HEADER + info.compress_size > limit
             ):
-                raise self.fail(f"member {_clip(info.filename)} overlaps the next one")
+                raise self.fail(f"member {clip(info.filename)} overlaps the next one")
         return members
 
     def check_member(self, info: zipfile.ZipInfo, limit: int) -> None:
         """Refuse a member from its declared sizes, before inflating any of it."""
-        what = f"member {_clip(info.filename)}"
+        what = f"member {clip(info.filename)}"
         if info.flag_bits & 0x1:
             raise self.fail(f"{what} is encrypted")
         if info.compress_type == zipfile.ZIP_STORED:
@@ -410,9 +411,9 @@ class _Reader:
         with self.zf.open(info) as f:
             data = f.read(limit + 1)
             if len(data) > limit:
-                raise self.fail(f"member {_clip(info.filename)} is over {limit} bytes")
+                raise self.fail(f"member {clip(info.filename)} is over {limit} bytes")
             if len(data) != info.file_size:
-                raise self.fail(f"member {_clip(info.filename)} is truncated")
+                raise self.fail(f"member {clip(info.filename)} is truncated")
             f.read(1)  # at the end: the CRC-32 is checked
         return data
 
@@ -432,18 +433,18 @@ class _Reader:
         except RecursionError:
             raise self.fail("manifest nested too deeply") from None
         except (ValueError, UnicodeDecodeError) as exc:  # JSONDecodeError is a ValueError
-            raise self.fail(f"manifest is not valid JSON ({_clip(exc)})") from None
+            raise self.fail(f"manifest is not valid JSON ({clip(exc)})") from None
         if not isinstance(manifest, dict) or manifest.get("kind") != self.kind:
             found = manifest.get("kind") if isinstance(manifest, dict) else None
-            raise self.fail(f"not a topomap {self.kind} file (kind {_clip(found)})")
+            raise self.fail(f"not a topomap {self.kind} file (kind {clip(found)})")
         if manifest.get("version") != version:
             raise self.fail(
-                f"{self.kind} file version {_clip(manifest.get('version'))}; "
+                f"{self.kind} file version {clip(manifest.get('version'))}; "
                 f"this topomap reads version {version}"
             )
         extra = set(manifest) - _MANIFEST_KEYS
         if extra:
-            raise self.fail(f"unknown manifest entries {_clip(sorted(extra))}")
+            raise self.fail(f"unknown manifest entries {clip(sorted(extra))}")
         if not isinstance(manifest.get("meta"), dict):
             raise self.fail("manifest has no meta object")
         arrays = manifest.get("arrays")
@@ -451,16 +452,16 @@ class _Reader:
             raise self.fail("manifest has no arrays object")
         for name, digest in arrays.items():
             if not _NAME.fullmatch(name) or len(name) > _MAX_NAME:
-                raise self.fail(f"array name {_clip(name)} is not allowed")
+                raise self.fail(f"array name {clip(name)} is not allowed")
             if not isinstance(digest, str) or not _DIGEST.fullmatch(digest):
-                raise self.fail(f"array {_clip(name)} has no valid SHA-256 in the manifest")
+                raise self.fail(f"array {clip(name)} has no valid SHA-256 in the manifest")
         return manifest
 
     # -- the arrays -----------------------------------------------------------------------
 
     def header(self, info: zipfile.ZipInfo) -> tuple[ArrayHeader, int]:
         """The member's array header and the header's length in bytes."""
-        what = f"array member {_clip(info.filename)}"
+        what = f"array member {clip(info.filename)}"
         with self.zf.open(info) as f:
             magic = _read_exactly(f, 10)
             if len(magic) < 10 or magic[:6] != b"\x93NUMPY":
@@ -500,7 +501,7 @@ class _Reader:
         if fortran:
             raise self.fail(f"{what} is in Fortran order (C order only)")
         if len(shape) > self.limits.max_ndim or any(s < 0 for s in shape):
-            raise self.fail(f"{what} has shape {_clip(shape)}")
+            raise self.fail(f"{what} has shape {clip(shape)}")
         h = ArrayHeader(tuple(int(s) for s in shape), dtype)
         hbytes = start + hlen
         if hbytes + h.nbytes != info.file_size:
@@ -523,14 +524,14 @@ class _Reader:
             while pos < len(view):
                 chunk = f.read(min(_CHUNK, len(view) - pos))
                 if not chunk:
-                    raise self.fail(f"array {_clip(name)} is truncated")
+                    raise self.fail(f"array {clip(name)} is truncated")
                 view[pos : pos + len(chunk)] = chunk
                 sha.update(chunk)
                 pos += len(chunk)
             if len(head) < hbytes or f.read(1):  # reading to the end checks the CRC-32
-                raise self.fail(f"array {_clip(name)} does not match its declared size")
+                raise self.fail(f"array {clip(name)} does not match its declared size")
         if sha.hexdigest() != digest:
-            raise self.fail(f"array {_clip(name)} fails its checksum (file altered?)")
+            raise self.fail(f"array {clip(name)} fails its checksum (file altered?)")
         if not out.dtype.isnative:
             out = out.astype(out.dtype.newbyteorder("="))
         return out
@@ -546,12 +547,12 @@ class _Reader:
         wanted = {f"{n}.npy": n for n in digests}
         for member in members:
             if member != _MANIFEST and member not in wanted:
-                raise self.fail(f"unexpected member {_clip(member)} (not in the manifest)")
+                raise self.fail(f"unexpected member {clip(member)} (not in the manifest)")
         total = members[_MANIFEST].file_size
         for member, name in wanted.items():
             info = members.get(member)
             if info is None:
-                raise self.fail(f"array {_clip(name)} is missing")
+                raise self.fail(f"array {clip(name)} is missing")
             self.check_member(info, self.limits.member_limit)
             total += info.file_size
         if total > self.limits.max_total_bytes:

@@ -1,28 +1,79 @@
 """Map files: save/load a :class:`~topomap.types.TopoMap` (JSON + .npy bundle), export.
 
 A map file is data, not code: a zip with ``manifest.json`` (format name, version, config,
-frame names, checksums) and plain ``.npy`` arrays, read with ``allow_pickle=False``,
-written atomically. Loading checks the checksums and the consistency of every array,
-so a truncated or tampered file gives a clear error instead of a wrong map.
+frame names, checksums) and plain ``.npy`` arrays, written atomically. :func:`load_map`
+trusts nothing in it: the checksums catch accidents, and every array's dtype, shape and
+values are checked against the others before any library touches them, so a truncated,
+tampered or crafted file gives a one-line :class:`~topomap.errors.MapFileError`, never a
+crash, a memory blow-up or a wrong map. The format is described in ``docs/FORMATS.md``.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
 
-from topomap.errors import MapFileError
-from topomap.io.bundle import atomic_write_bytes, load_bundle, save_bundle
+from topomap.errors import InputError, MapFileError
+from topomap.io.bundle import (
+    ArrayHeader,
+    BundleLimits,
+    atomic_write_bytes,
+    clip,
+    load_bundle,
+    save_bundle,
+)
+from topomap.io.checks import (
+    Shaped,
+    check_csr,
+    check_finite,
+    check_offsets,
+    check_range,
+    check_shape,
+    meta_int,
+)
+from topomap.localize import RegionBowLocalizer
 from topomap.types import FeatureSet, TopoMap
+from topomap.vocabulary import VocabularyTree
 
 MAP_KIND = "topomap-map"
 MAP_VERSION = 1
 
-_FRAME_ARRAYS = ("timestamps", "communities", "pieces", "regions")
+# the manifest's map entries (older maps may lack the optional ones)
+_REQUIRED_META = frozenset(("names", "modularity", "config", "versions"))
+_META_KEYS = _REQUIRED_META | {
+    "labels",
+    "source",
+    "features_binary",
+    "vocabulary",
+    "signature_state",
+}
+# the arrays: fixed names, then groups by prefix (a fitted object's own arrays)
+_REQUIRED_ARRAYS = (
+    "timestamps",
+    "communities",
+    "pieces",
+    "piece_groups",
+    "regions",
+    "keyframes",
+    "transitions",
+    "sig_data",
+    "sig_indices",
+    "sig_indptr",
+    "sig_shape",
+)
+_FEATURE_ARRAYS = ("feat_keypoints", "feat_responses", "feat_descriptors", "feat_offsets")
+_FIXED_ARRAYS = frozenset(
+    (*_REQUIRED_ARRAYS, *_FEATURE_ARRAYS, "feat_sizes", "positions", "headings")
+)
+_PREFIXES = {"vocab": "vocab_", "rv": "rv_", "sigstate": "sigstate_"}
+# what localization hands to OpenCV from the config: a bounded positive integer
+_MAX_FEATURES_PER_FRAME = 1 << 20
+_T = TypeVar("_T")
 
 
 def save_map(topo: TopoMap, path: str | Path) -> Path:
@@ -89,12 +140,35 @@ def save_map(topo: TopoMap, path: str | Path) -> Path:
     return path
 
 
-def _fail(path: Path, problem: str) -> MapFileError:
-    return MapFileError(path, f"inconsistent map file: {problem}")
+def load_map(path: str | Path, *, limits: BundleLimits | None = None) -> TopoMap:
+    """Read a map written by :func:`save_map`, trusting nothing in the file.
 
+    The bundle layer (:func:`topomap.io.bundle.load_bundle`) checks the zip, the sizes
+    against ``limits``, the ``.npy`` headers and the checksums: the SHA-256 of every array
+    and the CRC-32 of every member, manifest included. Those catch accidents (a flipped
+    bit, a truncated copy) but not a crafted file, whose author recomputes them; so the
+    map's own rules are checked too, before any library sees an array:
 
-def load_map(path: str | Path) -> TopoMap:
-    """Read a map written by :func:`save_map`, checking checksums and array consistency.
+    * from the headers, before any array is read: the manifest's entries and their types;
+      exactly the arrays of the format (anything else is refused); every array's dtype and
+      shape against the number of frames, regions, pieces, descriptors and the others;
+    * from the values: ids in range (regions, pieces, groups, communities, keyframes, the
+      region graph's edges), each keyframe a frame of its region, the signatures'
+      canonical CSR structure (row pointers from 0 to nnz, column indices in range and
+      increasing within rows), feature offsets, finite floats; the vocabulary tree, the
+      per-region vocabularies and a signature's stored state by their own checks.
+
+    Parameters
+    ----------
+    path : str or Path
+    limits : BundleLimits, optional
+        Size limits of the file (default :class:`~topomap.io.bundle.BundleLimits`: 4 GiB).
+
+    Raises
+    ------
+    MapFileError
+        One line naming the file and the problem: missing, truncated, altered, oversized,
+        of another version, or inconsistent (``"inconsistent map file: ..."``).
 
     Examples
     --------
@@ -110,83 +184,279 @@ def load_map(path: str | Path) -> TopoMap:
     True
     """
     path = Path(path)
-    meta, a = load_bundle(path, kind=MAP_KIND, version=MAP_VERSION)
-    try:
-        names = tuple(str(n) for n in meta["names"])
-        n = len(names)
-        for key in _FRAME_ARRAYS:
-            if a[key].shape != (n,):
-                raise _fail(path, f"{key} has shape {a[key].shape} for {n} frames")
-        for key in ("positions", "headings"):
-            if key in a and len(a[key]) != n:
-                raise _fail(path, f"{key} has {len(a[key])} rows for {n} frames")
-        regions, pieces = a["regions"].astype(np.int64), a["pieces"].astype(np.int64)
-        n_regions = len(a["keyframes"])
-        if n and (regions.min() < 0 or regions.max() >= n_regions):
-            raise _fail(path, "region ids out of range")
-        if n and (pieces.min() < 0 or pieces.max() >= len(a["piece_groups"])):
-            raise _fail(path, "piece ids out of range")
-        if n_regions and (a["keyframes"].min() < 0 or a["keyframes"].max() >= n):
-            raise _fail(path, "keyframe index out of range")
-        shape = tuple(int(s) for s in a["sig_shape"])
-        if shape[0] != n:
-            raise _fail(path, f"signatures have {shape[0]} rows for {n} frames")
-        signatures = sp.csr_matrix((a["sig_data"], a["sig_indices"], a["sig_indptr"]), shape=shape)
-        features = None
-        if "feat_descriptors" in a:
-            offsets = a["feat_offsets"].astype(np.int64)
-            if len(offsets) != n + 1 or offsets[-1] != len(a["feat_descriptors"]):
-                raise _fail(path, "feature offsets do not match frames and descriptors")
-            if np.any(np.diff(offsets) < 0):
-                raise _fail(path, "feature offsets decrease")
-            features = FeatureSet(
-                keypoints=a["feat_keypoints"],
-                responses=a["feat_responses"],
-                descriptors=a["feat_descriptors"],
-                offsets=offsets,
-                binary=bool(meta["features_binary"]),
-                sizes=a.get("feat_sizes"),
-            )
-        vocabulary = None
-        if meta.get("vocabulary") is not None:
-            from topomap.vocabulary import VocabularyTree
 
-            vocab_arrays = {k[6:]: v for k, v in a.items() if k.startswith("vocab_")}
-            vocabulary = VocabularyTree.from_arrays(meta["vocabulary"], vocab_arrays)
-        region_vocabularies = {k[3:]: v for k, v in a.items() if k.startswith("rv_")} or None
-        signature_state = None
-        if meta.get("signature_state") is not None:
-            state = {k[9:]: v for k, v in a.items() if k.startswith("sigstate_")}
-            signature_state = (dict(meta["signature_state"]), state)
-        labels = meta.get("labels")
-        if labels is not None and len(labels) != n:
-            raise _fail(path, f"{len(labels)} labels for {n} frames")
-        return TopoMap(
-            names=names,
-            timestamps=a["timestamps"],
-            positions=a.get("positions"),
-            headings=a.get("headings"),
-            communities=a["communities"].astype(np.int64),
-            pieces=pieces,
-            piece_groups=a["piece_groups"].astype(np.int64),
-            regions=regions,
-            keyframes=a["keyframes"].astype(np.int64),
-            transitions=a["transitions"].astype(np.int64).reshape(-1, 3),
-            signatures=signatures,
-            features=features,
-            vocabulary=vocabulary,
-            region_vocabularies=region_vocabularies,
-            modularity=float(meta["modularity"]),
-            config=dict(meta["config"]),
-            versions=dict(meta["versions"]),
-            labels=None if labels is None else tuple(str(x) for x in labels),
-            source=str(meta.get("source", "")),
-            signature_state=signature_state,
-        )
-    except MapFileError:
+    def layout(meta: dict[str, Any], headers: Mapping[str, ArrayHeader]) -> None:
+        _guard(path, _check_layout, meta, headers)
+
+    meta, arrays = load_bundle(
+        path, kind=MAP_KIND, version=MAP_VERSION, limits=limits, check=layout
+    )
+    return _guard(path, _assemble, path, meta, arrays)
+
+
+def _guard(path: Path, fn: Callable[..., _T], *args: Any) -> _T:
+    """``fn(*args)`` with every refusal turned into one :class:`MapFileError` naming ``path``."""
+    try:
+        return fn(*args)
+    except MapFileError as exc:
+        if exc.path is None:
+            raise MapFileError(path, f"inconsistent map file: {exc.problem}") from None
         raise
-    except (KeyError, TypeError, ValueError, IndexError) as exc:
-        raise _fail(path, f"missing or malformed entry ({exc!r})") from None
+    except InputError as exc:
+        raise MapFileError(path, f"inconsistent map file: {exc.problem}") from None
+    except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
+        raise MapFileError(path, f"inconsistent map file: malformed entry ({clip(exc)})") from None
+
+
+def _check_meta(meta: dict[str, Any]) -> int:
+    """Refuse the manifest's map entries unless each has its type; the number of frames."""
+    extra = set(meta) - _META_KEYS
+    missing = _REQUIRED_META - set(meta)
+    if extra or missing:
+        raise InputError(None, f"unknown entries {sorted(extra)} / missing {sorted(missing)}")
+    names = meta["names"]
+    if not isinstance(names, list) or not all(isinstance(x, str) for x in names):
+        raise InputError(None, "names must be a list of strings")
+    n = len(names)
+    labels = meta.get("labels")
+    if labels is not None and (
+        not isinstance(labels, list) or not all(isinstance(x, str) for x in labels)
+    ):
+        raise InputError(None, "labels must be null or a list of strings")
+    if labels is not None and len(labels) != n:
+        raise InputError(None, f"{len(labels)} labels for {n} frames")
+    m = meta["modularity"]
+    if isinstance(m, bool) or not isinstance(m, (int, float)):
+        raise InputError(None, f"modularity must be a number, got {clip(m)}")
+    config, versions = meta["config"], meta["versions"]
+    if not isinstance(config, dict):
+        raise InputError(None, "config must be an object")
+    if "detector" in config and not isinstance(config["detector"], str):
+        raise InputError(None, "config detector must be a string")
+    if "n_features" in config:
+        meta_int(config, "n_features", 1, _MAX_FEATURES_PER_FRAME, what="config")
+    if not isinstance(versions, dict) or not all(isinstance(v, str) for v in versions.values()):
+        raise InputError(None, "versions must be an object of strings")
+    if not isinstance(meta.get("source", ""), str):
+        raise InputError(None, "source must be a string")
+    for key in ("vocabulary", "signature_state"):
+        if meta.get(key) is not None and not isinstance(meta[key], dict):
+            raise InputError(None, f"{key} must be null or an object")
+    if meta.get("features_binary") is not None and not isinstance(meta["features_binary"], bool):
+        raise InputError(None, "features_binary must be null, true or false")
+    return n
+
+
+def _groups(names: Iterable[str]) -> dict[str, dict[str, str]]:
+    """Array names by group, ``{group: {name without prefix: name}}``: ``frame`` (the fixed
+    names) and the ``vocab``, ``rv`` and ``sigstate`` groups; any other name is refused."""
+    out: dict[str, dict[str, str]] = {"frame": {}, "vocab": {}, "rv": {}, "sigstate": {}}
+    for name in names:
+        for group, prefix in _PREFIXES.items():
+            if name.startswith(prefix):
+                out[group][name[len(prefix) :]] = name
+                break
+        else:
+            if name not in _FIXED_ARRAYS:
+                raise InputError(None, f"unexpected array {clip(name)} (not part of the format)")
+            out["frame"][name] = name
+    return out
+
+
+def _check_layout(meta: dict[str, Any], a: Mapping[str, Shaped]) -> None:
+    """Every rule that shapes and dtypes alone decide: run on the headers, before reading."""
+    n = _check_meta(meta)
+    g = _groups(a)
+    missing = sorted(set(_REQUIRED_ARRAYS) - set(g["frame"]))
+    if missing:
+        raise InputError(None, f"array {missing[0]!r} is missing")
+    for key in ("timestamps", "headings"):
+        if key in a:
+            check_shape(a[key], key, "float", (n,))
+    if "positions" in a:
+        check_shape(a["positions"], "positions", "float", (n, 3))
+    for key in ("communities", "pieces", "regions"):
+        check_shape(a[key], key, "int", (n,))
+    for key in ("piece_groups", "keyframes"):
+        check_shape(a[key], key, "int", (None,))
+    check_shape(a["transitions"], "transitions", "int", (None, 3))
+    check_shape(a["sig_shape"], "sig_shape", "int", (2,))
+    check_shape(a["sig_indptr"], "sig_indptr", "int", (n + 1,))
+    check_shape(a["sig_indices"], "sig_indices", "int", (None,))
+    check_shape(a["sig_data"], "sig_data", np.float32, tuple(a["sig_indices"].shape))
+
+    feats = [k for k in _FEATURE_ARRAYS if k in a]
+    binary = meta.get("features_binary")
+    if feats:
+        if len(feats) != len(_FEATURE_ARRAYS):
+            absent = sorted(set(_FEATURE_ARRAYS) - set(feats))
+            raise InputError(None, f"array {absent[0]!r} is missing")
+        if binary is None:
+            raise InputError(None, "features_binary must be true or false with features")
+        desc = a["feat_descriptors"]
+        check_shape(desc, "feat_descriptors", np.uint8 if binary else np.float32, (None, None))
+        m, d = desc.shape
+        if d == 0:
+            raise InputError(None, "feat_descriptors have width 0")
+        check_shape(a["feat_keypoints"], "feat_keypoints", "float", (m, 2))
+        check_shape(a["feat_responses"], "feat_responses", "float", (m,))
+        check_shape(a["feat_offsets"], "feat_offsets", "int", (n + 1,))
+        if "feat_sizes" in a:
+            check_shape(a["feat_sizes"], "feat_sizes", "float", (m,))
+    elif "feat_sizes" in a:
+        raise InputError(None, "feat_sizes without the other feature arrays")
+
+    vocab_meta = meta.get("vocabulary")
+    if vocab_meta is not None:
+        VocabularyTree.check_layout(vocab_meta, {k: a[v] for k, v in g["vocab"].items()})
+    elif g["vocab"]:
+        raise InputError(None, "vocabulary arrays without vocabulary parameters")
+    if g["rv"]:
+        rv = {k: a[v] for k, v in g["rv"].items()}
+        RegionBowLocalizer.check_layout(rv)
+        desc = a.get("feat_descriptors")
+        if desc is not None and (
+            rv["words"].dtype != desc.dtype or rv["words"].shape[1] != desc.shape[1]
+        ):
+            raise InputError(None, "per-region vocabularies do not match the map's descriptors")
+    if g["sigstate"] and meta.get("signature_state") is None:
+        raise InputError(None, "signature state arrays without signature state parameters")
+
+
+def _assemble(path: Path, meta: dict[str, Any], a: dict[str, np.ndarray]) -> TopoMap:
+    """The map from the arrays read, once every rule on their values holds."""
+    _check_layout(meta, a)
+    names = tuple(meta["names"])
+    n = len(names)
+    g = _groups(a)
+    for key in ("timestamps", "positions", "headings", "sig_data"):
+        if key in a:
+            check_finite(a[key], key)
+
+    n_regions, n_pieces = len(a["keyframes"]), len(a["piece_groups"])
+    check_range(a["regions"], "regions", 0, n_regions)
+    check_range(a["pieces"], "pieces", 0, n_pieces)
+    check_range(a["piece_groups"], "piece_groups", 0, n_pieces)
+    check_range(a["communities"], "communities", 0, n)
+    check_range(a["keyframes"], "keyframes", 0, n)
+    regions = a["regions"].astype(np.int64, copy=False)
+    keyframes = a["keyframes"].astype(np.int64, copy=False)
+    if not np.array_equal(regions[keyframes], np.arange(n_regions)):
+        raise InputError(None, "a keyframe is not a frame of its region")
+    transitions = a["transitions"].astype(np.int64, copy=False)
+    check_range(transitions[:, :2], "transitions", 0, n_regions)
+    check_range(transitions[:, 2], "transition counts", 1, n)
+    if (transitions[:, 0] >= transitions[:, 1]).any():
+        raise InputError(None, "transitions must be (a, b, count) with a < b")
+    pairs = transitions[:, 0] * n_regions + transitions[:, 1]
+    if len(np.unique(pairs)) != len(pairs):
+        raise InputError(None, "a transition appears twice")
+
+    check_range(a["sig_shape"], "sig_shape", 0, 1 << 62)
+    shape = (int(a["sig_shape"][0]), int(a["sig_shape"][1]))
+    if shape[0] != n:
+        raise InputError(None, f"signatures have {shape[0]} rows for {n} frames")
+    vocab_meta = meta.get("vocabulary")
+    if vocab_meta is not None and meta.get("signature_state") is None:
+        if shape[1] != vocab_meta["n_words"]:
+            raise InputError(
+                None, f"signatures have {shape[1]} columns for {vocab_meta['n_words']} words"
+            )
+    indices = a["sig_indices"].astype(np.int64, copy=False)
+    indptr = a["sig_indptr"].astype(np.int64, copy=False)
+    check_csr(indptr, indices, shape[1], "signatures")
+    signatures = sp.csr_matrix((a["sig_data"], indices, indptr), shape=shape)
+
+    features = None
+    if "feat_descriptors" in a:
+        desc = a["feat_descriptors"]
+        offsets = a["feat_offsets"].astype(np.int64, copy=False)
+        check_offsets(offsets, "feat_offsets", len(desc))
+        for key in ("feat_keypoints", "feat_responses", "feat_sizes"):
+            if key in a:
+                check_finite(a[key], key)
+        if not meta["features_binary"]:
+            check_finite(desc, "feat_descriptors")
+        features = FeatureSet(
+            keypoints=a["feat_keypoints"],
+            responses=a["feat_responses"],
+            descriptors=desc,
+            offsets=offsets,
+            binary=bool(meta["features_binary"]),
+            sizes=a.get("feat_sizes"),
+        )
+
+    vocabulary = None
+    if vocab_meta is not None:
+        vocab_arrays = {k: a[v] for k, v in g["vocab"].items()}
+        vocabulary = VocabularyTree.from_arrays(vocab_meta, vocab_arrays, path=path)
+
+    region_vocabularies = None
+    if g["rv"]:
+        region_vocabularies = {k: a[v] for k, v in g["rv"].items()}
+        RegionBowLocalizer.check_arrays(region_vocabularies)
+        ids = region_vocabularies["region_ids"]
+        check_range(ids, "per-region vocabulary region ids", 0, n_regions)
+        total = int(region_vocabularies["region_sizes"].sum())
+        if features is not None and total != len(features.descriptors):
+            raise InputError(None, "per-region vocabularies do not cover the map's descriptors")
+
+    signature_state = None
+    if meta.get("signature_state") is not None:
+        state = {k: a[v] for k, v in g["sigstate"].items()}
+        _check_signature_state(meta["signature_state"], state)
+        signature_state = (dict(meta["signature_state"]), state)
+
+    labels = meta.get("labels")
+    return TopoMap(
+        names=names,
+        timestamps=a["timestamps"],
+        positions=a.get("positions"),
+        headings=a.get("headings"),
+        communities=a["communities"].astype(np.int64, copy=False),
+        pieces=a["pieces"].astype(np.int64, copy=False),
+        piece_groups=a["piece_groups"].astype(np.int64, copy=False),
+        regions=regions,
+        keyframes=keyframes,
+        transitions=transitions,
+        signatures=signatures,
+        features=features,
+        vocabulary=vocabulary,
+        region_vocabularies=region_vocabularies,
+        modularity=float(meta["modularity"]),
+        config=dict(meta["config"]),
+        versions=dict(meta["versions"]),
+        labels=None if labels is None else tuple(labels),
+        source=str(meta.get("source", "")),
+        signature_state=signature_state,
+    )
+
+
+def _check_signature_state(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+    """Refuse a stored signature unless it restores and stores back to the very same state.
+
+    The signature's own ``from_arrays`` checks its arrays; storing the restored signature
+    again must give the same parameters and the same arrays (names, dtypes, shapes, values),
+    so nothing in the file goes unread or is silently reinterpreted.
+    """
+    from topomap.signatures import signature_from_arrays, signature_to_arrays
+
+    try:
+        sig = signature_from_arrays(json.loads(json.dumps(meta)), dict(arrays))
+        meta2, arrays2 = signature_to_arrays(sig)
+        meta2 = json.loads(json.dumps(meta2))
+    except InputError as exc:
+        raise InputError(None, f"signature state: {exc.problem}") from None
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError, OverflowError) as exc:
+        raise InputError(None, f"signature state cannot be restored ({clip(exc)})") from None
+    if meta2 != meta:
+        raise InputError(None, "signature state: parameters differ from what the signature stores")
+    same = set(arrays2) == set(arrays) and all(
+        np.asarray(arrays2[k]).dtype == arrays[k].dtype and np.array_equal(arrays2[k], arrays[k])
+        for k in arrays
+    )
+    if not same:
+        raise InputError(None, "signature state: arrays differ from what the signature stores")
 
 
 def export_map(topo: TopoMap, path: str | Path, fmt: str = "graphml") -> Path:

@@ -164,6 +164,12 @@ def test_conformance(name, world):
     back = signature_from_arrays(
         json.loads(json.dumps(meta)), {k: a.copy() for k, a in arrays.items()}
     )
+    # storing the restored signature gives the very same state (what load_map insists on)
+    meta2, arrays2 = signature_to_arrays(back)
+    assert json.loads(json.dumps(meta2)) == json.loads(json.dumps(meta))
+    assert set(arrays2) == set(arrays)
+    for k, a in arrays.items():
+        assert arrays2[k].dtype == a.dtype and np.array_equal(arrays2[k], a), k
     w_q = back.transform(FrameData(world))
     w_db = transform_database(back, FrameData(world))
     assert np.array_equal(_dense(w_q), _dense(v_q))

@@ -20,6 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from topomap.errors import InputError
+from topomap.io.checks import check_shape
 from topomap.signatures.base import SIGNATURES, FrameData, cosine_similarity
 from topomap.signatures.common import frame_features, frame_masks
 from topomap.similarity import similarity_matrix
@@ -329,5 +330,6 @@ class SemanticPrunedBowSignature(TfidfBowSignature):
             varrays = {k[len(head) :]: v for k, v in arrays.items() if k.startswith(head)}
             sig.vocabulary_ = vocabulary_from_arrays(meta["vocabulary"], varrays)
         if "kept_ids" in arrays:
+            check_shape(arrays["kept_ids"], "kept_ids", "int", (None,))
             sig.kept_ids_ = np.asarray(arrays["kept_ids"], dtype=np.int64)
         return sig

@@ -30,6 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from topomap.errors import InputError
+from topomap.io.checks import check_finite, check_shape
 from topomap.signatures.base import SIGNATURES, FrameData, Matrix, Signature, create_signature
 from topomap.signatures.state import (
     nest,
@@ -242,7 +243,11 @@ class FusionSignature(_Pair):
         sig.calibration_frames = int(meta["calibration_frames"])
         sig.seed = int(meta["seed"])
         sig._restore_pair(meta, arrays)
-        sig.scale_ = np.asarray(arrays["scale"], dtype=np.float64).reshape(2, 2)
+        check_shape(arrays["scale"], "scale", np.float64, (2, 2))
+        check_finite(arrays["scale"], "scale")
+        if (arrays["scale"][:, 1] <= 0).any():
+            raise InputError(None, "scale: standard deviations must be > 0")
+        sig.scale_ = np.asarray(arrays["scale"])
         return sig
 
 

@@ -26,6 +26,7 @@ import numpy as np
 from sklearn.cluster import KMeans
 
 from topomap.errors import InputError
+from topomap.io.checks import check_finite, check_offsets, check_shape, meta_int
 from topomap.signatures.base import SIGNATURES, FrameData, cosine_similarity
 from topomap.signatures.common import (
     as_dense,
@@ -148,9 +149,18 @@ class BoswSignature(_SemanticFeatures):
     def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> BoswSignature:
         sig = cls(str(meta["detector"]), int(meta["n_features"]))
         if "classes" in arrays:
-            sig.classes_ = np.asarray(arrays["classes"], np.int64)
-            sig.width_ = int(meta["width"])
+            sig.classes_ = _stored_classes(arrays["classes"])
+            # D of the unpacked descriptors: bits of a binary one, values of a float one
+            sig.width_ = meta_int(meta, "width", 1, 1 << 16, what="bosw")
         return sig
+
+
+def _stored_classes(classes: np.ndarray) -> np.ndarray:
+    """Stored class ids as int64, refused unless 1-D, non-empty and strictly increasing."""
+    check_shape(classes, "classes", "int", (None,))
+    if len(classes) == 0 or bool((classes[1:] <= classes[:-1]).any()):
+        raise InputError(None, "stored classes must be non-empty and strictly increasing")
+    return np.asarray(classes, np.int64)
 
 
 def nearest_words(x: np.ndarray, words: np.ndarray, assignment: str) -> np.ndarray:
@@ -320,9 +330,15 @@ class BosvwSignature(_SemanticFeatures):
             max_per_class=int(meta["max_per_class"]),
         )
         if "words" in arrays:
-            sig.classes_ = np.asarray(arrays["classes"], np.int64)
-            sig.words_ = np.asarray(arrays["words"], np.float32)
-            sig.word_offsets_ = np.asarray(arrays["word_offsets"], np.int64)
+            classes = _stored_classes(arrays["classes"])
+            words, offsets = arrays["words"], arrays["word_offsets"]
+            check_shape(words, "words", np.float32, (None, None))
+            check_finite(words, "words")
+            check_shape(offsets, "word_offsets", "int", (len(classes) + 1,))
+            check_offsets(offsets, "word_offsets", len(words))
+            sig.classes_ = classes
+            sig.words_ = words
+            sig.word_offsets_ = np.asarray(offsets, np.int64)
         return sig
 
 

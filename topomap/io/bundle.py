@@ -492,7 +492,7 @@ class _Reader:
                 shape, fortran, dtype = read_header(
                     io.BytesIO(length + text), max_header_size=self.limits.max_header_bytes
                 )
-        except (ValueError, SyntaxError, TypeError, RecursionError, MemoryError, OverflowError):
+        except Exception:  # NumPy's parser raises many kinds (its Python 2 fallback tokenizes)
             raise self.fail(f"{what} has an unreadable .npy header") from None
         start = 8 + len(length)
         problem = check_array_dtype(dtype)

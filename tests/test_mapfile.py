@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+import io
 import json
+import os
+import subprocess
+import sys
 import zipfile
+from pathlib import Path
 
 import networkx as nx
 import numpy as np
 import pytest
+from zipcraft import RawMember, members, npy, npy_raw, raw_zip, resign, write_members, zero_bomb
 
+import topomap
 from topomap.errors import MapFileError
 from topomap.io.mapfile import export_map, load_map, save_map
 
@@ -78,3 +85,173 @@ def test_export(small_map, tmp_path):
     assert {f["region"] for f in doc["frames"]} == set(range(small_map.n_regions))
     with pytest.raises(MapFileError, match="unknown export format"):
         export_map(small_map, tmp_path / "m.x", "xml")
+
+
+# ----------------------------------------------------------------------------- hostile files
+
+
+def _child_env() -> dict[str, str]:
+    """The environment of a child Python that imports this very topomap."""
+    root = str(Path(topomap.__file__).resolve().parents[1])
+    path = os.environ.get("PYTHONPATH")
+    return {
+        **os.environ,
+        "MPLBACKEND": "Agg",
+        "PYTHONPATH": root + (os.pathsep + path if path else ""),
+    }
+
+
+def test_resigned_index_past_the_shape_is_refused_not_a_crash(small_map, tmp_path):
+    """An index edited past the signatures' width and re-signed in the manifest."""
+    p = save_map(small_map, tmp_path / "m.topomap")
+    items = members(p)
+    idx = np.load(io.BytesIO(items["sig_indices.npy"]))
+    n_cols = int(np.load(io.BytesIO(items["sig_shape.npy"]))[1])
+    idx[5] = n_cols + 4000
+    evil = write_members(tmp_path / "evil.map", resign(items, "sig_indices", npy(idx)))
+    with pytest.raises(MapFileError, match=r"evil\.map: inconsistent map file: signatures column"):
+        load_map(evil)
+    # the command that corrupted memory (free(): invalid next size, or SIGSEGV)
+    out = subprocess.run(
+        [sys.executable, "-m", "topomap.cli", "plot", str(evil), "-o", str(tmp_path / "x.png")],
+        capture_output=True,
+        text=True,
+        env=_child_env(),
+        timeout=300,
+    )
+    assert out.returncode == 1, out.stderr[-2000:]
+    assert out.stderr.count("\n") == 1 and "column indices: values must be in [0," in out.stderr
+
+
+@pytest.mark.parametrize(
+    ("name", "edit", "problem"),
+    [
+        ("regions", lambda a: a + 1000, "regions: values must be in"),
+        ("regions", lambda a: a.astype(np.float64), "regions: dtype float64, integers needed"),
+        ("pieces", lambda a: -a - 1, "pieces: values must be in"),
+        ("piece_groups", lambda a: a + 10**6, "piece_groups: values must be in"),
+        ("keyframes", lambda a: a[::-1].copy(), "keyframe is not a frame of its region"),
+        ("keyframes", lambda a: a + 10**9, "keyframes: values must be in"),
+        ("transitions", lambda a: a[:, ::-1].copy(), "transition"),
+        ("transitions", lambda a: a.ravel(), r"transitions: shape \(\d+,\), \(\*, 3\) needed"),
+        ("sig_indptr", lambda a: a[::-1].copy(), "row pointers: must run from 0"),
+        (
+            "sig_indptr",
+            lambda a: np.r_[a[:1], a[-1:], a[2:]],
+            "row pointers: values must not decrease",
+        ),
+        ("sig_indices", lambda a: a[::-1].copy(), "increase within each row"),
+        ("sig_data", lambda a: np.where(a > 0.5, np.nan, a).astype(a.dtype), "sig_data: NaN"),
+        ("sig_data", lambda a: a.astype(np.float64), "sig_data: dtype float64, float32 needed"),
+        ("sig_shape", lambda a: a * 2, "signatures have"),
+        ("positions", lambda a: a[:-1], r"positions: shape"),
+        ("headings", lambda a: np.full_like(a, np.inf), "headings: NaN or infinite"),
+        ("feat_offsets", lambda a: a * 2, "feat_offsets: must run from 0"),
+        ("feat_descriptors", lambda a: a.astype(np.float32), "feat_descriptors: dtype float32"),
+        ("feat_keypoints", lambda a: a[:, :1].copy(), "feat_keypoints: shape"),
+        ("vocab_children_2", lambda a: a + 10**6, "vocabulary: level 2 children"),
+        ("vocab_children_2", lambda a: a.astype(np.int64), "level 2 children: dtype int64"),
+        ("vocab_idf", lambda a: -a, "word weights must be >= 0"),
+        ("rv_word_regions", lambda a: a[::-1].copy(), "word_regions must be sorted"),
+        ("rv_region_ids", lambda a: a + 1000, "region_ids do not match"),
+        ("rv_words", lambda a: a[:, :5].copy(), "do not match the map's descriptors"),
+        ("rv_binary", lambda a: a.astype(np.int8), "binary: dtype int8, booleans needed"),
+        ("timestamps", lambda a: a.astype(np.complex128), "complex128 is not allowed"),
+        ("timestamps", None, "array 'timestamps' is missing"),
+    ],
+)
+def test_resigned_arrays_are_checked_against_each_other(small_map, tmp_path, name, edit, problem):
+    p = save_map(small_map, tmp_path / "m.topomap")
+    items = members(p)
+    blob = None if edit is None else npy(edit(np.load(io.BytesIO(items[f"{name}.npy"]))))
+    write_members(tmp_path / "bad.map", resign(items, name, blob))
+    with pytest.raises(MapFileError, match=problem) as err:
+        load_map(tmp_path / "bad.map")
+    assert "\n" not in str(err.value) and str(err.value).startswith(str(tmp_path / "bad.map"))
+
+
+def test_arrays_and_entries_outside_the_format_are_refused(small_map, tmp_path):
+    p = save_map(small_map, tmp_path / "m.topomap")
+    items = members(p)
+    for name in ("junk", "vocab_centres_9", "rv_extra", "sigstate_x"):
+        write_members(tmp_path / "bad.map", resign(items, name, npy(np.zeros(3))))
+        with pytest.raises(MapFileError, match="inconsistent map file"):
+            load_map(tmp_path / "bad.map")
+    man = json.loads(items["manifest.json"])
+    for key, value, problem in [
+        ("names", "abc", "names must be a list of strings"),
+        ("labels", ["x"], "1 labels for 600 frames"),
+        ("modularity", "high", "modularity must be a number"),
+        ("config", {"n_features": 10**12}, "n_features must be an integer"),
+        ("vocabulary", {**man["meta"]["vocabulary"], "levels": 1000}, "levels must be"),
+        ("signature_state", {"signature": "thumbnail", "width": 8}, "signature state"),
+        ("evil", 1, r"unknown entries \['evil'\]"),
+    ]:
+        bad = {**man, "meta": {**man["meta"], key: value}}
+        write_members(tmp_path / "bad.map", {**items, "manifest.json": json.dumps(bad).encode()})
+        with pytest.raises(MapFileError, match=problem):
+            load_map(tmp_path / "bad.map")
+
+
+_BOMB_CHILD = r"""
+import resource, sys
+resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))  # the old loader dies here
+from topomap.errors import MapFileError
+from topomap.io.mapfile import load_map
+for p in sys.argv[1:]:
+    try:
+        load_map(p)
+        print("loaded", p)
+    except MapFileError as e:
+        print("refused", e)
+print("peak_kib", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def test_zip_bomb_is_refused_without_inflating_it(small_map, tmp_path):
+    """Three 1 GiB members of zeros in a few MB; the loader must never allocate them."""
+    p = save_map(small_map, tmp_path / "m.topomap")
+    items = members(p)
+    size = 1 << 30
+    head = npy_raw("|u1", (size - 128,), b"")
+    payload, crc, sha = zero_bomb(size, head)
+    bombs = [RawMember(f"junk{i}.npy", payload, size, crc, zipfile.ZIP_DEFLATED) for i in range(3)]
+    man = json.loads(items["manifest.json"])
+    listed = {**man, "arrays": {**man["arrays"], **{f"junk{i}": sha for i in range(3)}}}
+    stored = [RawMember.stored(n, b) for n, b in items.items() if n != "manifest.json"]
+    cases = {
+        # listed in the manifest with valid digests: the old loader inflated and kept them
+        "listed.map": [RawMember.stored("manifest.json", json.dumps(listed).encode()), *stored],
+        # not listed at all
+        "unlisted.map": [RawMember.stored("manifest.json", items["manifest.json"]), *stored],
+    }
+    for name, entries in cases.items():
+        (tmp_path / name).write_bytes(raw_zip(entries + bombs))
+    # a member of the format declaring a 1 GiB array, and one declaring its true size whose
+    # stream would inflate far beyond it
+    ts = items["timestamps.npy"]
+    big_ts = npy_raw("<f8", ((size - 128) // 8,), b"")
+    payload_ts, crc_ts, _ = zero_bomb(size, big_ts)
+    others = [m for m in stored if m.name != "timestamps.npy"]
+    manifest = RawMember.stored("manifest.json", items["manifest.json"])
+    huge = RawMember("timestamps.npy", payload_ts, size, crc_ts, zipfile.ZIP_DEFLATED)
+    lying = RawMember("timestamps.npy", payload_ts, len(ts), crc_ts, zipfile.ZIP_DEFLATED)
+    (tmp_path / "huge.map").write_bytes(raw_zip([manifest, huge, *others]))
+    (tmp_path / "lying.map").write_bytes(raw_zip([manifest, lying, *others]))
+    files = ["listed.map", "unlisted.map", "huge.map", "lying.map"]
+    assert all((tmp_path / f).stat().st_size < 16 << 20 for f in files)
+
+    out = subprocess.run(
+        [sys.executable, "-c", _BOMB_CHILD, *(str(tmp_path / f) for f in files)],
+        capture_output=True,
+        text=True,
+        env=_child_env(),
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.splitlines()
+    assert [line.split()[0] for line in lines] == ["refused"] * 4 + ["peak_kib"], lines
+    assert "junk0" in lines[0] and "junk0" in lines[1]
+    assert "timestamps" in lines[2] and "timestamps" in lines[3]
+    peak_mib = int(lines[-1].split()[1]) / 1024
+    assert peak_mib < 400, f"peak RSS {peak_mib:.0f} MiB: the bomb was inflated"

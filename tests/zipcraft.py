@@ -28,6 +28,15 @@ def write_members(path: Path, items: dict[str, bytes]) -> Path:
     return path
 
 
+def zip_bytes(items: dict[str, bytes]) -> bytes:
+    """:func:`write_members` into memory."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        for n, b in items.items():
+            zf.writestr(n, b)
+    return buf.getvalue()
+
+
 def npy(a: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.save(buf, a, allow_pickle=False)

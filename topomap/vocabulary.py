@@ -39,7 +39,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from topomap.errors import InputError, MapFileError
-from topomap.io.bundle import load_bundle, save_bundle
+from topomap.io.bundle import BundleLimits, load_bundle, save_bundle
 from topomap.io.checks import Shaped, check_finite, check_range, check_shape, meta_int
 from topomap.progress import progress
 
@@ -1000,8 +1000,10 @@ class VocabularyTree:
         return meta, arrays
 
     @classmethod
-    def load(cls, path: str | Path) -> VocabularyTree:
-        """Read a vocabulary written by :meth:`save`.
+    def load(cls, path: str | Path, *, limits: BundleLimits | None = None) -> VocabularyTree:
+        """Read a vocabulary written by :meth:`save`, checking everything first.
+
+        ``limits`` bounds the file's sizes (:class:`~topomap.io.bundle.BundleLimits`).
 
         Raises
         ------
@@ -1027,7 +1029,7 @@ class VocabularyTree:
             except InputError as exc:
                 raise MapFileError(path, f"inconsistent vocabulary: {exc.problem}") from None
 
-        meta, arrays = load_bundle(path, kind=_KIND, version=_VERSION, check=layout)
+        meta, arrays = load_bundle(path, kind=_KIND, version=_VERSION, limits=limits, check=layout)
         return cls.from_arrays(meta, arrays, path=path)
 
     @staticmethod

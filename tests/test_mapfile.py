@@ -204,7 +204,9 @@ for p in sys.argv[1:]:
         print("loaded", p)
     except MapFileError as e:
         print("refused", e)
-print("peak_kib", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+# VmHWM: this process's own peak (ru_maxrss would count the forked parent's pages)
+hwm = [line.split()[1] for line in open("/proc/self/status") if line.startswith("VmHWM:")]
+print("peak_kib", hwm[0] if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """
 
 

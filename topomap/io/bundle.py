@@ -500,7 +500,7 @@ class _Reader:
             raise self.fail(f"{what}: {problem}")
         if fortran:
             raise self.fail(f"{what} is in Fortran order (C order only)")
-        if len(shape) > self.limits.max_ndim or any(s < 0 for s in shape):
+        if len(shape) > self.limits.max_ndim or any(not 0 <= s < 1 << 62 for s in shape):
             raise self.fail(f"{what} has shape {clip(shape)}")
         h = ArrayHeader(tuple(int(s) for s in shape), dtype)
         hbytes = start + hlen

@@ -1162,11 +1162,13 @@ class VocabularyTree:
 def _one_parent_each(children: np.ndarray, n_nodes: int) -> bool:
     """Whether the child table names every one of ``n_nodes`` nodes under exactly one parent.
 
-    Padding slots repeat a real child of the same parent, so they are counted once.
+    Padding slots repeat a real child of the same parent, so each row's distinct ids count.
     """
-    rows = np.repeat(np.arange(len(children), dtype=np.int64), children.shape[1])
-    pairs = np.unique(rows * n_nodes + children.ravel())
-    return len(pairs) == n_nodes and len(np.unique(pairs % n_nodes)) == n_nodes
+    s = np.sort(children, axis=1)
+    distinct = np.ones(s.shape, bool)
+    distinct[:, 1:] = s[:, 1:] != s[:, :-1]
+    parents = np.bincount(s[distinct], minlength=n_nodes)  # ids already checked in range
+    return len(parents) == n_nodes and bool((parents == 1).all())
 
 
 # --------------------------------------------------------------------------------------------

@@ -6,11 +6,11 @@ nothing in the file.
 
 What protects what
 ------------------
-* **Digests catch accidents.** Every member carries the zip's CRC-32, checked as it streams
-  (the manifest is covered by its own CRC-32), and the manifest holds the SHA-256 of every
-  array, checked against the bytes read. A flipped bit, a truncated copy or an array taken
-  from another file gives a clear error. These digests are not keyed: whoever edits a file
-  can recompute them, so they prove nothing about a file made to deceive.
+* **Digests catch accidents.** The manifest is covered by its zip CRC-32, and it holds the
+  SHA-256 of every array, checked against the bytes read (a deflated member's CRC-32 is
+  checked too). A flipped bit, a truncated copy or an array taken from another file gives
+  a clear error. These digests are not keyed: whoever edits a file can recompute them, so
+  they prove nothing about a file made to deceive.
 * **Limits and checks make crafted files harmless.** Before a byte of an array is inflated,
   the loader checks the zip's directory (member names, count, duplicates, overlaps,
   compression method, encryption), the declared sizes against :class:`BundleLimits` (per
@@ -317,8 +317,8 @@ def load_bundle(
     if not path.is_file():
         raise MapFileError(path, "no such file")
     try:
-        with zipfile.ZipFile(path) as zf:
-            return _Reader(path, zf, kind, limits).load(version, check)
+        with open(path, "rb") as raw, zipfile.ZipFile(raw) as zf:
+            return _Reader(path, zf, raw, kind, limits).load(version, check)
     except MapFileError:
         raise
     except (
@@ -347,9 +347,12 @@ def clip(x: object, n: int = 120) -> str:
 class _Reader:
     """One pass over a bundle's zip: directory checks, manifest, headers, then data."""
 
-    def __init__(self, path: Path, zf: zipfile.ZipFile, kind: str, limits: BundleLimits):
+    def __init__(
+        self, path: Path, zf: zipfile.ZipFile, raw: BinaryIO, kind: str, limits: BundleLimits
+    ):
         self.path = path
         self.zf = zf
+        self.raw = raw
         self.kind = kind
         self.limits = limits
 
@@ -462,7 +465,7 @@ class _Reader:
     def header(self, info: zipfile.ZipInfo) -> tuple[ArrayHeader, int]:
         """The member's array header and the header's length in bytes."""
         what = f"array member {clip(info.filename)}"
-        with self.zf.open(info) as f:
+        with self.open_array(info) as f:
             magic = _read_exactly(f, 10)
             if len(magic) < 10 or magic[:6] != b"\x93NUMPY":
                 raise self.fail(f"{what} is not a .npy array")
@@ -511,24 +514,42 @@ class _Reader:
             )
         return h, hbytes
 
+    def open_array(self, info: zipfile.ZipInfo) -> BinaryIO:
+        """A stream of the member's inflated bytes, never longer than it declared.
+
+        Stored members (what the writer makes) are read straight from the file into the
+        array, without zipfile's copies and CRC-32: their SHA-256 covers every byte.
+        """
+        if info.compress_type != zipfile.ZIP_STORED:
+            return self.zf.open(info)
+        self.raw.seek(info.header_offset)
+        head = self.raw.read(_LOCAL_HEADER)
+        if len(head) < _LOCAL_HEADER or head[:4] != b"PK\x03\x04":
+            raise self.fail(f"member {clip(info.filename)} has no local header")
+        name_len, extra_len = struct.unpack("<HH", head[26:30])
+        name = self.raw.read(name_len)
+        if name != info.orig_filename.encode("utf-8" if info.flag_bits & 0x800 else "cp437"):
+            raise self.fail(f"member {clip(info.filename)} is named differently in its header")
+        start = info.header_offset + _LOCAL_HEADER + name_len + extra_len
+        return _Window(self.raw, start, info.file_size)  # type: ignore[return-value]
+
     def data(self, info: zipfile.ZipInfo, h: ArrayHeader, hbytes: int, digest: str) -> np.ndarray:
         """The member streamed into a fresh array, its SHA-256 checked."""
         name = info.filename[: -len(".npy")]
         sha = hashlib.sha256()
         out = np.empty(h.shape, h.dtype)
         view = memoryview(out.reshape(-1).view(np.uint8)) if out.size else memoryview(b"")
-        with self.zf.open(info) as f:
+        with self.open_array(info) as f:
             head = _read_exactly(f, hbytes)
             sha.update(head)
             pos = 0
             while pos < len(view):
-                chunk = f.read(min(_CHUNK, len(view) - pos))
-                if not chunk:
+                got = f.readinto(view[pos : pos + _CHUNK])
+                if not got:
                     raise self.fail(f"array {clip(name)} is truncated")
-                view[pos : pos + len(chunk)] = chunk
-                sha.update(chunk)
-                pos += len(chunk)
-            if len(head) < hbytes or f.read(1):  # reading to the end checks the CRC-32
+                sha.update(view[pos : pos + got])
+                pos += got
+            if len(head) < hbytes or f.read(1):  # a deflated member's CRC-32 is checked here
                 raise self.fail(f"array {clip(name)} does not match its declared size")
         if sha.hexdigest() != digest:
             raise self.fail(f"array {clip(name)} fails its checksum (file altered?)")
@@ -571,6 +592,26 @@ class _Reader:
             h, hbytes = headers[name]
             arrays[name] = self.data(members[m], h, hbytes, digests[name])
         return manifest["meta"], {n: arrays[n] for n in digests}
+
+
+class _Window(io.RawIOBase):
+    """``size`` bytes of ``fp`` from ``start``: a stored member, read in place."""
+
+    def __init__(self, fp: BinaryIO, start: int, size: int) -> None:
+        self.fp, self.pos, self.left = fp, start, size
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, b: Any) -> int:
+        n = min(len(b), self.left)
+        if n <= 0:
+            return 0
+        self.fp.seek(self.pos)
+        got = self.fp.readinto(memoryview(b)[:n]) or 0
+        self.pos += got
+        self.left -= got
+        return got
 
 
 def _read_exactly(f: BinaryIO, n: int) -> bytes:

@@ -144,8 +144,8 @@ def load_map(path: str | Path, *, limits: BundleLimits | None = None) -> TopoMap
     """Read a map written by :func:`save_map`, trusting nothing in the file.
 
     The bundle layer (:func:`topomap.io.bundle.load_bundle`) checks the zip, the sizes
-    against ``limits``, the ``.npy`` headers and the checksums: the SHA-256 of every array
-    and the CRC-32 of every member, manifest included. Those catch accidents (a flipped
+    against ``limits``, the ``.npy`` headers and the checksums: the manifest's CRC-32 and
+    the SHA-256 of every array it lists. Those catch accidents (a flipped
     bit, a truncated copy) but not a crafted file, whose author recomputes them; so the
     map's own rules are checked too, before any library sees an array:
 

@@ -63,6 +63,9 @@ _META_KEYS = frozenset(
     )
 )
 _MAX_LEVELS = 64  # a stored tree deeper than this is not one this library wrote
+# a stored tree's descent tables may be this many times its centres (padding), or this big
+_MAX_PADDING = 16
+_SMALL_TABLES = 256 << 20
 # Descriptors per block in the descent. Measured on bow_bench (ORB, K = 10): 1024-4096 are
 # within 15% of each other; 2048 keeps the (K, n, 4) uint64 block (~1.3 MB) in L2 cache.
 _BINARY_CHUNK = 2048
@@ -1070,7 +1073,8 @@ class VocabularyTree:
         if set(arrays) != names:
             odd = sorted(set(arrays) ^ names)[:4]
             raise InputError(None, f"{what}: arrays {odd} missing or not part of a tree")
-        n_parent = 1
+        n_parent, stored, blocks = 1, 0, 0
+        width = -(-d // 8) * 8 if meta["binary"] else 4 * d  # bytes of one descent row
         for i in range(levels):
             c, ch = arrays[f"centres_{i + 1}"], arrays[f"children_{i + 1}"]
             where = f"{what} level {i + 1}"
@@ -1080,8 +1084,16 @@ class VocabularyTree:
             check_shape(ch, f"{where} children", np.int32, (n_parent, k))
             if c.shape[0] == 0:
                 raise InputError(None, f"{where}: no nodes")
+            stored += c.shape[0] * width
+            blocks += n_parent * k * width  # the (K, P, W) descent table of this level
             n_parent = c.shape[0]
         check_shape(arrays["idf"], f"{what} word weights", np.float32, (n_parent,))
+        # padding slots are copied into the descent tables: a real tree pads a few slots a
+        # node, a crafted one (huge K, one child each) would make tables far beyond the file
+        if blocks > max(_MAX_PADDING * stored, _SMALL_TABLES):
+            raise InputError(
+                None, f"{what}: descent tables of {blocks} bytes for {stored} bytes of centres"
+            )
         if n_words != n_parent:
             raise InputError(None, f"{what}: {n_words} words declared, {n_parent} stored")
 

@@ -28,6 +28,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from topomap.errors import InputError
 from topomap.features import to_grey
+from topomap.io.checks import meta_int
 from topomap.progress import progress
 from topomap.signatures.base import SIGNATURES, FrameData, cosine_similarity
 from topomap.signatures.common import as_dense, l1_similarity
@@ -146,7 +147,9 @@ class ColourThumbnailSignature:
     def from_arrays(
         cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]
     ) -> ColourThumbnailSignature:
-        return cls(int(meta["width"]), int(meta["height"]), int(meta["shift"]))
+        what = "colour-thumbnail"
+        width, height = (meta_int(meta, k, 1, 4096, what=what) for k in ("width", "height"))
+        return cls(width, height, meta_int(meta, "shift", 0, 4096, what=what))
 
 
 def hog_cells(grey: np.ndarray, cell: int = 8, bins: int = 9) -> np.ndarray:
@@ -299,5 +302,6 @@ class HogSignature:
 
     @classmethod
     def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> HogSignature:
-        ints = {k: int(meta[k]) for k in ("width", "height", "cell", "block", "bins")}
+        bounds = {"width": 8192, "height": 8192, "cell": 1024, "block": 64, "bins": 360}
+        ints = {k: meta_int(meta, k, 1, hi, what="hog") for k, hi in bounds.items()}
         return cls(**ints, metric=str(meta["metric"]))

@@ -15,6 +15,7 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.features import to_grey
+from topomap.io.checks import meta_int
 from topomap.progress import progress
 from topomap.signatures.base import SIGNATURES, FrameData
 
@@ -210,4 +211,8 @@ class ThumbnailSignature:
 
     @classmethod
     def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> ThumbnailSignature:
-        return cls(int(meta["width"]), int(meta["height"]), int(meta["patch"]))
+        # stored sizes drive allocations: bounded (a thumbnail is a few thousand pixels)
+        size = {
+            k: meta_int(meta, k, 1, 4096, what="thumbnail") for k in ("width", "height", "patch")
+        }
+        return cls(size["width"], size["height"], size["patch"])

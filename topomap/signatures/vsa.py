@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 
 from topomap.errors import InputError
+from topomap.io.checks import meta_int
 from topomap.progress import progress
 from topomap.signatures.base import SIGNATURES, FrameData, l2_normalise_rows
 from topomap.signatures.common import UNLABELLED_NAMES, as_dense, frame_depths, frame_masks
@@ -335,7 +336,7 @@ class VsaSceneSignature:
     def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> VsaSceneSignature:
         sig = cls(
             variant=str(meta["variant"]),
-            dim=int(meta["dim"]),
+            dim=meta_int(meta, "dim", 1, 1 << 20, what="vsa-scene"),  # one vector: <= 8 MB
             min_area=float(meta["min_area"]),
             max_depth=meta["max_depth"],
             seed=int(meta["seed"]),

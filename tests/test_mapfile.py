@@ -70,6 +70,17 @@ def test_consistent_checksum_but_wrong_shapes(small_map, tmp_path):
         load_map(p)
 
 
+def test_limits_are_configurable(small_map, tmp_path):
+    from topomap.io.bundle import BundleLimits
+
+    p = save_map(small_map, tmp_path / "m.topomap")
+    with pytest.raises(MapFileError, match=r"m\.topomap: members add up to \d+ bytes, over"):
+        load_map(p, limits=BundleLimits(max_total_bytes=4 << 20))
+    with pytest.raises(MapFileError, match=r"'feat_descriptors\.npy' declares \d+ bytes, over"):
+        load_map(p, limits=BundleLimits(max_member_bytes=1 << 20))
+    assert len(load_map(p, limits=BundleLimits(max_total_bytes=64 << 20))) == len(small_map)
+
+
 def test_not_a_map(tmp_path):
     (tmp_path / "x.topomap").write_text("hello")
     with pytest.raises(MapFileError, match="unreadable or truncated"):

@@ -48,10 +48,13 @@ def base_maps(tmp_path_factory) -> dict[str, dict[str, bytes]]:
         quiet=True,
     )
     assert default.n_regions >= 2 and len(default.transitions) >= 1
-    return {
-        "default": members(save_map(default, d / "default.map")),
-        "plugin": members(save_map(plugin, d / "plugin.map")),
-    }
+    out = {}
+    for name, topo in (("default", default), ("plugin", plugin)):
+        path = save_map(topo, d / f"{name}.map")
+        _exercise(load_map(path), d)  # the unedited maps load
+        out[name] = members(path)
+    assert out["plugin"].keys() >= {"sigstate_kept_ids.npy", "sigstate_vocabulary/idf.npy"}
+    return out
 
 
 _counter = itertools.count()

@@ -11,11 +11,12 @@ What protects what
   checked too). A flipped bit, a truncated copy or an array taken from another file gives
   a clear error. These digests are not keyed: whoever edits a file can recompute them, so
   they prove nothing about a file made to deceive.
-* **Limits and checks make crafted files harmless.** Before a byte of an array is inflated,
-  the loader checks the zip's directory (member names, count, duplicates, overlaps,
-  compression method, encryption), the declared sizes against :class:`BundleLimits` (per
-  member, in total, compression ratio), and every ``.npy`` header (dtype allowed, C order,
-  shape whose bytes are exactly what the member declares). It then streams each member into
+* **Limits and checks make crafted files harmless.** Before anything is inflated, the
+  loader checks the zip's directory (member names, count, duplicates, overlaps, compression
+  method, encryption) and the declared sizes against :class:`BundleLimits` (per member, in
+  total, compression ratio); before any array's data is read, every ``.npy`` header (dtype
+  allowed, C order, a shape whose bytes are exactly what the member declares). It then
+  streams each member into
   its preallocated array, never reading past what was declared. Only arrays named in the
   manifest are read; any other member is refused. The kind's own loader (e.g.
   :func:`topomap.io.mapfile.load_map`) then checks every array's shape, dtype and values

@@ -43,13 +43,15 @@ def test_stage_properties(small_map):
     assert set(np.unique(m.regions)) == set(range(m.n_regions))
     firsts = [np.flatnonzero(m.regions == r)[0] for r in range(m.n_regions)]
     assert firsts == sorted(firsts)
-    # default back-merge (the paper's): the regions are exactly the join of "same
-    # agglomerative group" and "same (refined) Louvain community"
+    # every agglomerative group lies in one region, and every region in one component of
+    # the paper's join of "same group" and "same (refined) Louvain community": the default
+    # back-merge keeps a subset of that join's links and the region split only cuts
     groups = m.piece_groups[m.pieces]
     for gid in np.unique(groups):
         assert len(np.unique(m.regions[groups == gid])) == 1
     ref = _join(m.communities, m.pieces, m.piece_groups)
-    np.testing.assert_array_equal(ref, m.regions)
+    for r in range(m.n_regions):
+        assert len(np.unique(ref[m.regions == r])) == 1
     # keyframes belong to their region; transitions match the sequence
     assert np.array_equal(m.regions[m.keyframes], np.arange(m.n_regions))
     assert np.array_equal(m.transitions, region_transitions(m.regions))
@@ -106,14 +108,16 @@ def test_zero_keypoint_frames_do_not_crash(small_world):
 def test_knn_mode_and_backends(small_world):
     """Other graph modes and backends give valid, non-degenerate maps of the same frames."""
     seq = read_sequence(small_world)
+    bow = {"community_signature": "", "resolution": 1.0}
     for config in (
-        MapConfig(levels=3, graph="knn", knn=10),
-        MapConfig(levels=3, backend="python-louvain", merge="paper", back_merge_share=0.0),
-        MapConfig(levels=3, back_merge_share=0.0),
+        MapConfig(levels=3, graph="knn", knn=10, **bow),
+        MapConfig(levels=3, backend="python-louvain", merge="paper", back_merge_share=0.0, **bow),
+        MapConfig(levels=3, back_merge_share=0.0, region_contact=0.0),
         MapConfig(levels=3, backend="leiden", merge="distance", merge_distance=1.5),
+        MapConfig(levels=3, consensus=1, backend="networkx"),
     ):
         m = build_map(seq, config, quiet=True)
-        if config.back_merge_share == 0:
+        if config.back_merge_share == 0 and (config.merge != "robust" or not config.region_contact):
             # the paper's back-merge: regions are exactly the join of "same agglomerative
             # group" and "same Louvain community" (a bijection between the two labellings)
             ref = _join(m.communities, m.pieces, m.piece_groups)
@@ -127,22 +131,23 @@ def test_knn_mode_and_backends(small_world):
 
 @pytest.mark.slow
 def test_default_world_end_to_end(tmp_path):
-    """Default world (>= 1500 frames, >= 5 places, cloudy), dense graph, igraph Louvain.
+    """The default world (>= 1500 frames, >= 5 places, cloudy) with the default config.
 
-    Issue 3's target is mean mis-clustered <= 10%, no place above 25%, ARI >= 0.8. Measured
-    on this world with the default config (temporal context 2 frames, boundary refinement
-    1.25 m, robust merge with loop and excursion links): ARI 0.842, mean mis-clustered 2.8%,
-    worst place 16.7% (CR), 8 regions. The guard leaves a little margin on ARI for float differences
-    between machines; the targets on mis-clustering are asserted as they are.
+    Targets: ARI >= 0.8, mean mis-clustered <= 10 %, no place above 25 %. Measured on this
+    world (colour-histogram communities on a 50-nearest-neighbour graph, consensus of 8
+    Louvain runs, boundary refinement, robust merge, back-merge share 0.25, region split):
+    ARI 0.932, mean mis-clustered 0.9 %, worst place 3.4 %, 6 regions for 7 places (the
+    toilet is reached through the stairwell and shares its region). The ARI guard leaves a
+    margin for float differences between machines.
     """
     from topomap.sim import simulate
 
     seq = read_sequence(simulate(tmp_path / "w", frames=1600, seed=0, quiet=True))
     assert len(seq) >= 1500 and len(set(seq.labels)) >= 5
-    m = build_map(seq, MapConfig(graph="dense", backend="igraph"), quiet=True)
+    m = build_map(seq, MapConfig(), quiet=True)
     r = clustering_report(m.regions, seq.labels)
     print(r.table())
-    assert r.ari >= 0.8
+    assert r.ari >= 0.85
     assert r.mean_misclustered_pct <= 10.0
     assert r.max_misclustered_pct <= 25.0
     assert r.n_regions >= 5

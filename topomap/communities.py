@@ -386,3 +386,72 @@ def detect_communities(
     # highest modularity; on a tie the coarser (later) level
     best_q, best_i = max(scored, key=lambda t: (round(t[0], 12), t[1]))
     return Communities(renumber(levels[best_i]), best_q, len(levels), backend)
+
+
+def consensus_communities(
+    graph: WeightedGraph,
+    *,
+    backend: str = "igraph",
+    resolution: float = 1.0,
+    seed: int = 0,
+    runs: int = 8,
+    rounds: int = 3,
+) -> Communities:
+    """Consensus of ``runs`` Louvain partitions (Lancichinetti & Fortunato, 2012).
+
+    Louvain's result depends on the order it visits nodes, so on graphs whose structure is
+    weak two seeds can give maps of different quality. Consensus clustering runs it ``runs``
+    times; each edge keeps its weight times the share of runs that put its two ends together
+    (edges no run kept together are dropped), and the runs repeat on that graph, at most
+    ``rounds`` times or until every run agrees on every edge. Pairs of frames that Louvain
+    groups only by chance lose their edge; the result no longer depends on one seed.
+    ``runs=1`` is a single Louvain run (:func:`detect_communities`).
+
+    Parameters
+    ----------
+    graph : WeightedGraph
+    backend, resolution : see :func:`detect_communities`
+    seed : int
+        Seeds of the runs are drawn from it (same seed, same partition).
+    runs : int, default 8
+    rounds : int, default 3
+
+    Returns
+    -------
+    Communities
+        The first run of the last round; ``modularity`` is measured on ``graph``.
+
+    Examples
+    --------
+    >>> e = np.array([[0, 1], [1, 2], [0, 2], [3, 4], [4, 5], [3, 5], [2, 3]])
+    >>> g = WeightedGraph(6, e, np.array([1, 1, 1, 1, 1, 1, 0.1]))
+    >>> consensus_communities(g, runs=4).labels.tolist()
+    [0, 0, 0, 1, 1, 1]
+    """
+    if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
+        raise InputError(None, f"consensus runs must be an integer >= 1, got {runs!r}")
+    if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or rounds < 1:
+        raise InputError(None, f"consensus rounds must be an integer >= 1, got {rounds!r}")
+    if runs == 1 or graph.weights.size == 0:
+        return detect_communities(graph, backend=backend, resolution=resolution, seed=seed)
+    seeds = np.random.default_rng([seed, 0xC0C0]).integers(0, 2**31 - 1, size=(rounds, runs))
+    current = graph
+    levels = 0
+    for r in range(rounds):
+        found = [
+            detect_communities(current, backend=backend, resolution=resolution, seed=int(s))
+            for s in seeds[r]
+        ]
+        labels = np.stack([c.labels for c in found])
+        levels = found[0].n_levels
+        a, b = graph.edges[:, 0], graph.edges[:, 1]
+        together = (labels[:, a] == labels[:, b]).mean(axis=0)
+        if np.all((together == 0) | (together == 1)):
+            break
+        keep = together > 0
+        current = WeightedGraph(
+            graph.n_nodes, graph.edges[keep], graph.weights[keep] * together[keep]
+        )
+    best = labels[0]
+    q = _modularity(graph, best, resolution, _strength(graph))
+    return Communities(renumber(best), q, levels, backend)

@@ -28,7 +28,9 @@ from topomap.registry import Registry
 from topomap.types import FeatureSet, Sequence
 
 #: Bump when extraction changes in a way that invalidates cached features.
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2
+#: Hue, saturation and value bins of the colour histogram computed with the features.
+COLOUR_BINS = (12, 4, 4)
 _CHUNK = 128
 #: Detectors that cap their own output are asked for this many times f candidates.
 CANDIDATE_FACTOR = 2
@@ -171,6 +173,33 @@ def to_grey(image: np.ndarray) -> np.ndarray:
     raise InputError(None, f"an image must be (H, W) or (H, W, 3), got shape {image.shape}")
 
 
+def hsv_histogram(image: np.ndarray, bins: tuple[int, int, int] = COLOUR_BINS) -> np.ndarray:
+    """(prod(bins),) float32 joint HSV histogram of ``image`` (BGR or grey), summing to 1.
+
+    Hue covers OpenCV's 0-180, saturation and value 0-256, each cut into equal bins. A grey
+    image has no hue or saturation: all its mass falls in the value bins of hue 0.
+
+    Examples
+    --------
+    >>> red = np.zeros((4, 4, 3), np.uint8); red[...] = (0, 0, 255)
+    >>> h = hsv_histogram(red, (6, 2, 2))
+    >>> h.shape, float(h.sum()), int(np.argmax(h))  # hue bin 0, high saturation and value
+    ((24,), 1.0, 3)
+    """
+    if len(bins) != 3 or any(not isinstance(b, (int, np.integer)) or b < 1 for b in bins):
+        raise InputError(None, f"histogram bins must be three positive integers, got {bins}")
+    if image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 1):
+        bgr = cv2.cvtColor(to_grey(image.reshape(image.shape[:2])), cv2.COLOR_GRAY2BGR)
+    elif image.ndim == 3 and image.shape[2] in (3, 4):
+        bgr = image[..., :3] if image.dtype == np.uint8 else cv2.convertScaleAbs(image[..., :3])
+    else:
+        raise InputError(None, f"an image must be (H, W) or (H, W, 3), got shape {image.shape}")
+    hsv = cv2.cvtColor(np.ascontiguousarray(bgr), cv2.COLOR_BGR2HSV)
+    hist = cv2.calcHist([hsv], [0, 1, 2], None, list(bins), [0, 180, 0, 256, 0, 256]).ravel()
+    total = float(hist.sum())
+    return (hist / total if total > 0 else hist).astype(np.float32)
+
+
 def extract_image(image: np.ndarray, config: FeatureConfig = FeatureConfig()) -> FeatureSet:
     """Features of one image (a one-frame :class:`FeatureSet`).
 
@@ -183,11 +212,15 @@ def extract_image(image: np.ndarray, config: FeatureConfig = FeatureConfig()) ->
     (dtype('uint8'), 32, 1)
     """
     det = make_detector(config)
-    return _stack([det.detect(to_grey(image))], det.binary, det.descriptor_width)
+    hist = hsv_histogram(image)[None]
+    return _stack([det.detect(to_grey(image))], det.binary, det.descriptor_width, hist)
 
 
 def _stack(
-    results: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], binary: bool, width: int
+    results: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+    binary: bool,
+    width: int,
+    histograms: np.ndarray | None = None,
 ) -> FeatureSet:
     counts = np.array([len(r[1]) for r in results], dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
@@ -207,6 +240,7 @@ def _stack(
         offsets=offsets,
         binary=binary,
         sizes=sizes.astype(np.float32),
+        histograms=histograms,
     )
 
 
@@ -228,6 +262,11 @@ def concatenate(parts: list[FeatureSet]) -> FeatureSet:
         sizes=np.concatenate(
             [p.sizes if p.sizes is not None else np.zeros(len(p.responses)) for p in parts]
         ).astype(np.float32),
+        histograms=(
+            np.concatenate([p.histograms for p in parts])
+            if all(p.histograms is not None for p in parts)
+            else None
+        ),
     )
 
 
@@ -323,12 +362,16 @@ def extract_features(
                         continue
                     except InputError:
                         pass  # a damaged cache entry is recomputed, never trusted
-            greys = [to_grey(img) for img in _iter_images(seq, start, stop)]
+            images = list(_iter_images(seq, start, stop))
+            greys = [to_grey(img) for img in images]
+            # the colour histograms of the map's communities, while the images are decoded
+            hists = np.array([hsv_histogram(img) for img in images], np.float32)
+            del images
             if workers > 1:
                 results = _run_slotted(pool, detectors, greys)
             else:
                 results = [detectors[0].detect(g) for g in greys]
-            part = _stack(results, det0.binary, det0.descriptor_width)
+            part = _stack(results, det0.binary, det0.descriptor_width, hists)
             if cache_file is not None:
                 _save_chunk(cache_file, part)
             parts.append(part)
@@ -363,6 +406,9 @@ def _save_chunk(path: Path, fs: FeatureSet) -> None:
             "descriptors": fs.descriptors,
             "offsets": fs.offsets,
             "sizes": fs.sizes if fs.sizes is not None else np.zeros(len(fs.responses), np.float32),
+            "histograms": fs.histograms
+            if fs.histograms is not None
+            else np.zeros((len(fs), 0), np.float32),
         },
     )
 
@@ -376,4 +422,5 @@ def _load_chunk(path: Path) -> FeatureSet:
         offsets=a["offsets"],
         binary=bool(meta["binary"]),
         sizes=a["sizes"],
+        histograms=a["histograms"] if a["histograms"].shape[1] else None,
     )

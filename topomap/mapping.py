@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from topomap.communities import detect_communities
+from topomap.communities import consensus_communities
 from topomap.errors import InputError
 from topomap.features import FeatureConfig, extract_features
-from topomap.merge import back_merge, merge_pieces
+from topomap.merge import ROBUST_CONTACT, ROBUST_SHARE, back_merge, merge_pieces, split_regions
 from topomap.similarity import (
     context_similarity_matrix,
     dense_graph,
@@ -107,6 +107,13 @@ class MapConfig:
         mapped onto (0, 1] for the graph weights.
     signature_params : tuple of (str, value)
         Parameters of a non-default signature, as ``(name, value)`` pairs.
+    community_signature : str
+        The descriptor whose similarity graph Louvain partitions into communities (§4):
+        ``colour-histogram`` (default, topomap's: a joint HSV histogram of the whole frame,
+        the same from every viewing direction in one room, so a community gathers a place's
+        frames rather than one view of it) or any registered signature; empty: the node
+        descriptor ``signature`` itself (Balaska: the bag of words; the ``paper`` preset).
+        ``graph``, ``knn``, ``context``, ``backend`` and ``resolution`` configure this graph.
     seed : int
         Every random choice of the build flows from it.
     """
@@ -117,22 +124,25 @@ class MapConfig:
     levels: int = 5
     vocabulary_descriptors: int = 200_000
     vocabulary_node_sample: int = 5000
-    graph: str = "dense"
-    knn: int = 20
+    graph: str = "knn"
+    knn: int = 50
     context: int = 2
     backend: str = "igraph"
-    resolution: float = 1.0
+    resolution: float = 0.2
     boundary: float = 1.25
     temporal_tolerance: int = 0
     merge: str = "robust"
     threshold: float = 0.78
     linkage: str = "single"
     merge_distance: float = 2.0
-    back_merge_share: float = 0.0
+    back_merge_share: float = ROBUST_SHARE
+    region_contact: float = ROBUST_CONTACT
     region_vocabulary_alpha: float = 0.3
     keep_features: bool = True
     signature: str = "tfidf-bow"
     signature_params: tuple = ()
+    community_signature: str = "colour-histogram"
+    consensus: int = 8
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -155,6 +165,11 @@ class MapConfig:
         object.__setattr__(self, "vocabulary_node_sample", int(n))
         if self.knn < 1:
             raise InputError(None, f"knn must be >= 1, got {self.knn}")
+        if not (np.isfinite(self.region_contact) and self.region_contact >= 0):
+            raise InputError(None, f"region_contact must be >= 0 metres, got {self.region_contact}")
+        if not _whole(self.consensus) or self.consensus < 1:
+            raise InputError(None, f"consensus must be a whole number >= 1, got {self.consensus}")
+        object.__setattr__(self, "consensus", int(self.consensus))
         if not 0.0 <= self.back_merge_share <= 1.0:
             raise InputError(
                 None, f"back_merge_share must be in [0, 1], got {self.back_merge_share}"
@@ -175,6 +190,10 @@ class MapConfig:
         if unknown:
             raise InputError(None, f"unknown map config keys: {sorted(unknown)}")
         d = dict(d)
+        # maps written before these fields existed ran the pipeline of that time
+        d.setdefault("community_signature", "")
+        d.setdefault("consensus", 1)
+        d.setdefault("region_contact", 0.0)
         if "signature_params" in d:
             d["signature_params"] = tuple(tuple(p) for p in d["signature_params"])
         return cls(**d)
@@ -189,14 +208,20 @@ PRESETS: dict[str, MapConfig] = {
     "default": MapConfig(),
     "paper": MapConfig(
         vocabulary_node_sample=0,
+        community_signature="",
+        graph="dense",
+        resolution=1.0,
         backend="python-louvain",
         context=0,
         boundary=0.0,
         merge="paper",
         threshold=0.78,
         back_merge_share=0.0,
+        region_contact=0.0,
+        consensus=1,
     ),
-    "fast": MapConfig(graph="knn", knn=20),
+    "bow": MapConfig(community_signature="", graph="dense", resolution=1.0),
+    "fast": MapConfig(community_signature="", graph="knn", knn=20, resolution=1.0),
 }
 
 
@@ -270,7 +295,7 @@ def region_keyframes(regions: np.ndarray, signatures: sp.csr_matrix | np.ndarray
 
 
 def _plugin_signature(
-    seq: Sequence, features: FeatureSet, config: MapConfig, quiet: bool
+    seq: Sequence, features: FeatureSet, name: str, params: dict[str, Any], quiet: bool
 ) -> tuple[Any, Any, tuple[dict, dict]]:
     """Fit a registered signature on the mapping frames: (vectors, score fn, stored state)."""
     from topomap.signatures import (
@@ -280,18 +305,17 @@ def _plugin_signature(
         transform_database,
     )
 
-    params = dict(config.signature_params)
     try:
-        sig = create_signature(config.signature, **params)
+        sig = create_signature(name, **params)
     except TypeError as exc:
-        raise InputError(None, f"signature {config.signature!r}: {exc}") from None
+        raise InputError(None, f"signature {name!r}: {exc}") from None
     data = FrameData(seq, features)
     sig.fit(data)
     vectors = transform_database(sig, data)
     return vectors, sig.similarity, signature_to_arrays(sig)
 
 
-def _plugin_context(signatures: Any, config: MapConfig) -> Any:
+def _plugin_context(signatures: Any, config: MapConfig, name: str) -> Any:
     """A plugin signature's vectors averaged over the temporal context window."""
     if config.context == 0:
         return signatures
@@ -299,11 +323,25 @@ def _plugin_context(signatures: Any, config: MapConfig) -> Any:
     if getattr(signatures, "ndim", 0) != 2 or kind is None or kind.kind not in "fiub":
         raise InputError(
             None,
-            f"signature {config.signature!r} gives no (N, D) numeric vectors to average over a "
+            f"signature {name!r} gives no (N, D) numeric vectors to average over a "
             "temporal context; build with context=0 (--context 0)",
         )
     # the window mean keeps each signature's own normalisation (histograms stay histograms)
     return temporal_context(signatures, config.context, normalise=False)
+
+
+def _plugin_graph(
+    vectors: Any, score: Any, config: MapConfig, name: str
+) -> tuple[Any, np.ndarray | None]:
+    """The similarity graph of a plugin signature's vectors (and the dense matrix, if any)."""
+    in_context = _plugin_context(vectors, config, name)
+    if config.graph == "knn":
+        return knn_graph(in_context, k=config.knn, similarity=score), None
+    s = score(in_context, in_context)
+    off = ~np.eye(len(s), dtype=bool)
+    similarity = np.zeros_like(s, dtype=np.float32)
+    similarity[off] = positive_weights(s[off])
+    return dense_graph(similarity), similarity
 
 
 def _check_sequence(seq: Sequence, config: MapConfig) -> None:
@@ -349,6 +387,7 @@ def build_map_timed(
     vocab = None
     words: np.ndarray | None = None  # every descriptor's word, with the vocabulary tree
     signature_state = None
+    own_graph = config.community_signature in ("", config.signature)
     if config.signature == "tfidf-bow" and not config.signature_params:
         vocab = VocabularyTree(
             config.branching,
@@ -363,27 +402,31 @@ def build_map_timed(
             features.descriptors, features.offsets, return_words=True
         )
         lap("vocabulary+bow")
-        if config.graph == "dense":
+        if own_graph and config.graph == "dense":
             similarity = context_similarity_matrix(signatures, config.context)
             graph = dense_graph(similarity)
-        else:
+        elif own_graph:
             graph = knn_graph(signatures, k=config.knn, context=config.context)
     else:
-        signatures, score, signature_state = _plugin_signature(seq, features, config, quiet)
+        params = dict(config.signature_params)
+        signatures, score, signature_state = _plugin_signature(
+            seq, features, config.signature, params, quiet
+        )
         lap("signature")
-        in_context = _plugin_context(signatures, config)
-        if config.graph == "dense":
-            s = score(in_context, in_context)
-            off = ~np.eye(len(s), dtype=bool)
-            similarity = np.zeros_like(s, dtype=np.float32)
-            similarity[off] = positive_weights(s[off])
-            graph = dense_graph(similarity)
-        else:
-            graph = knn_graph(in_context, k=config.knn, similarity=score)
+        if own_graph:
+            graph, similarity = _plugin_graph(signatures, score, config, config.signature)
+    if not own_graph:
+        # the communities come from a descriptor of their own (a place, not a view)
+        vectors, score, _ = _plugin_signature(seq, features, config.community_signature, {}, quiet)
+        graph, similarity = _plugin_graph(vectors, score, config, config.community_signature)
     lap("graph")
 
-    comm = detect_communities(
-        graph, backend=config.backend, resolution=config.resolution, seed=config.seed
+    comm = consensus_communities(
+        graph,
+        backend=config.backend,
+        resolution=config.resolution,
+        seed=config.seed,
+        runs=config.consensus,
     )
     communities = comm.labels
     if config.boundary > 0 and config.merge != "none" and seq.positions is not None:
@@ -406,6 +449,12 @@ def build_map_timed(
         )
         piece_groups = np.asarray(merged.groups, dtype=np.int64)
     regions = back_merge(communities, pieces, piece_groups, share=config.back_merge_share)
+    if config.merge == "robust" and config.region_contact > 0:
+        assert seq.positions is not None
+        # rooms that share a community only because they look alike come apart again
+        regions = split_regions(
+            regions, pieces, piece_groups, seq.positions, contact=config.region_contact
+        )
     lap("merge")
 
     keyframes = region_keyframes(regions, signatures)

@@ -138,6 +138,10 @@ class FeatureSet:
         True for Hamming descriptors (ORB, AKAZE), False for L2 (SIFT).
     sizes : (M,) float32
         Keypoint diameters in pixels.
+    histograms : (N, B) float32 or None
+        Each frame's joint HSV colour histogram (:func:`topomap.features.hsv_histogram`,
+        :data:`topomap.features.COLOUR_BINS`), L1-normalised, computed in the same pass over
+        the images as the local features; None when not computed (map files do not keep it).
     """
 
     keypoints: np.ndarray
@@ -146,6 +150,7 @@ class FeatureSet:
     offsets: np.ndarray
     binary: bool
     sizes: np.ndarray | None = None
+    histograms: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.offsets) - 1

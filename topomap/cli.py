@@ -1,22 +1,31 @@
 """The ``topomap`` command line: a thin layer over the library.
 
-Known errors (:class:`~topomap.errors.TopomapError`) become one line on stderr and exit 1.
+Every foreseeable failure is one line on stderr naming the file and the problem, exit status
+1: topomap's own errors (:class:`~topomap.errors.TopomapError`), and what the system or a
+library raises on bad input (``OSError``, OpenCV errors, undecodable text, input nested too
+deeply, out of memory, numbers out of range). Anything else is a bug: one line asking to
+report it, exit status 1, and the traceback with ``--debug``. Warnings
+(:class:`~topomap.errors.TopomapWarning`) are one line each. Before any work, a command
+refuses outputs that would overwrite one of its inputs (:func:`topomap.io.outputs.check_outputs`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
+import traceback
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 
-from topomap.errors import InputError, TopomapError
+from topomap.errors import InputError, TopomapError, TopomapWarning
 
 _CONFIG_HELP = {
     "detector": "local features: orb (binary, default) or sift (float)",
@@ -101,6 +110,20 @@ def _read_sequence(path: Path, args: argparse.Namespace):
     )
 
 
+def _check_outputs(outputs: list, inputs: list, sequences: list | tuple = ()) -> None:
+    from topomap.io.outputs import check_outputs
+
+    check_outputs(outputs, inputs, sequences=sequences)
+
+
+def _say(message: str, *outputs: Path | None) -> None:
+    """Print a progress message: on stderr when an output goes to standard output."""
+    from topomap.io.outputs import is_stdout
+
+    to_stdout = not any(is_stdout(o) for o in outputs)
+    print(message, file=sys.stdout if to_stdout else sys.stderr)
+
+
 def _cache_dir(args: argparse.Namespace) -> Path | None:
     from topomap.features import default_cache_dir
 
@@ -125,7 +148,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         quiet=args.quiet,
     )
-    print(f"wrote {out}")
+    _say(f"wrote {out}")
     return 0
 
 
@@ -134,18 +157,21 @@ def cmd_build(args: argparse.Namespace) -> int:
     from topomap.mapping import build_map_timed
 
     config = _config_from_args(args)
+    _check_outputs([args.output], [args.sequence, args.poses, args.labels_file])
     seq = _read_sequence(args.sequence, args)
+    _check_outputs([args.output], [], [seq])
     res = build_map_timed(seq, config, cache_dir=_cache_dir(args), quiet=args.quiet)
     save_map(res.map, args.output)
     if not args.quiet:
         stages = "  ".join(f"{k} {v:.1f}s" for k, v in res.timings.items())
-        print(
+        _say(
             f"{len(res.map)} frames -> {res.map.n_regions} regions "
             f"({int(res.map.communities.max()) + 1} communities, "
-            f"{int(res.map.pieces.max()) + 1} pieces); modularity {res.map.modularity:.3f}"
+            f"{int(res.map.pieces.max()) + 1} pieces); modularity {res.map.modularity:.3f}",
+            args.output,
         )
-        print(f"stages: {stages}")
-    print(f"wrote {args.output}")
+        _say(f"stages: {stages}", args.output)
+    _say(f"wrote {args.output}", args.output)
     return 0
 
 
@@ -176,8 +202,9 @@ def cmd_export(args: argparse.Namespace) -> int:
     from topomap.io.mapfile import export_map, load_map
 
     out = args.output or args.map.with_suffix("." + args.format)
+    _check_outputs([out], [args.map])
     export_map(load_map(args.map), out, args.format)
-    print(f"wrote {out}")
+    _say(f"wrote {out}", out)
     return 0
 
 
@@ -208,6 +235,7 @@ def cmd_localize(args: argparse.Namespace) -> int:
     from topomap.io.mapfile import load_map
     from topomap.localize import MapLocalizer, regions_to_places
 
+    _check_outputs([args.output], [args.map, args.query])
     topo = load_map(args.map)
     loc = MapLocalizer(
         topo,
@@ -217,11 +245,12 @@ def cmd_localize(args: argparse.Namespace) -> int:
         min_confidence=args.min_confidence,
     )
     seq = _read_sequence(args.query, args)
+    _check_outputs([args.output], [], [seq])
     results = loc.localize_sequence(seq, cache_dir=_cache_dir(args), quiet=args.quiet)
     places = None if topo.labels is None else regions_to_places(topo.regions, topo.labels)
     write_localization_csv(args.output, seq.names, results, places)
     n_unknown = sum(r.unknown for r in results)
-    print(f"{len(results)} frames localized ({n_unknown} unknown); wrote {args.output}")
+    _say(f"{len(results)} frames localized ({n_unknown} unknown); wrote {args.output}", args.output)
     return 0
 
 
@@ -297,8 +326,11 @@ def cmd_retrieve(args: argparse.Namespace) -> int:
     from topomap.io.sequences import read_sequence
     from topomap.retrieval import retrieve
 
+    inputs = [args.db, args.query, args.db_poses, args.query_poses]
+    _check_outputs([args.output], inputs)
     db = read_sequence(args.db, poses=args.db_poses)
     q = read_sequence(args.query, poses=args.query_poses)
+    _check_outputs([args.output], [], [db, q])
     seq_params = None
     if args.sequence is not None:
         v_min, v_max, n_v = args.velocities
@@ -326,9 +358,10 @@ def cmd_retrieve(args: argparse.Namespace) -> int:
     write_matches(args.output, m)
     ms = m.timings
     total = sum(ms.values()) * 1000 / max(1, len(q))
-    print(
+    _say(
         f"{len(q)} queries x {len(db)} database frames ({args.signature}): "
-        f"{total:.1f} ms/query; wrote {args.output}"
+        f"{total:.1f} ms/query; wrote {args.output}",
+        args.output,
     )
     return 0
 
@@ -337,6 +370,7 @@ def cmd_evaluate_retrieval(args: argparse.Namespace) -> int:
     from topomap.io.retrieval_files import read_frame_ground_truth, read_matches
     from topomap.retrieval import evaluate_retrieval, plot_distance_distributions, plot_pr_curves
 
+    _check_outputs([args.plot_pr, args.plot_distances], [args.matches, args.gt])
     m = read_matches(args.matches)
     if (args.gt is None) == (not args.poses):
         raise InputError(None, "give exactly one ground truth: --gt FILE or --poses --radius M")
@@ -363,12 +397,19 @@ def build_parser() -> argparse.ArgumentParser:
         description="Topological semantic maps from robot image sequences.",
     )
     p.add_argument("--version", action="version", version=f"topomap {topomap.__version__}")
+    p.add_argument("--debug", action="store_true", help="show the traceback of an unexpected error")
     sub = p.add_subparsers(dest="command", required=True)
 
     def add(name: str, fn: Callable[[argparse.Namespace], int], help_: str):
         sp = sub.add_parser(name, help=help_, description=help_)
         sp.set_defaults(func=fn)
         sp.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+        sp.add_argument(
+            "--debug",
+            action="store_true",
+            default=argparse.SUPPRESS,
+            help="show the traceback of an unexpected error",
+        )
         return sp
 
     s = add("simulate", cmd_simulate, "render the synthetic world into a sequence folder")
@@ -493,17 +534,96 @@ def _viz_commands(add: Callable) -> None:
 _EXTRA_COMMANDS.append(_viz_commands)
 
 
+_REPORT = "a bug in topomap: please report it with the command line"
+
+
+def _text(value: object) -> str:
+    """A file name or message as printable text (bytes of non-UTF-8 names as escapes)."""
+    text = os.fsdecode(value) if isinstance(value, bytes) else str(value)
+    return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+
+
+def describe_error(exc: BaseException) -> str | None:
+    """One line for a foreseeable failure (the file, then the problem); None for a bug.
+
+    Examples
+    --------
+    >>> describe_error(FileNotFoundError(2, "No such file or directory", "out/m.map"))
+    'out/m.map: No such file or directory'
+    >>> describe_error(MemoryError())
+    'out of memory (try smaller images, fewer frames or fewer features)'
+    >>> describe_error(KeyError("x")) is None
+    True
+    """
+    import cv2
+
+    if isinstance(exc, TopomapError):
+        return str(exc)
+    if isinstance(exc, BrokenPipeError):
+        return "the output was closed before everything was written (broken pipe)"
+    if isinstance(exc, OSError):
+        names = [n for n in (exc.filename, exc.filename2) if n is not None]
+        where = " -> ".join(_text(n) for n in names)
+        problem = exc.strerror or str(exc)
+        return f"{where}: {problem}" if where else problem
+    if isinstance(exc, cv2.error):
+        detail = _text(getattr(exc, "err", "") or str(exc).strip().splitlines()[-1])
+        return f"OpenCV cannot process an image ({detail.strip()})"
+    if isinstance(exc, UnicodeError):
+        return f"a text input is not valid UTF-8 ({exc})"
+    if isinstance(exc, RecursionError):
+        return "an input is nested too deeply to read"
+    if isinstance(exc, MemoryError):
+        return "out of memory (try smaller images, fewer frames or fewer features)"
+    if isinstance(exc, OverflowError):
+        return f"a number is out of range ({exc})"
+    return None
+
+
+def _warning_line(command: str):
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        if issubclass(category, TopomapWarning):
+            text = f"topomap {command}: warning: {_text(message)}"
+        else:
+            text = f"topomap {command}: warning: {category.__name__}: {_text(message)}"
+        print(text, file=sys.stderr if file is None else file)
+
+    return show
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    debug = bool(getattr(args, "debug", False))
+    with warnings.catch_warnings():
+        if not debug:
+            warnings.showwarning = _warning_line(args.command)
+        try:
+            return int(args.func(args))
+        except KeyboardInterrupt:
+            print("interrupted", file=sys.stderr)
+            return 130
+        except Exception as exc:
+            if debug:
+                traceback.print_exc()
+            line = describe_error(exc)
+            if isinstance(exc, BrokenPipeError):
+                _silence_stdout()
+            if line is None:
+                line = f"internal error: {type(exc).__name__}: {_text(exc)} ({_REPORT}"
+                line += ")" if debug else "; --debug shows the traceback)"
+            print(f"topomap {args.command}: error: {_text(line)}", file=sys.stderr)
+            return 1
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null: flushing a closed pipe again at exit would fail again."""
     try:
-        return int(args.func(args))
-    except TopomapError as exc:
-        print(f"topomap {args.command}: error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Exceptions that the CLI turns into a one-line message and exit code 1."""
+"""Exceptions that the CLI turns into a one-line message and exit code 1, and its warning."""
 
 from __future__ import annotations
 
@@ -26,3 +26,17 @@ class InputError(TopomapError, ValueError):
 
 class MapFileError(InputError):
     """A map, vocabulary or bundle file that is truncated, tampered with or of another version."""
+
+
+class TopomapWarning(UserWarning):
+    """Something the user should know that does not stop the run (the CLI prints one line).
+
+    Examples
+    --------
+    >>> import warnings
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always")
+    ...     warnings.warn("queries are 160 x 120, the map's frames 320 x 240", TopomapWarning)
+    >>> str(caught[0].message)
+    "queries are 160 x 120, the map's frames 320 x 240"
+    """

@@ -5,6 +5,13 @@ which is patented and absent from PyPI's OpenCV. AKAZE registers when the instal
 has it. Extraction runs over frames in a thread pool (OpenCV releases the GIL) and is cached
 on disk in chunks keyed by a hash of the detector config and the image files, so a re-run
 skips finished work.
+
+The cache is a convenience, never a source of truth: a chunk's key covers each image file's
+resolved path, size, modification time, device and inode (a video's, with the frame
+range), and the chunk records its key and frame count, both checked on load with the shape
+of every array. A chunk that fails a check is recomputed and rewritten; a cache folder that
+cannot be read or written gives one :class:`~topomap.errors.TopomapWarning` and the run
+goes on without it.
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import warnings
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
@@ -21,14 +29,19 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from topomap.errors import InputError
+from topomap.errors import InputError, TopomapWarning
 from topomap.io.bundle import load_bundle, save_bundle
+from topomap.io.images import cv_path
 from topomap.progress import progress
 from topomap.registry import Registry
 from topomap.types import FeatureSet, Sequence
 
+#: Most keypoints kept per image (OpenCV counts them in C ints; a frame holds far fewer).
+MAX_FEATURES = 1 << 20
+#: Smallest image side features are extracted from (OpenCV's pyramids fail below it).
+MIN_IMAGE_SIDE = 16
 #: Bump when extraction changes in a way that invalidates cached features.
-_CACHE_VERSION = 2
+_CACHE_VERSION = 3
 #: Hue, saturation and value bins of the colour histogram computed with the features.
 COLOUR_BINS = (12, 4, 4)
 _CHUNK = 128
@@ -52,8 +65,15 @@ class FeatureConfig:
     n_features: int = 300
 
     def __post_init__(self) -> None:
-        if self.n_features < 1:
-            raise InputError(None, f"n_features must be >= 1, got {self.n_features}")
+        f = self.n_features
+        if (
+            isinstance(f, bool)
+            or not isinstance(f, (int, np.integer))
+            or not 1 <= f <= MAX_FEATURES
+        ):
+            raise InputError(
+                None, f"n_features must be a whole number in [1, {MAX_FEATURES}], got {f}"
+            )
 
 
 class Detector(Protocol):
@@ -212,6 +232,7 @@ def extract_image(image: np.ndarray, config: FeatureConfig = FeatureConfig()) ->
     (dtype('uint8'), 32, 1)
     """
     det = make_detector(config)
+    _check_size(image)
     hist = hsv_histogram(image)[None]
     return _stack([det.detect(to_grey(image))], det.binary, det.descriptor_width, hist)
 
@@ -267,6 +288,11 @@ def concatenate(parts: list[FeatureSet]) -> FeatureSet:
             if all(p.histograms is not None for p in parts)
             else None
         ),
+        image_sizes=(
+            np.concatenate([p.image_sizes for p in parts])
+            if all(p.image_sizes is not None for p in parts)
+            else None
+        ),
     )
 
 
@@ -279,22 +305,36 @@ def default_cache_dir() -> Path:
 
 
 def _chunk_key(seq: Sequence, config: FeatureConfig, start: int, stop: int) -> str:
-    """Hash of detector config, OpenCV version and the chunk's images (path, size, mtime)."""
+    """Hash of detector config, OpenCV version and the chunk's frames.
+
+    Each image file counts by resolved path (as bytes: any name works), size, modification
+    time, device and inode; a video by the same and the frame range. The frame count is
+    part of the key.
+    """
     h = hashlib.sha256()
-    h.update(json.dumps([_CACHE_VERSION, cv2.__version__, asdict(config)]).encode())
+    h.update(json.dumps([_CACHE_VERSION, cv2.__version__, asdict(config), stop - start]).encode())
+    files = [seq.video_path] if seq.video_path is not None else seq.image_paths[start:stop]
+    for p in files:
+        try:
+            st = p.stat()
+            real = os.fsencode(p.resolve())
+        except OSError:
+            raise InputError(p, "image file is missing") from None
+        h.update(real + f"|{st.st_size}|{st.st_mtime_ns}|{st.st_dev}|{st.st_ino}\n".encode())
     if seq.video_path is not None:
-        st = seq.video_path.stat()
-        h.update(
-            f"{seq.video_path.resolve()}|{st.st_size}|{st.st_mtime_ns}|{start}:{stop}".encode()
-        )
-    else:
-        for p in seq.image_paths[start:stop]:
-            try:
-                st = p.stat()
-            except OSError:
-                raise InputError(p, "image file is missing") from None
-            h.update(f"{p.resolve()}|{st.st_size}|{st.st_mtime_ns}\n".encode())
+        h.update(f"{start}:{stop}".encode())
     return h.hexdigest()[:32]
+
+
+def _check_size(image: np.ndarray, where: Path | None = None, frame: str = "") -> None:
+    """Refuse an image too small for the detectors (InputError naming the file and frame)."""
+    h, w = image.shape[:2]
+    if min(h, w) < MIN_IMAGE_SIDE:
+        raise InputError(
+            where,
+            f"{frame}image is {w} x {h} pixels; features need at least "
+            f"{MIN_IMAGE_SIDE} x {MIN_IMAGE_SIDE}",
+        )
 
 
 def _iter_images(seq: Sequence, start: int, stop: int) -> Iterator[np.ndarray]:
@@ -302,7 +342,7 @@ def _iter_images(seq: Sequence, start: int, stop: int) -> Iterator[np.ndarray]:
         for i in range(start, stop):
             yield seq.image(i)
         return
-    cap = cv2.VideoCapture(str(seq.video_path))
+    cap = cv2.VideoCapture(cv_path(seq.video_path))
     try:
         cap.set(cv2.CAP_PROP_POS_FRAMES, start)
         for i in range(start, stop):
@@ -350,32 +390,90 @@ def extract_features(
     parts: list[FeatureSet] = []
     chunks = [(s, min(s + _CHUNK, n)) for s in range(0, n, _CHUNK)]
     bar = progress(chunks, desc=f"features ({config.detector})", total=len(chunks), quiet=quiet)
+    cache = _Cache(Path(cache_dir), det0) if cache_dir is not None else None
     with ThreadPoolExecutor(max_workers=workers) as pool:
         for start, stop in bar:
-            cache_file = None
-            if cache_dir is not None:
+            key = None
+            if cache is not None and cache.enabled:
                 key = _chunk_key(seq, config, start, stop)
-                cache_file = Path(cache_dir) / "features" / f"{key}.bundle"
-                if cache_file.is_file():
-                    try:
-                        parts.append(_load_chunk(cache_file))
-                        continue
-                    except InputError:
-                        pass  # a damaged cache entry is recomputed, never trusted
+                cached = cache.load(key, stop - start)
+                if cached is not None:
+                    parts.append(cached)
+                    continue
             images = list(_iter_images(seq, start, stop))
+            for j, img in enumerate(images):
+                if seq.video_path is not None:
+                    _check_size(img, seq.video_path, f"frame {start + j}: ")
+                else:
+                    _check_size(img, seq.image_paths[start + j])
             greys = [to_grey(img) for img in images]
             # the colour histograms of the map's communities, while the images are decoded
             hists = np.array([hsv_histogram(img) for img in images], np.float32)
+            sizes = np.array([(img.shape[1], img.shape[0]) for img in images], np.int64)
             del images
             if workers > 1:
                 results = _run_slotted(pool, detectors, greys)
             else:
                 results = [detectors[0].detect(g) for g in greys]
             part = _stack(results, det0.binary, det0.descriptor_width, hists)
-            if cache_file is not None:
-                _save_chunk(cache_file, part)
+            part = _with_sizes(part, sizes.reshape(-1, 2))
+            if cache is not None and key is not None:
+                cache.save(key, part)
             parts.append(part)
     return concatenate(parts)
+
+
+def _with_sizes(fs: FeatureSet, sizes: np.ndarray) -> FeatureSet:
+    from dataclasses import replace
+
+    return replace(fs, image_sizes=sizes)
+
+
+class _Cache:
+    """The chunk files under ``root/features``; warns once and turns itself off on errors."""
+
+    def __init__(self, root: Path, detector: Detector) -> None:
+        self.folder = root / "features"
+        self.detector = detector
+        self.enabled = True
+
+    def _off(self, exc: BaseException) -> None:
+        self.enabled = False
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        warnings.warn(
+            f"feature cache {self.folder}: {reason}; continuing without the cache",
+            TopomapWarning,
+            stacklevel=3,
+        )
+
+    def load(self, key: str, n_frames: int) -> FeatureSet | None:
+        path = self.folder / f"{key}.bundle"
+        try:
+            if not path.is_file():
+                return None
+        except OSError as exc:  # e.g. a name too long, a folder that cannot be searched
+            self._off(exc)
+            return None
+        try:
+            fs = _load_chunk(path, key, n_frames, self.detector)
+        except (InputError, OSError, ValueError, KeyError, TypeError, MemoryError) as exc:
+            # a damaged, stale or misplaced entry is recomputed (and rewritten), never trusted
+            reason = exc.problem if isinstance(exc, InputError) else exc
+            warnings.warn(
+                f"feature cache entry {path} is not valid ({reason}); recomputing it",
+                TopomapWarning,
+                stacklevel=3,
+            )
+            return None
+        return fs
+
+    def save(self, key: str, fs: FeatureSet) -> None:
+        if not self.enabled:
+            return
+        try:
+            _save_chunk(self.folder / f"{key}.bundle", fs, key)
+        except (InputError, OSError) as exc:
+            self._off(exc)
 
 
 def _run_slotted(
@@ -394,12 +492,13 @@ def _run_slotted(
     return out
 
 
-def _save_chunk(path: Path, fs: FeatureSet) -> None:
+def _save_chunk(path: Path, fs: FeatureSet, key: str) -> None:
+    sizes = fs.image_sizes if fs.image_sizes is not None else np.zeros((len(fs), 2), np.int64)
     save_bundle(
         path,
         kind="topomap-features",
         version=_CACHE_VERSION,
-        meta={"binary": fs.binary},
+        meta={"binary": fs.binary, "key": key, "frames": len(fs)},
         arrays={
             "keypoints": fs.keypoints,
             "responses": fs.responses,
@@ -409,18 +508,46 @@ def _save_chunk(path: Path, fs: FeatureSet) -> None:
             "histograms": fs.histograms
             if fs.histograms is not None
             else np.zeros((len(fs), 0), np.float32),
+            "image_sizes": np.asarray(sizes, np.int64),
         },
+        private=True,
     )
 
 
-def _load_chunk(path: Path) -> FeatureSet:
+def _load_chunk(path: Path, key: str, n_frames: int, detector: Detector) -> FeatureSet:
+    """A cached chunk, checked to be the one asked for and consistent (else InputError)."""
     meta, a = load_bundle(path, kind="topomap-features", version=_CACHE_VERSION)
+    if meta.get("key") != key:
+        raise InputError(path, "it was saved under another key")
+    if meta.get("frames") != n_frames:
+        raise InputError(path, f"it holds {meta.get('frames')!r} frames, expected {n_frames}")
+    if meta.get("binary") is not detector.binary:
+        raise InputError(path, "its descriptor kind is not the detector's")
+    off, desc = a["offsets"], a["descriptors"]
+    m = len(desc)
+    dtype = np.uint8 if detector.binary else np.float32
+    checks = [
+        (off.shape == (n_frames + 1,) and off.dtype == np.int64, "offsets"),
+        (bool(off.size) and off[0] == 0 and off[-1] == m and bool(np.all(np.diff(off) >= 0)),
+         "offset values"),
+        (desc.ndim == 2 and desc.shape[1] == detector.descriptor_width and desc.dtype == dtype,
+         "descriptors"),
+        (a["keypoints"].shape == (m, 2) and a["keypoints"].dtype == np.float32, "keypoints"),
+        (a["responses"].shape == (m,) and a["sizes"].shape == (m,), "responses or sizes"),
+        (a["histograms"].ndim == 2 and len(a["histograms"]) == n_frames, "histograms"),
+        (a["image_sizes"].shape == (n_frames, 2) and bool(np.all(a["image_sizes"] > 0)),
+         "image sizes"),
+    ]  # fmt: skip
+    for ok, what in checks:
+        if not ok:
+            raise InputError(path, f"its {what} do not fit {n_frames} frames")
     return FeatureSet(
         keypoints=a["keypoints"],
-        responses=a["responses"],
-        descriptors=a["descriptors"],
-        offsets=a["offsets"],
+        responses=a["responses"].astype(np.float32, copy=False),
+        descriptors=desc,
+        offsets=off,
         binary=bool(meta["binary"]),
-        sizes=a["sizes"],
+        sizes=a["sizes"].astype(np.float32, copy=False),
         histograms=a["histograms"] if a["histograms"].shape[1] else None,
+        image_sizes=a["image_sizes"],
     )

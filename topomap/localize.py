@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import warnings
 from collections.abc import Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -47,7 +48,7 @@ import numpy as np
 from scipy import sparse
 from threadpoolctl import threadpool_limits
 
-from topomap.errors import InputError
+from topomap.errors import InputError, TopomapWarning
 from topomap.io.checks import Shaped, check_shape
 from topomap.progress import progress
 from topomap.types import FeatureSet, Sequence, TopoMap
@@ -60,6 +61,7 @@ __all__ = [
     "RegionBowLocalizer",
     "localization_accuracy",
     "regions_to_places",
+    "warn_size_mismatch",
 ]
 
 # what RegionBowLocalizer.to_arrays stores (a map keeps them as rv_<name>)
@@ -1586,6 +1588,40 @@ def localization_accuracy(
 # ----------------------------------------------------------------------------- maps
 
 
+def warn_size_mismatch(
+    map_size: tuple[int, int] | None, query_sizes: np.ndarray | None, where: str | None = None
+) -> bool:
+    """Warn when query frames of ``query_sizes`` ((N, 2) width, height) differ from ``map_size``.
+
+    Returns whether it warned; nothing is known (no warning) when either is None.
+
+    Examples
+    --------
+    >>> import warnings
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always")
+    ...     warn_size_mismatch((320, 240), np.array([[160, 120], [320, 240]]), "q")
+    True
+    >>> str(caught[0].message).split(";")[0]
+    "q: 1 of 2 query frames are not 320 x 240 like the map's (e.g. 160 x 120)"
+    """
+    if map_size is None or query_sizes is None or len(query_sizes) == 0:
+        return False
+    sizes = np.asarray(query_sizes).reshape(-1, 2)
+    off = np.flatnonzero(np.any(sizes != np.asarray(map_size), axis=1))
+    if not off.size:
+        return False
+    w, h = (int(v) for v in sizes[off[0]])
+    prefix = f"{where}: " if where else ""
+    warnings.warn(
+        f"{prefix}{off.size} of {len(sizes)} query frames are not {map_size[0]} x {map_size[1]} "
+        f"like the map's (e.g. {w} x {h}); localization is less accurate across image sizes",
+        TopomapWarning,
+        stacklevel=3,
+    )
+    return True
+
+
 class MapLocalizer:
     """Localize query frames in a saved :class:`~topomap.types.TopoMap` (localization-only mode).
 
@@ -1683,8 +1719,13 @@ class MapLocalizer:
     def localize_sequence(
         self, seq: Sequence, *, cache_dir: Path | None = None, quiet: bool = False
     ) -> list[Localization]:
-        """Localize every frame of ``seq`` (features extracted, optionally cached)."""
+        """Localize every frame of ``seq`` (features extracted, optionally cached).
+
+        Warns (:class:`~topomap.errors.TopomapWarning`) when the query frames are not the
+        size of the map's: local features depend on scale, and such queries localize worse.
+        """
         from topomap.features import extract_features
 
         feats = extract_features(seq, self.feature_config, cache_dir=cache_dir, quiet=quiet)
+        warn_size_mismatch(self.topo.image_size, feats.image_sizes, seq.source or None)
         return self.localize_features(feats, quiet=quiet)

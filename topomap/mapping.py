@@ -18,7 +18,7 @@ import scipy.sparse as sp
 
 from topomap.communities import consensus_communities
 from topomap.errors import InputError
-from topomap.features import FeatureConfig, extract_features
+from topomap.features import MAX_FEATURES, FeatureConfig, extract_features
 from topomap.merge import ROBUST_CONTACT, ROBUST_SHARE, back_merge, merge_pieces, split_regions
 from topomap.similarity import (
     context_similarity_matrix,
@@ -32,6 +32,20 @@ from topomap.types import FeatureSet, Sequence, TopoMap
 from topomap.vocabulary import VocabularyTree
 
 MERGE_METHODS = ("robust", "paper", "distance", "none")
+
+
+#: Seeds are NumPy seeds of 32 bits.
+MAX_SEED = 2**32 - 1
+# bounds that keep every size the pipeline derives from the options representable (the
+# vocabulary has at most branching ** levels words, OpenCV takes C ints)
+_INT_LIMITS = (
+    ("n_features", 1, MAX_FEATURES),
+    ("branching", 2, 1024),
+    ("levels", 1, 16),
+    ("vocabulary_descriptors", 1, 2**31 - 1),
+    ("knn", 1, 100_000),
+    ("temporal_tolerance", 0, 2**31 - 1),
+)
 
 
 def _whole(v: object) -> bool:
@@ -146,6 +160,15 @@ class MapConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        if not _whole(self.seed) or not 0 <= self.seed <= MAX_SEED:
+            raise InputError(
+                None, f"seed must be a whole number in [0, {MAX_SEED}], got {self.seed}"
+            )
+        object.__setattr__(self, "seed", int(self.seed))
+        for name, lo, hi in _INT_LIMITS:
+            v = getattr(self, name)
+            if not _whole(v) or not lo <= v <= hi:
+                raise InputError(None, f"{name} must be a whole number in [{lo}, {hi}], got {v}")
         if self.graph not in ("dense", "knn"):
             raise InputError(None, f"graph must be 'dense' or 'knn', got {self.graph!r}")
         if self.merge not in MERGE_METHODS:
@@ -494,6 +517,7 @@ def build_map_timed(
         labels=seq.labels,
         source=seq.source,
         signature_state=signature_state,
+        image_size=features.image_size(),
     )
     return BuildResult(topo, t, comm.labels)
 

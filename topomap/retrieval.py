@@ -574,9 +574,9 @@ def plot_pr_curves(
     ax.grid(alpha=0.3)
     ax.legend(loc="lower left", fontsize="small")
     fig.tight_layout()
-    out = Path(path)
-    fig.savefig(out)
-    return out
+    from topomap.io.outputs import save_figure
+
+    return save_figure(fig, path)
 
 
 def plot_distance_distributions(
@@ -614,6 +614,6 @@ def plot_distance_distributions(
     ax.set_title(title or "distance to the retrieved frame")
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
-    out = Path(path)
-    fig.savefig(out)
-    return out
+    from topomap.io.outputs import save_figure
+
+    return save_figure(fig, path)

@@ -142,6 +142,9 @@ class FeatureSet:
         Each frame's joint HSV colour histogram (:func:`topomap.features.hsv_histogram`,
         :data:`topomap.features.COLOUR_BINS`), L1-normalised, computed in the same pass over
         the images as the local features; None when not computed (map files do not keep it).
+    image_sizes : (N, 2) int64 or None
+        Each frame's width and height in pixels, recorded by the feature pass; None when not
+        known (map files do not keep it).
     """
 
     keypoints: np.ndarray
@@ -151,9 +154,26 @@ class FeatureSet:
     binary: bool
     sizes: np.ndarray | None = None
     histograms: np.ndarray | None = None
+    image_sizes: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.offsets) - 1
+
+    def image_size(self) -> tuple[int, int] | None:
+        """The (width, height) shared by every frame; None when unknown or mixed.
+
+        Examples
+        --------
+        >>> z = np.zeros((0, 2), np.float32)
+        >>> fs = FeatureSet(z, z[:, 0], z.astype(np.uint8), np.zeros(3, np.int64), True,
+        ...                 image_sizes=np.array([[64, 48], [64, 48]]))
+        >>> fs.image_size()
+        (64, 48)
+        """
+        sizes = self.image_sizes
+        if sizes is None or len(sizes) == 0 or not np.all(sizes == sizes[0]):
+            return None
+        return int(sizes[0][0]), int(sizes[0][1])
 
     def frame(self, i: int) -> np.ndarray:
         """Descriptors of frame ``i``."""
@@ -220,6 +240,9 @@ class TopoMap:
     signature_state : (dict, dict of ndarray) or None
         Fitted state of a non-default node signature (``signature_to_arrays``); None for the
         default TF-IDF BoW, whose state is ``vocabulary``.
+    image_size : (int, int) or None
+        Width and height in pixels of the mapping frames (None: unknown or mixed); queries
+        of another size match the map's features poorly.
     """
 
     names: tuple[str, ...]
@@ -242,6 +265,7 @@ class TopoMap:
     labels: tuple[str, ...] | None = None
     source: str = ""
     signature_state: tuple[dict, dict] | None = None
+    image_size: tuple[int, int] | None = None
 
     def __repr__(self) -> str:
         # a summary: the default dataclass repr would print every array (~100 kB)
@@ -297,6 +321,15 @@ class TopoMap:
             if pos is not None:
                 attrs.update(x=float(pos[r, 0]), y=float(pos[r, 1]), z=float(pos[r, 2]))
             g.add_node(r, **attrs)
-        for a, b, c in self.transitions.tolist():
+        t = np.asarray(self.transitions).reshape(-1, 3)
+        ends = t[:, :2]
+        bad = ends[(ends < 0) | (ends >= self.n_regions)]
+        if bad.size:
+            # networkx would add the missing end as a node: a region that does not exist
+            raise InputError(
+                self.source or None,
+                f"a transition names region {int(bad[0])} of a map with {self.n_regions} regions",
+            )
+        for a, b, c in t.tolist():
             g.add_edge(int(a), int(b), weight=int(c))
         return g

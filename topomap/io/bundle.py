@@ -1,8 +1,8 @@
 """Versioned array bundles: one zip holding ``manifest.json`` and plain ``.npy`` arrays.
 
 Maps and vocabularies are stored this way: data, not code (no pickle), written atomically
-(temp file + rename, so a crash never leaves half a file), and read by a loader that trusts
-nothing in the file.
+by :mod:`topomap.io.outputs` (temp file + rename, so a crash never leaves half a file), and
+read by a loader that trusts nothing in the file.
 
 What protects what
 ------------------
@@ -32,10 +32,8 @@ import hashlib
 import io
 import json
 import math
-import os
 import re
 import struct
-import tempfile
 import warnings
 import zipfile
 import zlib
@@ -47,11 +45,11 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from topomap.errors import MapFileError
+from topomap.io.outputs import write_output
 
 __all__ = [
     "ArrayHeader",
     "BundleLimits",
-    "atomic_write_bytes",
     "check_array_dtype",
     "clip",
     "load_bundle",
@@ -200,22 +198,6 @@ def _array_bytes(a: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_bundle(
     path: str | Path,
     *,
@@ -223,11 +205,15 @@ def save_bundle(
     version: int,
     meta: dict[str, Any],
     arrays: dict[str, np.ndarray],
+    private: bool = False,
 ) -> None:
     """Save ``meta`` (JSON-serialisable) and ``arrays`` as one bundle file.
 
     Only what :func:`load_bundle` accepts can be written: array names of letters, digits,
-    ``_ . -`` and ``/`` between parts, and the dtypes of :func:`check_array_dtype`.
+    ``_ . -`` and ``/`` between parts, and the dtypes of :func:`check_array_dtype`. The file
+    is written by :func:`topomap.io.outputs.open_output` (atomically, through a symbolic
+    link, directly to a FIFO or device); ``private`` files (cache entries) are always
+    replaced by a regular file.
 
     Examples
     --------
@@ -265,7 +251,7 @@ def save_bundle(
             info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
             info.compress_type = zipfile.ZIP_STORED
             zf.writestr(info, data)
-    atomic_write_bytes(path, buf.getvalue())
+    write_output(path, buf.getvalue(), private=private)
 
 
 def load_bundle(

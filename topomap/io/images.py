@@ -1,4 +1,10 @@
-"""Decoding frames, masks and depth maps with errors that name the file."""
+"""Decoding frames, masks and depth maps with errors that name the file.
+
+OpenCV takes file names as UTF-8 text: a name that is not (bytes that Python holds as
+surrogate escapes) crashes its converters. So images are read by Python (``np.fromfile``,
+which takes any name the file system allows) and decoded from memory (``cv2.imdecode``);
+the few OpenCV calls that must open a file themselves (videos) go through :func:`cv_path`.
+"""
 
 from __future__ import annotations
 
@@ -14,12 +20,64 @@ if TYPE_CHECKING:
     from topomap.types import Sequence
 
 
-def imread(path: Path, flags: int = cv2.IMREAD_COLOR) -> np.ndarray:
-    """``cv2.imread`` that raises :class:`InputError` naming ``path`` instead of returning None."""
-    if not Path(path).is_file():
+def cv_path(path: str | Path) -> str:
+    """``path`` as the text OpenCV's file functions take; refuses a name that is not UTF-8.
+
+    Examples
+    --------
+    >>> cv_path(Path("a") / "b.avi")
+    'a/b.avi'
+    >>> import os
+    >>> try:
+    ...     cv_path(os.fsdecode(b"v\\xff.avi"))
+    ... except InputError as e:
+    ...     print(e.problem)
+    OpenCV cannot open a file whose name is not valid UTF-8 (rename it)
+    """
+    text = str(path)
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise InputError(
+            path, "OpenCV cannot open a file whose name is not valid UTF-8 (rename it)"
+        ) from None
+    return text
+
+
+def imdecode(data: bytes | np.ndarray, flags: int = cv2.IMREAD_COLOR) -> np.ndarray | None:
+    """Decode an encoded image in memory (``cv2.imdecode``); None when it is not one."""
+    buf = np.frombuffer(data, np.uint8) if isinstance(data, bytes) else data
+    if buf.size == 0:
+        return None
+    try:
+        img = cv2.imdecode(buf, flags)
+    except cv2.error:
+        return None
+    return None if img is None or img.size == 0 else img
+
+
+def imread(path: str | Path, flags: int = cv2.IMREAD_COLOR) -> np.ndarray:
+    """Read and decode an image, raising :class:`InputError` naming ``path`` when it cannot.
+
+    Works for any file name (see the module docstring).
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = Path(tempfile.mkdtemp()) / os.fsdecode(b"f\\xff.png")
+    >>> _ = p.write_bytes(cv2.imencode(".png", np.zeros((2, 3), np.uint8))[1].tobytes())
+    >>> imread(p, cv2.IMREAD_UNCHANGED).shape
+    (2, 3)
+    """
+    path = Path(path)
+    if not path.is_file():
         raise InputError(path, "image file is missing")
-    img = cv2.imread(str(path), flags)
-    if img is None or img.size == 0:
+    try:
+        data = np.fromfile(path, dtype=np.uint8)
+    except (OSError, ValueError) as exc:
+        raise InputError(path, f"cannot read the image ({exc})") from None
+    img = imdecode(data, flags)
+    if img is None:
         raise InputError(path, "not a readable image (corrupt or unsupported format)")
     return img
 
@@ -27,7 +85,7 @@ def imread(path: Path, flags: int = cv2.IMREAD_COLOR) -> np.ndarray:
 def read_frame(seq: Sequence, i: int) -> np.ndarray:
     """Frame ``i`` of ``seq`` as (H, W, 3) uint8 BGR."""
     if seq.video_path is not None:
-        cap = cv2.VideoCapture(str(seq.video_path))
+        cap = cv2.VideoCapture(cv_path(seq.video_path))
         try:
             cap.set(cv2.CAP_PROP_POS_FRAMES, i)
             ok, img = cap.read()

@@ -10,6 +10,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from topomap.errors import InputError
+from topomap.io.outputs import write_output
 
 #: File suffixes read as images (lower case; matching is case-insensitive).
 IMAGE_SUFFIXES: frozenset[str] = frozenset(
@@ -148,12 +149,21 @@ def write_labels(path: Path, names: Iterable[str], labels: Iterable[str]) -> Pat
             raise InputError(path, f"label {i} ({label!r}) is empty or contains whitespace")
         if not name or name != name.strip() or name.startswith("#") or "\n" in name:
             raise InputError(path, f"name {i} ({name!r}) cannot be written as a label line")
+        if not _utf8(name + label):
+            raise InputError(path, f"line {i} ({name!r} {label!r}) is not valid UTF-8 text")
         if frame_name(name) in seen:
             raise InputError(path, f"name {i} ({name!r}) repeats name {seen[frame_name(name)]}")
         seen[frame_name(name)] = i
         lines.append(f"{name} {label}\n")
-    path.write_text("".join(lines), encoding="utf-8")
-    return path
+    return write_output(path, "".join(lines))
+
+
+def _utf8(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
 
 
 def _few(items: Sequence[str], k: int = 3) -> str:

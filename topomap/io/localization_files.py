@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from topomap.errors import InputError
-from topomap.io.bundle import atomic_write_bytes
+from topomap.io.outputs import write_output
 
 COLUMNS = (
     "name",
@@ -48,7 +48,8 @@ def write_localization_csv(
     results: Sequence,
     region_places: dict[int, str] | None = None,
 ) -> Path:
-    """Write ``results`` (:class:`topomap.localize.Localization`) atomically."""
+    """Write ``results`` (:class:`topomap.localize.Localization`) by
+    :func:`topomap.io.outputs.write_output` (atomically; ``-`` is standard output)."""
     if len(names) != len(results):
         raise InputError(path, f"{len(results)} results for {len(names)} frame names")
     places = region_places or {}
@@ -68,7 +69,7 @@ def write_localization_csv(
                 places.get(int(r.region), ""),
             ]
         )
-    atomic_write_bytes(path, buf.getvalue().encode())
+    write_output(path, buf.getvalue())
     return Path(path)
 
 
@@ -77,8 +78,12 @@ def read_localization_csv(path: str | Path) -> LocalizationTable:
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "no such results file")
-    with path.open(newline="") as fh:
-        rows = list(csv.reader(fh))
+    try:
+        # names from non-UTF-8 file names were written as their bytes: read them back so
+        with path.open(newline="", encoding="utf-8", errors="surrogateescape") as fh:
+            rows = list(csv.reader(fh))
+    except (OSError, csv.Error) as exc:
+        raise InputError(path, f"cannot read the results ({exc})") from None
     if not rows or tuple(rows[0][: len(COLUMNS)]) != COLUMNS:
         raise InputError(path, f"not a localization results file (header must be {COLUMNS})")
     names, region, conf, runner, unknown, place = [], [], [], [], [], []
@@ -94,7 +99,7 @@ def read_localization_csv(path: str | Path) -> LocalizationTable:
             runner.append(int(row[3]))
             unknown.append(bool(int(row[6])))
             place.append(row[7])
-        except ValueError as exc:
+        except (ValueError, OverflowError) as exc:
             raise InputError(path, f"line {k}: {exc}") from None
     if not names:
         raise InputError(path, "no result rows")

@@ -22,7 +22,6 @@ from topomap.errors import InputError, MapFileError
 from topomap.io.bundle import (
     ArrayHeader,
     BundleLimits,
-    atomic_write_bytes,
     clip,
     load_bundle,
     save_bundle,
@@ -36,6 +35,7 @@ from topomap.io.checks import (
     check_shape,
     meta_int,
 )
+from topomap.io.outputs import write_output
 from topomap.localize import RegionBowLocalizer
 from topomap.types import FeatureSet, TopoMap
 from topomap.vocabulary import VocabularyTree
@@ -51,6 +51,7 @@ _META_KEYS = _REQUIRED_META | {
     "features_binary",
     "vocabulary",
     "signature_state",
+    "image_size",
 }
 # the arrays: fixed names, then groups by prefix (a fitted object's own arrays)
 _REQUIRED_ARRAYS = (
@@ -73,6 +74,7 @@ _FIXED_ARRAYS = frozenset(
 _PREFIXES = {"vocab": "vocab_", "rv": "rv_", "sigstate": "sigstate_"}
 # what localization hands to OpenCV from the config: a bounded positive integer
 _MAX_FEATURES_PER_FRAME = 1 << 20
+_MAX_IMAGE_SIDE = 1 << 16
 _T = TypeVar("_T")
 
 
@@ -136,6 +138,8 @@ def save_map(topo: TopoMap, path: str | Path) -> Path:
         "vocabulary": vocab_meta,
         "signature_state": state_meta,
     }
+    if topo.image_size is not None:
+        meta["image_size"] = [int(v) for v in topo.image_size]
     save_bundle(path, kind=MAP_KIND, version=MAP_VERSION, meta=meta, arrays=arrays)
     return path
 
@@ -244,6 +248,12 @@ def _check_meta(meta: dict[str, Any]) -> int:
             raise InputError(None, f"{key} must be null or an object")
     if meta.get("features_binary") is not None and not isinstance(meta["features_binary"], bool):
         raise InputError(None, "features_binary must be null, true or false")
+    size = meta.get("image_size")
+    if size is not None:
+        if not isinstance(size, list) or len(size) != 2:
+            raise InputError(None, "image_size must be null or [width, height]")
+        for key, v in zip(("width", "height"), size, strict=True):
+            meta_int({key: v}, key, 1, _MAX_IMAGE_SIDE, what="image_size")
     return n
 
 
@@ -408,6 +418,7 @@ def _assemble(path: Path, meta: dict[str, Any], a: dict[str, np.ndarray]) -> Top
         signature_state = (dict(meta["signature_state"]), state)
 
     labels = meta.get("labels")
+    size = meta.get("image_size")
     return TopoMap(
         names=names,
         timestamps=a["timestamps"],
@@ -429,6 +440,7 @@ def _assemble(path: Path, meta: dict[str, Any], a: dict[str, np.ndarray]) -> Top
         labels=None if labels is None else tuple(labels),
         source=str(meta.get("source", "")),
         signature_state=signature_state,
+        image_size=None if size is None else (int(size[0]), int(size[1])),
     )
 
 
@@ -463,17 +475,29 @@ def export_map(topo: TopoMap, path: str | Path, fmt: str = "graphml") -> Path:
     """Export the region graph (``graphml``) or the whole labelling (``json``).
 
     JSON holds per-frame names and the four stage labels, the regions (frames, mean pose,
-    keyframe) and the transitions; GraphML holds the region graph for graph tools.
+    keyframe) and the transitions; GraphML holds the region graph for graph tools. The file
+    is written by :func:`topomap.io.outputs.write_output` (``-`` is standard output).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from topomap.viz.demo import demo_map
+    >>> p = export_map(demo_map(40), Path(tempfile.mkdtemp()) / "m.json", "json")
+    >>> json.loads(p.read_text())["format"]
+    'topomap-map-export'
     """
     import networkx as nx
 
-    path = Path(path)
     if fmt == "graphml":
         import io
 
+        g = topo.region_graph()
+        for _, attrs in g.nodes(data=True):
+            # XML holds no lone surrogates: a name from a non-UTF-8 file name shows its bytes
+            attrs["keyframe_name"] = _printable(attrs["keyframe_name"])
         buf = io.BytesIO()
-        nx.write_graphml(topo.region_graph(), buf)
-        atomic_write_bytes(path, buf.getvalue())
+        nx.write_graphml(g, buf)
+        write_output(path, buf.getvalue())
     elif fmt == "json":
         pos = topo.region_positions()
         doc = {
@@ -504,7 +528,12 @@ def export_map(topo: TopoMap, path: str | Path, fmt: str = "graphml") -> Path:
             "config": topo.config,
             "versions": topo.versions,
         }
-        atomic_write_bytes(path, json.dumps(doc, indent=1, sort_keys=True).encode())
+        write_output(path, json.dumps(doc, indent=1, sort_keys=True))
     else:
         raise MapFileError(path, f"unknown export format {fmt!r} (graphml or json)")
-    return path
+    return Path(path)
+
+
+def _printable(name: str) -> str:
+    """``name`` with the bytes of a non-UTF-8 file name shown as ``\\xNN`` escapes."""
+    return name.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")

@@ -26,12 +26,14 @@ Every error names the file and the line.
 from __future__ import annotations
 
 import csv
+import io
 import math
 from pathlib import Path
 
 import numpy as np
 
 from topomap.errors import InputError
+from topomap.io.outputs import write_output
 from topomap.retrieval import Matches
 
 MATCHES_HEADER = (
@@ -54,6 +56,10 @@ def _num(v: float) -> str:
 def write_matches(path: str | Path, matches: Matches) -> Path:
     """Write ``matches`` as the matches CSV (see the module docstring); returns the path.
 
+    Written whole by :func:`topomap.io.outputs.write_output`: atomically (an interrupted run
+    leaves no half table), through a symbolic link, directly to a FIFO; ``-`` is standard
+    output.
+
     Examples
     --------
     >>> import tempfile
@@ -63,31 +69,29 @@ def write_matches(path: str | Path, matches: Matches) -> Path:
     >>> read_matches(p).indices.tolist()
     [[1, 0]]
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="", encoding="utf-8") as f:
-        f.write(f"{_MAGIC}\n# signature: {matches.signature}\n# n_db: {matches.n_db}\n")
-        if matches.ms_per_query is not None:
-            f.write(f"# ms_per_query: {matches.ms_per_query:.4f}\n")
-        w = csv.writer(f, lineterminator="\n")
-        w.writerow(MATCHES_HEADER)
-        for q in range(len(matches)):
-            near = None if matches.nearest_distances is None else matches.nearest_distances[q]
-            for r in range(matches.k):
-                dist = None if matches.distances is None else matches.distances[q, r]
-                w.writerow(
-                    [
-                        q,
-                        matches.query_names[q],
-                        r + 1,
-                        int(matches.indices[q, r]),
-                        matches.db_names[q, r],
-                        repr(float(matches.scores[q, r])),
-                        _num(dist),
-                        _num(near),
-                    ]
-                )
-    return path
+    f = io.StringIO()
+    f.write(f"{_MAGIC}\n# signature: {matches.signature}\n# n_db: {matches.n_db}\n")
+    if matches.ms_per_query is not None:
+        f.write(f"# ms_per_query: {matches.ms_per_query:.4f}\n")
+    w = csv.writer(f, lineterminator="\n")
+    w.writerow(MATCHES_HEADER)
+    for q in range(len(matches)):
+        near = None if matches.nearest_distances is None else matches.nearest_distances[q]
+        for r in range(matches.k):
+            dist = None if matches.distances is None else matches.distances[q, r]
+            w.writerow(
+                [
+                    q,
+                    matches.query_names[q],
+                    r + 1,
+                    int(matches.indices[q, r]),
+                    matches.db_names[q, r],
+                    repr(float(matches.scores[q, r])),
+                    _num(dist),
+                    _num(near),
+                ]
+            )
+    return write_output(path, f.getvalue())
 
 
 def read_matches(path: str | Path) -> Matches:
@@ -105,29 +109,36 @@ def read_matches(path: str | Path) -> Matches:
     meta: dict[str, str] = {}
     rows: list[tuple[int, list[str]]] = []
     header_seen = False
-    with path.open(newline="", encoding="utf-8") as f:
-        for lineno, line in enumerate(f, start=1):
-            text = line.rstrip("\r\n")
-            if not text.strip():
-                continue
-            if text.startswith("#"):
-                key, sep, value = text[1:].partition(":")
-                if sep:
-                    meta[key.strip()] = value.strip()
-                continue
+    try:
+        with path.open(newline="", encoding="utf-8", errors="surrogateescape") as f:
+            lines = list(f)
+    except OSError as exc:
+        raise InputError(path, f"cannot read ({exc.strerror or exc})") from None
+    for lineno, line in enumerate(lines, start=1):
+        text = line.rstrip("\r\n")
+        if not text.strip():
+            continue
+        if text.startswith("#"):
+            key, sep, value = text[1:].partition(":")
+            if sep:
+                meta[key.strip()] = value.strip()
+            continue
+        try:
             cells = next(csv.reader([text]))
-            if not header_seen:
-                if tuple(c.strip() for c in cells) != MATCHES_HEADER:
-                    raise InputError(
-                        path, f"line {lineno}: expected the header {','.join(MATCHES_HEADER)}"
-                    )
-                header_seen = True
-                continue
-            if len(cells) != len(MATCHES_HEADER):
+        except csv.Error as exc:
+            raise InputError(path, f"line {lineno}: {exc}") from None
+        if not header_seen:
+            if tuple(c.strip() for c in cells) != MATCHES_HEADER:
                 raise InputError(
-                    path, f"line {lineno}: {len(cells)} fields, expected {len(MATCHES_HEADER)}"
+                    path, f"line {lineno}: expected the header {','.join(MATCHES_HEADER)}"
                 )
-            rows.append((lineno, cells))
+            header_seen = True
+            continue
+        if len(cells) != len(MATCHES_HEADER):
+            raise InputError(
+                path, f"line {lineno}: {len(cells)} fields, expected {len(MATCHES_HEADER)}"
+            )
+        rows.append((lineno, cells))
     if not header_seen:
         raise InputError(path, "not a matches file (no header line)")
 

@@ -49,6 +49,7 @@ import cv2
 import numpy as np
 
 from topomap.errors import InputError
+from topomap.io.images import cv_path, imdecode
 from topomap.io.labels import IMAGE_SUFFIXES, frame_name, labels_for, read_label_lines
 from topomap.types import Sequence
 
@@ -844,7 +845,7 @@ def read_video(
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "video file does not exist")
-    cap = cv2.VideoCapture(str(path))
+    cap = cv2.VideoCapture(cv_path(path))
     try:
         if not cap.isOpened():
             raise InputError(path, "cannot open the video (not a video, or an unsupported codec)")
@@ -1211,9 +1212,19 @@ def _validate_file(path: Path, what: str) -> None:
         except (OSError, ValueError) as exc:
             raise InputError(path, f"unreadable {what} array ({exc})") from None
     # haveImageReader reads the signature only: a garbage file fails here, a truncated one
-    # fails at read time.
-    elif not cv2.haveImageReader(str(path)):
+    # fails at read time. A name OpenCV cannot take is decoded whole instead.
+    elif not _readable_image(path):
         raise InputError(path, f"not a readable {what} image (corrupt or unsupported format)")
+
+
+def _readable_image(path: Path) -> bool:
+    try:
+        return cv2.haveImageReader(cv_path(path))
+    except InputError:
+        try:
+            return imdecode(np.fromfile(path, dtype=np.uint8), cv2.IMREAD_UNCHANGED) is not None
+        except (OSError, ValueError):
+            return False
 
 
 def _poses_by_name(

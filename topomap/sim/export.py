@@ -1,16 +1,14 @@
 """Write a simulated run as a topomap sequence folder (the format ``topomap build`` reads).
 
-The folder is assembled in a temporary sibling directory and renamed into place at the end,
-so an interrupted run never leaves a half-written sequence under the requested name. Every
+The folder is assembled in a temporary sibling directory and renamed into place at the end
+(:func:`topomap.io.outputs.output_folder`), so an interrupted run (Ctrl-C, SIGTERM) never
+leaves a half-written sequence under the requested name nor a temporary folder beside it. Every
 file is a deterministic function of the arguments: same arguments, same bytes.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 from dataclasses import asdict
 from pathlib import Path
 
@@ -19,6 +17,7 @@ import numpy as np
 
 from topomap import __version__
 from topomap.errors import InputError
+from topomap.io.outputs import output_folder
 from topomap.progress import progress
 from topomap.sim.conditions import get_condition
 from topomap.sim.render import Camera, Renderer
@@ -29,6 +28,9 @@ from topomap.sim.world import BUILDINGS, build_world
 FORMAT = "topomap-sequence"
 VERSION = 1
 DEPTH_SCALE = 1000  # depth PNG units per metre (millimetres)
+MAX_SIDE = 4096  # pixels per image side (a frame's renderer buffers are ~100 bytes a pixel)
+MAX_FRAMES = 1_000_000
+MAX_SEED = 2**32 - 1  # seeds are NumPy seeds of 32 bits
 
 
 def _csv(names: list[str], ts: np.ndarray, poses: np.ndarray) -> bytes:
@@ -92,10 +94,18 @@ def write_sequence(
     """
     if frames < 2:
         raise InputError(None, f"--frames must be at least 2, got {frames}")
+    if frames > MAX_FRAMES:
+        raise InputError(None, f"--frames must be at most {MAX_FRAMES}, got {frames}")
     if width < 16 or height < 16:
         raise InputError(None, f"image size must be at least 16 x 16, got {width} x {height}")
+    if width > MAX_SIDE or height > MAX_SIDE:
+        raise InputError(
+            None, f"image size must be at most {MAX_SIDE} x {MAX_SIDE}, got {width} x {height}"
+        )
     if traverse < 0 or seed < 0 or world_seed < 0:
         raise InputError(None, "seed, world seed and traverse must be non-negative")
+    if max(traverse, seed, world_seed) > MAX_SEED:
+        raise InputError(None, f"seed, world seed and traverse must be at most {MAX_SEED}")
     if building not in BUILDINGS:
         raise InputError(
             None, f"--building must be one of {', '.join(BUILDINGS)}, got {building!r}"
@@ -104,8 +114,7 @@ def write_sequence(
     motion = motion or Motion()
     odometry = odometry or OdometryNoise()
     out = Path(out_dir)
-    replace = _check_target(out, overwrite)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    _check_target(out, overwrite)
 
     world = build_world(world_seed, building)
     camera = Camera(width=width, height=height)
@@ -122,9 +131,8 @@ def write_sequence(
     digits = max(6, len(str(frames - 1)))
     names = [f"{i:0{digits}d}" for i in range(frames)]
 
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-    tmp.chmod(0o755)  # mkdtemp makes it private; the result is an ordinary folder
-    try:
+    # _check_target allowed replacing what is there; the folder appears whole or not at all
+    with output_folder(out) as tmp:
         for sub in ("images", "masks", "depth"):
             (tmp / sub).mkdir()
         for i in progress(range(frames), desc="simulate", total=frames, quiet=quiet):
@@ -171,14 +179,4 @@ def write_sequence(
         (tmp / "manifest.json").write_bytes(
             (json.dumps(manifest, sort_keys=True, indent=2) + "\n").encode()
         )
-        if replace:
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
-            os.replace(out, old / "seq")
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out

@@ -9,6 +9,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
+from topomap.io.outputs import save_figure
 from topomap.sim.render import Camera, Renderer
 from topomap.sim.trajectory import Trajectory
 from topomap.sim.world import World
@@ -117,7 +118,7 @@ def plot_world(
         a.set_title(title, fontsize=9)
         a.axis("off")
     if path is not None:
-        fig.savefig(path, bbox_inches="tight")
+        save_figure(fig, path, bbox_inches="tight")
     return fig
 
 
@@ -157,5 +158,5 @@ def plot_places(
         a.axis("off")
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, bbox_inches="tight")
+        save_figure(fig, path, bbox_inches="tight")
     return fig

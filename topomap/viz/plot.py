@@ -20,6 +20,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from topomap.io.outputs import save_figure
 from topomap.types import TopoMap
 from topomap.viz.colors import palette
 from topomap.viz.common import runs, similarity_image
@@ -251,7 +252,4 @@ def _floor(ax: Axes, xy: np.ndarray, walls: np.ndarray | None) -> None:
 def _finish(fig: Figure, path: str | Path | None) -> Path | Figure:
     if path is None:
         return fig
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    return path
+    return save_figure(fig, path)

@@ -44,6 +44,7 @@ import time
 import urllib.parse
 import urllib.request
 import uuid
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,7 +53,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from topomap.errors import InputError
+from topomap.errors import InputError, TopomapWarning
+from topomap.io.outputs import open_output, termination_raises
 from topomap.similarity import S_MIN
 from topomap.types import Sequence, TopoMap
 from topomap.viz.colors import colormap, palette
@@ -293,27 +295,31 @@ def save_rrd(
     >>> save_rrd(demo_map(40), pathlib.Path(tempfile.mkdtemp()) / "m.rrd").suffix
     '.rrd'
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    rec = new_recording()
-    bp = map_blueprint(
-        topo, sequence=sequence, localization=localization, camera=camera_every is not None
-    )
-    rec.save(path, default_blueprint=bp)
-    log_map(
-        topo,
-        sequence=sequence,
-        localization=localization,
-        walls=walls,
-        recording=rec,
-        max_similarity=max_similarity,
-        camera_every=camera_every,
-        blueprint=False,
-    )
-    rec.flush()
-    # disconnect closes the file sink, which writes the footer the rrd reader indexes by
-    rec.disconnect()
-    return path
+    # rerun writes its file sink itself: record into a private folder, then hand the
+    # finished file to the one output writer (atomic, through links, FIFOs and stdout)
+    with tempfile.TemporaryDirectory(prefix="topomap-rrd-") as scratch, termination_raises():
+        tmp = Path(scratch) / "map.rrd"
+        rec = new_recording()
+        bp = map_blueprint(
+            topo, sequence=sequence, localization=localization, camera=camera_every is not None
+        )
+        rec.save(tmp, default_blueprint=bp)
+        log_map(
+            topo,
+            sequence=sequence,
+            localization=localization,
+            walls=walls,
+            recording=rec,
+            max_similarity=max_similarity,
+            camera_every=camera_every,
+            blueprint=False,
+        )
+        rec.flush()
+        # disconnect closes the file sink, which writes the footer the rrd reader indexes by
+        rec.disconnect()
+        with open(tmp, "rb") as src, open_output(path) as dst:
+            shutil.copyfileobj(src, dst, 1 << 20)
+    return Path(path)
 
 
 def spawn(topo: TopoMap, **kwargs) -> None:
@@ -718,12 +724,43 @@ def _log_summary(
 
 
 def _check_sequence(topo: TopoMap, seq: Sequence) -> None:
-    known = set(seq.names)
-    if not any(topo.names[int(k)] in known for k in topo.keyframes):
+    """Refuse a sequence without the map's keyframes; warn when it is not the map's own.
+
+    Frames are matched by name, and another run can reuse the names (a later traverse of
+    the same route): the frames' timestamps, poses and image size tell.
+    """
+    index = {name: i for i, name in enumerate(seq.names)}
+    if not any(topo.names[int(k)] in index for k in topo.keyframes):
         raise InputError(
             seq.source or None,
             f"none of the map's {topo.n_regions} keyframes is a frame of this sequence "
             "(pass the sequence the map was built from)",
+        )
+    shared = [(f, index[n]) for f, n in enumerate(topo.names) if n in index]
+    mine = np.array([f for f, _ in shared], np.int64)
+    theirs = np.array([i for _, i in shared], np.int64)
+    problems = []
+    if len(shared) < len(topo):
+        problems.append(f"{len(topo) - len(shared)} of the map's {len(topo)} frames are missing")
+    ts = np.asarray(seq.timestamps, np.float64)[theirs]
+    if not np.allclose(ts, np.asarray(topo.timestamps)[mine], rtol=0, atol=1e-6):
+        problems.append("the timestamps differ")
+    if topo.positions is not None and seq.positions is not None:
+        pos = np.asarray(seq.positions, np.float64)[theirs]
+        if not np.allclose(pos, np.asarray(topo.positions)[mine], rtol=0, atol=1e-6):
+            problems.append("the poses differ")
+    if topo.image_size is not None:
+        h, w = seq.image(int(theirs[0])).shape[:2]
+        if (w, h) != tuple(topo.image_size):
+            problems.append(
+                f"its frames are {w} x {h}, the map's {topo.image_size[0]} x {topo.image_size[1]}"
+            )
+    if problems:
+        warnings.warn(
+            f"{seq.source or 'the sequence'}: not the sequence this map was built from "
+            f"({'; '.join(problems)}): the images shown may not be the map's frames",
+            TopomapWarning,
+            stacklevel=3,
         )
 
 

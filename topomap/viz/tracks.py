@@ -121,10 +121,13 @@ def read_localization_csv(path: str | Path) -> LocalizationTrack:
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        # names from non-UTF-8 file names are stored as their bytes: read them back so
+        text = path.read_text(encoding="utf-8", errors="surrogateescape")
+        rows = [r for r in csv.reader(line for line in text.splitlines() if line.strip())]
     except OSError as exc:
-        raise InputError(path, f"cannot read: {exc.strerror or exc}") from exc
-    rows = [r for r in csv.reader(line for line in text.splitlines() if line.strip())]
+        raise InputError(path, f"cannot read: {exc.strerror or exc}") from None
+    except csv.Error as exc:
+        raise InputError(path, f"not a CSV table ({exc})") from None
     if not rows:
         raise InputError(path, "empty localization table")
     header = [h.strip().lower() for h in rows[0]]
@@ -154,7 +157,7 @@ def read_localization_csv(path: str | Path) -> LocalizationTrack:
                 continue
             try:
                 out.append(kind(float(cell)) if kind is int else float(cell))
-            except ValueError:
+            except (ValueError, OverflowError):
                 raise InputError(
                     path, f"line {k + line_of}: {key} {cell!r} is not a number"
                 ) from None

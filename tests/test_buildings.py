@@ -312,3 +312,27 @@ def test_freiburg_building_unchanged(tmp_path) -> None:
         assert np.abs(counts - masks[i]).sum() <= 8, (i, counts.tolist())
         img = cv2.imread(str(out / "images" / f"{i:06d}.png"))
         assert abs(float(img.mean()) - means[i]) < 0.05
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("world_seed", "floor"), [(3, 0.77), (5, 0.71)])
+def test_random_buildings_end_to_end(tmp_path, world_seed, floor) -> None:
+    """Two procedural buildings, simulated at 800 frames and mapped with the defaults.
+
+    Measured: world 3 (loop corridor, 6 places) ARI 0.819, 5 regions; world 5 (T corridor, 5
+    places) ARI 0.759, 3 regions (a room behind another shares its region). The floors leave
+    a margin of about 0.05 for float differences between machines.
+    """
+    from topomap.evaluation import clustering_report
+    from topomap.io.sequences import read_sequence
+    from topomap.mapping import MapConfig, build_map
+
+    seq = read_sequence(
+        simulate(tmp_path / "w", frames=800, world_seed=world_seed, building="random", quiet=True)
+    )
+    m = build_map(seq, MapConfig(region_vocabulary_alpha=0.0), quiet=True)
+    r = clustering_report(m.regions, seq.labels)
+    print(r.table())
+    assert r.ari >= floor
+    assert r.mean_misclustered_pct <= 10.0
+    assert r.n_regions >= 3

@@ -26,7 +26,7 @@ _CONFIG_HELP = {
     "vocabulary_descriptors": "descriptors sampled to train the vocabulary",
     "vocabulary_node_sample": "vocabulary tree nodes with more rows fit their centres on a "
     "sample of this many (0: all rows, as DBoW2)",
-    "graph": "similarity graph: dense (complete, paper parity) or knn (sparse)",
+    "graph": "community graph: knn (sparse, default) or dense (complete, paper parity)",
     "knn": "neighbours per frame in knn mode",
     "context": "temporal context: sum each frame's signature over this many frames either side "
     "before the similarity (0 = paper)",
@@ -44,6 +44,11 @@ _CONFIG_HELP = {
     "region_vocabulary_alpha": "alpha of the per-region vocabularies k = alpha*N (0: none)",
     "keep_features": "store map features (feature-voting localization needs them)",
     "signature": "node descriptor: tfidf-bow (default) or any registered signature",
+    "community_signature": "descriptor whose similarity graph Louvain partitions: "
+    "colour-histogram (default) or any registered signature; '' = the node descriptor (paper)",
+    "consensus": "Louvain runs per round of consensus clustering (1 = a single run, paper)",
+    "region_contact": "metres: split regions into parts that never come this close "
+    "(0 = no split, paper)",
     "seed": "seed of every random choice",
 }
 

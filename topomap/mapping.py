@@ -59,9 +59,14 @@ class MapConfig:
         every node on all its rows, as DBoW2 does (the ``paper`` preset). 3000-frame world:
         fit 3.4 -> 2.0 s, mean descriptor-to-word Hamming distance +0.3 %.
     graph : str
-        ``dense`` (complete graph, paper parity) or ``knn`` (each frame keeps its ``knn``
-        most similar frames, symmetrised) (§3).
+        The community graph (§3): ``knn`` (default: each frame keeps its ``knn`` most
+        similar frames, symmetrised; memory O(N k)) or ``dense`` (complete graph, paper
+        parity).
     knn : int
+        Neighbours per frame in ``knn`` mode. Default 50, with ``resolution`` 0.2 chosen on
+        random buildings (world seeds 0-39: k 40 / 50 / 70 at resolution 0.2 gave mean ARI
+        0.783 / 0.805 / 0.806, resolution 0.15 / 0.2 / 0.25 at k 50 0.798 / 0.805 / 0.782;
+        ``benchmarks/bench_buildings.py``).
     context : int
         Temporal context (not in the paper; 0 = paper): each frame's signature is summed over
         the ``context`` frames either side before the similarity, so one frame's few visual
@@ -72,7 +77,9 @@ class MapConfig:
         Community backend: ``igraph`` (default), ``python-louvain``, ``networkx``, ``leiden``,
         ``dense`` (NumPy Louvain for complete graphs) (§4).
     resolution : float
-        Louvain resolution gamma.
+        Louvain resolution gamma (default 0.2 for the colour-histogram kNN graph, whose
+        weights are spread over (0, 1]: coarse communities, one per kind of place rather than
+        one per view; the paper's dense bag-of-words graph uses 1).
     boundary : float
         Door-passage refinement (not in the paper; 0 = paper), metres of travelled path:
         frames this close to a community switch take the community of the nearest settled
@@ -91,12 +98,16 @@ class MapConfig:
     merge_distance : float
         Cut in metres for ``merge="distance"``.
     back_merge_share : float
-        Back-merge (§7) overlap share s in [0, 1]. Default 0: the paper's union of "same
-        group" and "same community" (the regions are exactly that join). s > 0 joins a
-        community and a group only where their overlap is at least s of either, so a few stray
-        frames of a community cannot join two rooms (``topomap.merge.back_merge``); it lifted
-        the synthetic world's ARI 0.20 -> 0.59 before the temporal context and boundary
-        refinement, with which it no longer changes the default world's map.
+        Back-merge (§7) overlap share s in [0, 1]: a community and a group are joined only
+        where their overlap is at least s of either, so a few stray frames of a community
+        cannot join two rooms (``topomap.merge.back_merge``). Default 0.25
+        (:data:`topomap.merge.ROBUST_SHARE`, chosen on random buildings); 0 is the paper's
+        union of "same group" and "same community" (the ``paper`` preset).
+    region_contact : float
+        Metres: after the back-merge, a region is split into the parts whose frames neither
+        come this close nor follow each other in time (``topomap.merge.split_regions``):
+        rooms that share a community only because they look alike come apart. Default 1.0
+        (:data:`topomap.merge.ROBUST_CONTACT`); 0 = no split (the paper). Robust merge only.
     region_vocabulary_alpha : float
         alpha of the per-region vocabularies (k = alpha N_r, §8); 0 = do not build them.
     keep_features : bool
@@ -114,6 +125,11 @@ class MapConfig:
         frames rather than one view of it) or any registered signature; empty: the node
         descriptor ``signature`` itself (Balaska: the bag of words; the ``paper`` preset).
         ``graph``, ``knn``, ``context``, ``backend`` and ``resolution`` configure this graph.
+    consensus : int
+        Louvain runs per round of consensus clustering
+        (``topomap.communities.consensus_communities``): the communities no longer depend on
+        one seed's node order. 1 = a single run (the paper). Default 8 (world seeds 0-9, two
+        seeds each: mean ARI 0.847 -> 0.883, seed-to-seed difference 0.073 -> 0.004).
     seed : int
         Every random choice of the build flows from it.
     """

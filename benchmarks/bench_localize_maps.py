@@ -1,4 +1,4 @@
-"""Localization through real maps (issue 4 figures): synthetic cross-condition and Corridor.
+"""Localization through real maps: synthetic cross-condition and Corridor.
 
 1. Synthetic world (default 3000 frames, the issue's size): map from the cloudy traverse 0;
    queries = every ``--query-step``-th frame of traverse 1 under sunny and night, and of the

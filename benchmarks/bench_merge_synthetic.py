@@ -34,7 +34,7 @@ The stages are those of :func:`topomap.merge.regions_from_communities` (temporal
 merge, back-merge, region split), after ``refine_boundaries`` when ``--refine`` > 0. Inputs
 are the odometry positions, never the true poses. For each variant the command prints the
 mean, median and 10th percentile ARI over the worlds and the share of worlds with ARI >= 0.8,
-for the default stages and for the paper's (``--compare`` adds today's robust merge with the
+for the default stages and for the paper's (``--compare`` adds the robust merge with the
 union back-merge, ``legacy``).
 
 Usage (from the project root, ``PYTHONPATH=.``)::

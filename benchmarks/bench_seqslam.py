@@ -7,7 +7,7 @@
    signature's ``sad_similarity``, SciPy's compiled city-block distance, and a BLAS
    Euclidean distance (timed on a slice and scaled when the full run would be long).
 
-Anchor (issue 6): a C++ SeqSLAM reaches R@1 0.90 on such data in about 6 s on this machine.
+Anchor: a C++ SeqSLAM reaches R@1 0.90 on such data in about 6 s on this machine.
 
 Run::
 

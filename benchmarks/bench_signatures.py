@@ -1,4 +1,4 @@
-"""Place-recognition signatures on real and synthetic data: the tables of issue 5.
+"""Place-recognition signatures on real and synthetic data: the README's tables.
 
 Corridor (real, ``../shared/data/corridor``): R@1, R@5, R@10, AUC-PR (VPR-Bench), recall at
 100% precision and ms/query for every signature that needs no masks.

@@ -1,4 +1,4 @@
-"""Mapping on the synthetic world, per place (METHODS.md §9; issue 3): default and ablations.
+"""Mapping on the synthetic world, per place (METHODS.md §9): default and ablations.
 
 Builds the map of each world with the default configuration, the paper preset, and the default
 with each of topomap's additions switched off (temporal context, boundary refinement, loop

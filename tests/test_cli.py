@@ -45,7 +45,7 @@ def test_localize_leaves_the_map_unchanged(built, small_world, tmp_path, capsys)
         assert main(["evaluate-localization", str(out), "--labels", labels, "--json"]) == 0
         score = json.loads(capsys.readouterr().out)
         assert score["n_frames"] == len(regions)
-        # sanity (issue 4): the map's own frames land in their own region
+        # sanity: the map's own frames land in their own region
         own = (read_localization_csv(out).region == regions).mean()
         assert own >= (0.99 if method == "feature" else 0.9), (method, own)
     assert hashlib.sha256(built.read_bytes()).hexdigest() == before

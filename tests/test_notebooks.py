@@ -1,4 +1,4 @@
-"""Every notebook in ``notebooks/`` runs top to bottom without an error (issue 7).
+"""Every notebook in ``notebooks/`` runs top to bottom without an error.
 
 Executed with nbclient in a fresh ``python3`` kernel, working directory ``notebooks/``, with
 matplotlib's Agg backend. The notebooks write only to temporary folders (here under pytest's

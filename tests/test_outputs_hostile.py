@@ -218,6 +218,12 @@ def test_non_utf8_file_names_build_with_and_without_cache(tiny, tmp_path, capsys
         == 0
     )
     assert os.fsencode(os.fsdecode(b"f\xff000")) in (tmp_path / "l.csv").read_bytes()
+    pytest.importorskip("rerun")
+    rrd = tmp_path / "v.rrd"
+    assert (
+        main(["view", str(tmp_path / "a.map"), "--seq", str(frames), "--save", str(rrd), "-q"]) == 0
+    )
+    assert "warning" not in capsys.readouterr().err
 
 
 # --- the feature cache: keyed by identity, checked on load, never required ------------------
@@ -468,6 +474,10 @@ def test_cli_failures_are_one_line(tiny, tiny_map, tmp_path, capsys):
     fails(
         "evaluate-localization", str(png), "--labels", str(tiny / "labels.txt"), parts=(str(png),)
     )
+    fails("plot", str(tiny_map), "-o", str(tiny_map), parts=("is also an input",))
+    fails("view", str(tiny_map), "--save", str(tiny_map), parts=("is also an input",))
+    fails("plot", str(tiny_map), "-o", str(tmp_path / "p.png"), "--max-similarity", "99999999",
+          parts=("--max-similarity must be",))  # fmt: skip
     fails("simulate", str(tmp_path / "big"), "--width", "100000", parts=("at most",))
     fails("simulate", str(tmp_path / "big"), "--seed", str(2**40), parts=("at most",))
 

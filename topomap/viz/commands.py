@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import signal
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -54,15 +55,20 @@ def _walls(args: argparse.Namespace):
 
 def cmd_view(args: argparse.Namespace) -> int:
     from topomap.io.mapfile import load_map
+    from topomap.io.outputs import check_outputs
     from topomap.viz import rerun as viz
     from topomap.viz.tracks import read_localization_csv
 
+    _check_limits(args)
+    inputs = [args.map, args.seq, args.poses, args.localization]
+    check_outputs([args.save], inputs)
     topo = load_map(args.map)
     seq = None
     if args.seq is not None:
         from topomap.io.sequences import read_sequence
 
         seq = read_sequence(args.seq, fmt=args.format, poses=args.poses)
+        check_outputs([args.save], [], sequences=[seq])
     kwargs = {
         "sequence": seq,
         "localization": (
@@ -73,7 +79,10 @@ def cmd_view(args: argparse.Namespace) -> int:
         "camera_every": args.camera_every,
     }
     if args.save is not None:
-        print(f"wrote {viz.save_rrd(topo, args.save, **kwargs)}")
+        from topomap.io.outputs import is_stdout
+
+        wrote = viz.save_rrd(topo, args.save, **kwargs)
+        print(f"wrote {wrote}", file=sys.stderr if is_stdout(args.save) else sys.stdout)
         return 0
     if args.spawn:
         viz.spawn(topo, **kwargs)
@@ -98,11 +107,33 @@ def _exit_on_sigterm(signum: int, frame: object) -> None:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     from topomap.io.mapfile import load_map
+    from topomap.io.outputs import check_outputs, is_stdout
     from topomap.viz.plot import plot_map, plot_stages
 
+    _check_limits(args)
+    check_outputs([args.output, args.stages], [args.map])
     topo = load_map(args.map)
     walls = _walls(args)
-    print(f"wrote {plot_map(topo, args.output, walls=walls, max_similarity=args.max_similarity)}")
+    out = sys.stderr if is_stdout(args.output) or is_stdout(args.stages) else sys.stdout
+    wrote = plot_map(topo, args.output, walls=walls, max_similarity=args.max_similarity)
+    print(f"wrote {wrote}", file=out)
     if args.stages is not None:
-        print(f"wrote {plot_stages(topo, args.stages, walls=walls)}")
+        print(f"wrote {plot_stages(topo, args.stages, walls=walls)}", file=out)
     return 0
+
+
+#: Largest side of the similarity image (a square of this many pixels a side).
+MAX_SIMILARITY_SIDE = 8192
+
+
+def _check_limits(args: argparse.Namespace) -> None:
+    from topomap.errors import InputError
+
+    side = args.max_similarity
+    if not 1 <= side <= MAX_SIMILARITY_SIDE:
+        raise InputError(
+            None, f"--max-similarity must be in [1, {MAX_SIMILARITY_SIDE}], got {side}"
+        )
+    every = getattr(args, "camera_every", None)
+    if every is not None and every < 1:
+        raise InputError(None, f"--camera-every must be >= 1, got {every}")

@@ -554,7 +554,11 @@ def _log_world(
     rec.log(
         "/world/frames",
         rr.Points3D(
-            pos, radii=point_r, class_ids=regions, labels=list(topo.names), show_labels=False
+            pos,
+            radii=point_r,
+            class_ids=regions,
+            labels=[_shown(n) for n in topo.names],
+            show_labels=False,
         ),
         static=True,
     )
@@ -606,7 +610,7 @@ def _log_world(
                 pos[kf],
                 radii=1.8 * point_r,
                 colors=[[250, 250, 250]],
-                labels=[f"keyframe {names[r]}: {topo.names[k]}" for r, k in enumerate(kf)],
+                labels=[f"keyframe {names[r]}: {_shown(topo.names[k])}" for r, k in enumerate(kf)],
                 show_labels=False,
             ),
             static=True,
@@ -710,7 +714,7 @@ def _log_summary(
         "|---|---|---|",
     ]
     lines += [
-        f"| {names[r]} | {counts[r]} | `{topo.names[int(topo.keyframes[r])]}` |"
+        f"| {names[r]} | {counts[r]} | `{_shown(topo.names[int(topo.keyframes[r])])}` |"
         for r in range(topo.n_regions)
     ]
     if localization is not None:
@@ -721,6 +725,11 @@ def _log_summary(
     if topo.config:
         lines += ["", "Config: " + ", ".join(f"`{k}={v}`" for k, v in sorted(topo.config.items()))]
     rec.log("/summary", rr.TextDocument("\n".join(lines), media_type="text/markdown"), static=True)
+
+
+def _shown(name: str) -> str:
+    """A frame name as rerun text: bytes of a non-UTF-8 file name as ``\\xNN`` escapes."""
+    return name.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
 
 
 def _check_sequence(topo: TopoMap, seq: Sequence) -> None:
@@ -842,7 +851,7 @@ def _log_keyframes(
                 [[0.5 * iw, -0.04 * w]],
                 radii=0.004 * w,
                 colors=[colours[r]],
-                labels=[f"{names[r]} · {seq.names[i]}"],
+                labels=[f"{names[r]} · {_shown(seq.names[i])}"],
                 show_labels=True,
                 draw_order=20.0,
             ),
@@ -933,7 +942,7 @@ def _log_localization(
             columns=rr.Points3D.columns(
                 positions=centroids[loc.predicted[rows]] + [0.0, 0.0, 0.05 * scale],
                 class_ids=loc.predicted[rows],
-                labels=[f"query {loc.names[k]} → {names[loc.predicted[k]]}" for k in rows],
+                labels=[f"query {_shown(loc.names[k])} → {names[loc.predicted[k]]}" for k in rows],
             ),
             recording=rec,
         )
@@ -959,7 +968,7 @@ def _loc_text(loc: LocalizationTrack, k: int, names: list[str]) -> str:
     def region(r: int) -> str:
         return names[r] if 0 <= r < len(names) else "none"
 
-    text = f"query `{loc.names[k]}`: predicted {region(int(loc.predicted[k]))}"
+    text = f"query `{_shown(loc.names[k])}`: predicted {region(int(loc.predicted[k]))}"
     if loc.true is not None:
         text += f", true {region(int(loc.true[k]))}"
     return text + f", confidence {loc.confidence[k]:.3f}"

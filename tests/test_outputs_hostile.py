@@ -507,7 +507,7 @@ def test_unexpected_errors_ask_for_a_report_and_debug_shows_the_traceback(
     _one_error_line(err, "internal error: KeyError", "please report", "--debug")
     assert main(["--debug", *args]) == 1
     err = capsys.readouterr().err
-    assert "Traceback (most recent call last)" in err and "raise KeyError" in err
+    assert "Traceback (most recent call last)" in err and ", in broken" in err
     assert err.strip().splitlines()[-1].startswith("topomap export: error: internal error")
     assert main([*args, "--debug"]) == 1  # after the command, too
     assert "Traceback" in capsys.readouterr().err

@@ -1,11 +1,14 @@
 """Map building on a 3000-frame synthetic world (ORB, f = 300): time per stage and memory.
 
-Prints, for the dense (paper parity) and kNN graph modes, the seconds of every stage, the
-process's peak resident memory, and two ratios to the extraction time: the mapping stages
-(vocabulary and BoW, graph, communities, temporal split, merge; goals <= 0.5 dense,
-<= 0.25 kNN) and the per-region vocabularies that BoW localization needs, a stage of their own
-(goal <= 0.15). Then BoW transform ms per image with the vocabulary tree and its ratio to a
-flat brute-force nearest-word search over the same number of words.
+Prints, for the presets ``default`` (colour-histogram communities on a 50-NN graph, consensus
+of 8 Louvain runs), ``bow`` (bag-of-words communities on the complete graph; also with the NumPy
+``dense`` Louvain backend) and ``fast`` (bag-of-words on a 20-NN graph), the seconds of every
+stage, the process's peak resident memory, and two ratios to the extraction time: the mapping
+stages (vocabulary and BoW, graph, communities, temporal split, merge; goals <= 0.5 for the
+complete graph, <= 0.25 for kNN graphs) and the per-region vocabularies that BoW localization
+needs, a stage of their own (goal <= 0.15). Then BoW transform ms per image with the
+vocabulary tree and its ratio to a flat brute-force nearest-word search over the same number
+of words.
 
     python benchmarks/bench_build.py [--frames 3000] [--world DIR]
 
@@ -37,17 +40,20 @@ def _world(frames: int, world: Path | None) -> Path:
 
 
 def run_mode(world: Path, mode: str) -> dict:
-    """Build once in this process (``mode`` = "graph/backend"); timings and peak memory."""
+    """Build once in this process (``mode`` = "preset/backend"); timings and peak memory."""
+    import dataclasses
+
     from topomap.io.sequences import read_sequence
-    from topomap.mapping import MapConfig, build_map_timed
+    from topomap.mapping import PRESETS, build_map_timed
 
     seq = read_sequence(world)
-    graph, backend = mode.split("/")
-    config = MapConfig(graph=graph, backend=backend)
+    preset, backend = mode.split("/")
+    config = dataclasses.replace(PRESETS[preset], backend=backend)
     res = build_map_timed(seq, config, cache_dir=None, quiet=True)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return {
         "mode": mode,
+        "graph": config.graph,
         "timings": res.timings,
         "peak_mb": peak_mb,
         "regions": res.map.n_regions,
@@ -88,8 +94,8 @@ def main() -> None:
         return
     world = _world(args.frames, args.world)
     results = []
-    # igraph is the paper-parity backend; "dense" is topomap's NumPy Louvain for complete graphs
-    for mode in ("dense/igraph", "dense/dense", "knn/igraph"):
+    # "dense" is topomap's NumPy Louvain for complete graphs
+    for mode in ("default/igraph", "bow/igraph", "bow/dense", "fast/igraph"):
         out = subprocess.run(
             [sys.executable, __file__, "--world", str(world), "--mode", mode],
             check=True,
@@ -108,7 +114,7 @@ def main() -> None:
         vocabularies = t.get("region_vocabularies", 0.0)
         print(
             f"{r['mode']}: mapping stages / extraction = {mapping / t['features']:.2f} "
-            f"(goal <= {goals[r['mode'].split('/')[0]]}); per-region vocabularies / "
+            f"(goal <= {goals[r['graph']]}); per-region vocabularies / "
             f"extraction = {vocabularies / t['features']:.2f} (goal <= 0.15); "
             f"peak memory {r['peak_mb']:.0f} MB; {r['regions']} regions"
         )

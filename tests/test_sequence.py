@@ -467,6 +467,24 @@ def test_sequence_retrieve_with_any_signature(rng):
     assert np.array_equal(by_object.best_db, m.best_db)  # a Signature works as well
 
 
+def test_sequence_retrieve_calls_similarity_with_queries_first(rng):
+    """Signatures score (queries, database); asymmetric ones (rerank) rely on that order."""
+    from topomap.signatures.thumbnail import sad_similarity
+
+    db = rng.standard_normal((50, 16)).astype(np.float32)
+    q = db[5:35] + 0.5 * rng.standard_normal((30, 16)).astype(np.float32)
+    calls = []
+
+    def queries_first(a, b):
+        calls.append((a is q, b is db))
+        return sad_similarity(a, b)
+
+    m = sequence_retrieve(db, q, queries_first, ds=8, anchor="centre")
+    assert calls == [(True, True)]
+    assert m.best_db.shape == (30,)
+    assert np.mean(m.best_db == np.arange(5, 35)) > 0.9
+
+
 def test_seqslam_handles_large_matrices_in_float32_blocks():
     # 3000 x 3000 float32 is 36 MB; the search must not build (db, Q, velocities) tensors
     import tracemalloc

@@ -43,12 +43,13 @@ def _whole(v: object) -> bool:
 
 @dataclass(frozen=True)
 class MapConfig:
-    """Every parameter of the mapping pipeline, with the papers' defaults (METHODS.md).
+    """Every parameter of the mapping pipeline (docs/METHODS.md); ``PRESETS["paper"]`` is the paper.
 
     Attributes
     ----------
     detector, n_features : str, int
-        Local features (§1): ``orb`` (default) or ``sift``; f = 300 strongest.
+        Local features (§1): a registered detector, ``orb`` (default), ``sift``,
+        ``dense-sift`` (``akaze`` where OpenCV has it); f = 300 strongest.
     branching, levels : int
         Vocabulary tree K = 10, L = 5 (§2).
     vocabulary_descriptors : int

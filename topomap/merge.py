@@ -887,7 +887,7 @@ def back_merge(
     whole room to the community's room. Requiring the overlap to be a large share of one side
     keeps the useful joins (a group that is one community's piece; a community that is mostly
     one retraced group) and drops the bridges (a few frames that are a small share of both).
-    s = 0.3 is the measured choice (``benchmarks/bench_synthetic_map.py``,
+    s = 0.25 (``ROBUST_SHARE``) is the measured choice (``benchmarks/bench_synthetic_map.py``,
     ``benchmarks/bench_cold_merge.py --share``): clean COLD over-segmentations are unchanged at
     0.1-0.3 and degrade from 0.5, where a community spread over three or more retraced groups
     no longer joins any of them.

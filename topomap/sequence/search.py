@@ -390,5 +390,7 @@ def sequence_retrieve(
     similarity = getattr(signature, "similarity", signature)
     if not callable(similarity):
         raise InputError(None, "signature must be a Signature or a similarity function")
-    sim = np.asarray(similarity(database, queries))
+    # signatures score (queries, database), rows = queries (asymmetric ones such as rerank
+    # only that way round); SeqSLAM takes database rows
+    sim = np.asarray(similarity(queries, database)).T
     return seqslam(similarity_to_difference(sim, kind=kind), ds=ds, **params)

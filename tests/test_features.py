@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from topomap.errors import InputError
+from topomap.errors import InputError, TopomapWarning
 from topomap.features import (
     CANDIDATE_FACTOR,
     DETECTORS,
@@ -89,7 +89,8 @@ def test_damaged_cache_entry_is_recomputed(tmp_path):
     ref = extract_features(seq, quiet=True, cache_dir=tmp_path / "cache")
     (entry,) = (tmp_path / "cache").rglob("*.bundle")
     entry.write_bytes(entry.read_bytes()[:100])
-    again = extract_features(seq, quiet=True, cache_dir=tmp_path / "cache")
+    with pytest.warns(TopomapWarning, match="not valid"):
+        again = extract_features(seq, quiet=True, cache_dir=tmp_path / "cache")
     assert np.array_equal(ref.descriptors, again.descriptors)
 
 

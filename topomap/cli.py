@@ -41,7 +41,7 @@ _CONFIG_HELP = {
     "before the similarity (0 = paper)",
     "boundary": "metres of path around each community switch whose frames take the community "
     "of the nearest settled frame by odometry (0 = paper)",
-    "backend": "Louvain backend: igraph, python-louvain, networkx, leiden, dense (NumPy)",
+    "backend": "community backend: leiden (default), igraph, python-louvain, networkx, dense",
     "resolution": "Louvain resolution gamma",
     "temporal_tolerance": "interruptions of at most this many frames do not split a community",
     "merge": "odometry merge: robust (default), paper, distance, none (no poses)",

@@ -89,8 +89,11 @@ class MapConfig:
         stored signatures stay per frame. Default 2 (chosen over 2, 3, 4, 6 on three synthetic
         runs x 4 seeds, ``benchmarks/bench_synthetic_map.py``).
     backend : str
-        Community backend: ``igraph`` (default), ``python-louvain``, ``networkx``, ``leiden``,
-        ``dense`` (NumPy Louvain for complete graphs) (§4).
+        Community backend: ``leiden`` (default; igraph's Leiden on the modularity objective),
+        ``igraph`` (C multilevel Louvain), ``python-louvain``, ``networkx``, ``dense`` (NumPy
+        Louvain for complete graphs) (§4). Leiden won on the training buildings (world seeds
+        0-39, ``benchmarks/bench_buildings.py --set backend=...``): mean ARI 0.826 against
+        igraph's 0.805, 10th percentile 0.584 against 0.528, and a third of the time.
     resolution : float
         Louvain resolution gamma (default 0.2 for the colour-histogram kNN graph, whose
         weights are spread over (0, 1]: coarse communities, one per kind of place rather than
@@ -158,7 +161,7 @@ class MapConfig:
     graph: str = "knn"
     knn: int = 50
     context: int = 2
-    backend: str = "igraph"
+    backend: str = "leiden"
     resolution: float = 0.2
     boundary: float = 1.25
     temporal_tolerance: int = 0
@@ -260,8 +263,10 @@ PRESETS: dict[str, MapConfig] = {
         region_contact=0.0,
         consensus=1,
     ),
-    "bow": MapConfig(community_signature="", graph="dense", resolution=1.0),
-    "fast": MapConfig(community_signature="", graph="knn", knn=20, resolution=1.0),
+    "bow": MapConfig(community_signature="", graph="dense", resolution=1.0, backend="igraph"),
+    "fast": MapConfig(
+        community_signature="", graph="knn", knn=20, resolution=1.0, backend="igraph"
+    ),
 }
 
 

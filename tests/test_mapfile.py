@@ -4,18 +4,16 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import subprocess
 import sys
 import zipfile
-from pathlib import Path
 
 import networkx as nx
 import numpy as np
 import pytest
+from childproc import child_env
 from zipcraft import RawMember, members, npy, npy_raw, raw_zip, resign, write_members, zero_bomb
 
-import topomap
 from topomap.errors import MapFileError
 from topomap.io.mapfile import export_map, load_map, save_map
 
@@ -101,17 +99,6 @@ def test_export(small_map, tmp_path):
 # ----------------------------------------------------------------------------- hostile files
 
 
-def _child_env() -> dict[str, str]:
-    """The environment of a child Python that imports this very topomap."""
-    root = str(Path(topomap.__file__).resolve().parents[1])
-    path = os.environ.get("PYTHONPATH")
-    return {
-        **os.environ,
-        "MPLBACKEND": "Agg",
-        "PYTHONPATH": root + (os.pathsep + path if path else ""),
-    }
-
-
 def test_resigned_index_past_the_shape_is_refused_not_a_crash(small_map, tmp_path):
     """An index edited past the signatures' width and re-signed in the manifest."""
     p = save_map(small_map, tmp_path / "m.topomap")
@@ -127,7 +114,7 @@ def test_resigned_index_past_the_shape_is_refused_not_a_crash(small_map, tmp_pat
         [sys.executable, "-m", "topomap.cli", "plot", str(evil), "-o", str(tmp_path / "x.png")],
         capture_output=True,
         text=True,
-        env=_child_env(),
+        env=child_env(),
         timeout=300,
     )
     assert out.returncode == 1, out.stderr[-2000:]
@@ -258,7 +245,7 @@ def test_zip_bomb_is_refused_without_inflating_it(small_map, tmp_path):
         [sys.executable, "-c", _BOMB_CHILD, *(str(tmp_path / f) for f in files)],
         capture_output=True,
         text=True,
-        env=_child_env(),
+        env=child_env(),
         timeout=300,
     )
     assert out.returncode == 0, out.stderr[-2000:]

@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from childproc import child_env
 
-import topomap
 from topomap.cli import main
 from topomap.errors import InputError
 
@@ -32,22 +32,11 @@ from topomap.errors import InputError
 _FAST = ["-q", "--levels", "2", "--n-features", "60"]
 
 
-def _child_env() -> dict[str, str]:
-    """The environment of a child Python that imports this very topomap."""
-    root = str(Path(topomap.__file__).resolve().parents[1])
-    path = os.environ.get("PYTHONPATH")
-    return {
-        **os.environ,
-        "MPLBACKEND": "Agg",
-        "PYTHONPATH": root + (os.pathsep + path if path else ""),
-    }
-
-
 def _run(*argv: str, **kw) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "topomap.cli", *argv],
         capture_output=True,
-        env=_child_env(),
+        env=child_env(),
         timeout=300,
         **kw,
     )
@@ -326,7 +315,7 @@ def test_sigterm_during_a_map_save_leaves_no_temporary(tiny_map, tmp_path):
         [sys.executable, "-c", _SLOW_SAVE, str(tiny_map), str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
-        env=_child_env(),
+        env=child_env(),
     )
     try:
         assert proc.stdout is not None and proc.stdout.readline() == b"writing\n"
@@ -358,7 +347,7 @@ def test_sigterm_during_simulate_leaves_no_partial_folder(tmp_path):
         ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
-        env=_child_env(),
+        env=child_env(),
     )
     try:
         deadline = time.monotonic() + 120
@@ -559,7 +548,7 @@ def test_broken_pipe_is_one_line(tiny_map):
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
-        env=_child_env(),
+        env=child_env(),
     )
     assert proc.stdout is not None and proc.stderr is not None
     proc.stdout.close()  # the reader goes away before the output is written

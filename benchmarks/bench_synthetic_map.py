@@ -9,7 +9,7 @@ the number of regions. Features are cached, so a second run takes seconds per bu
 Usage (from the project root)::
 
     python benchmarks/bench_synthetic_map.py [WORLD ...] [--seeds 0 1 2 3]
-        [--backend igraph] [--cache /tmp/fcache] [--variants default "no context" ...]
+        [--backend NAME] [--cache /tmp/fcache] [--variants default "no context" ...]
 
 ``WORLD`` defaults to /tmp/wf when it exists, else a world rendered with
 ``topomap.sim.simulate`` into a temporary folder (default parameters: 1600 frames, cloudy,
@@ -54,15 +54,17 @@ _ROBUST_OFF = {
 }
 
 
-def _variants(backend: str) -> dict[str, MapConfig]:
-    base = MapConfig(backend=backend, region_vocabulary_alpha=0.0)
+def _variants(backend: str | None) -> dict[str, MapConfig]:
+    """The variants; ``backend`` None keeps each configuration's own community backend."""
+    own = {} if backend is None else {"backend": backend}
+    base = replace(MapConfig(region_vocabulary_alpha=0.0), **own)
     return {
         "default": base,
         "no context": replace(base, context=0),
         "no boundary": replace(base, boundary=0.0),
         "no loop link": base,  # with _ROBUST_OFF
         "no excursion": base,
-        "paper preset": replace(PRESETS["paper"], backend=backend, region_vocabulary_alpha=0.0),
+        "paper preset": replace(PRESETS["paper"], region_vocabulary_alpha=0.0, **own),
     }
 
 
@@ -70,7 +72,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("worlds", nargs="*", help="rendered world folders (default /tmp/wf)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
-    ap.add_argument("--backend", default="igraph")
+    ap.add_argument("--backend", help="community backend (default: each variant's own)")
     ap.add_argument("--cache", default="/tmp/fcache", help="feature cache folder")
     ap.add_argument(
         "--variants", nargs="+", help="only these variants (default: all), e.g. default"
@@ -93,7 +95,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             seq, MapConfig().feature_config, cache_dir=Path(args.cache), quiet=True
         )
         places = sorted(set(seq.labels))
-        print(f"\n{path}: {len(seq)} frames, places {places}; backend {args.backend}")
+        backend = args.backend or variants["default"].backend
+        print(f"\n{path}: {len(seq)} frames, places {places}; backend {backend}")
         print(
             f"{'variant':<14}{'seed':>5}{'reg':>5}{'ARI':>7}{'NMI':>7}{'mean%':>7}{'max%':>6} | "
             + " ".join(f"{p:>5s}" for p in places)

@@ -1,14 +1,14 @@
 """Map building on a 3000-frame synthetic world (ORB, f = 300): time per stage and memory.
 
 Prints, for the presets ``default`` (colour-histogram communities on a 50-NN graph, consensus
-of 8 Louvain runs), ``bow`` (bag-of-words communities on the complete graph; also with the NumPy
-``dense`` Louvain backend) and ``fast`` (bag-of-words on a 20-NN graph), the seconds of every
-stage, the process's peak resident memory, and two ratios to the extraction time: the mapping
-stages (vocabulary and BoW, graph, communities, temporal split, merge; goals <= 0.5 for the
-complete graph, <= 0.25 for kNN graphs) and the per-region vocabularies that BoW localization
-needs, a stage of their own (goal <= 0.15). Then BoW transform ms per image with the
-vocabulary tree and its ratio to a flat brute-force nearest-word search over the same number
-of words.
+of 8 Leiden runs; also with igraph's multilevel Louvain), ``bow`` (bag-of-words communities on
+the complete graph, NumPy ``dense`` Louvain) and ``fast`` (bag-of-words on a 20-NN graph), the
+seconds of every stage, the process's peak resident memory, and two ratios to the extraction
+time: the mapping stages (vocabulary and BoW, graph, communities, temporal split, merge; goals
+<= 0.5 for the complete graph, <= 0.25 for kNN graphs) and the per-region vocabularies that BoW
+localization needs, a stage of their own (goal <= 0.15). Then BoW transform ms per image with
+the vocabulary tree and its ratio to a flat brute-force nearest-word search over the same
+number of words.
 
     python benchmarks/bench_build.py [--frames 3000] [--world DIR]
 
@@ -40,15 +40,21 @@ def _world(frames: int, world: Path | None) -> Path:
 
 
 def run_mode(world: Path, mode: str) -> dict:
-    """Build once in this process (``mode`` = "preset/backend"); timings and peak memory."""
+    """Build once in this process; timings and peak memory.
+
+    ``mode`` is a preset name, or "preset/backend" for that preset with another community
+    backend.
+    """
     import dataclasses
 
     from topomap.io.sequences import read_sequence
     from topomap.mapping import PRESETS, build_map_timed
 
     seq = read_sequence(world)
-    preset, backend = mode.split("/")
-    config = dataclasses.replace(PRESETS[preset], backend=backend)
+    preset, _, backend = mode.partition("/")
+    config = PRESETS[preset]
+    if backend:
+        config = dataclasses.replace(config, backend=backend)
     res = build_map_timed(seq, config, cache_dir=None, quiet=True)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return {
@@ -95,7 +101,7 @@ def main() -> None:
     world = _world(args.frames, args.world)
     results = []
     # "dense" is topomap's NumPy Louvain for complete graphs
-    for mode in ("default/igraph", "bow/igraph", "bow/dense", "fast/igraph"):
+    for mode in ("default", "default/igraph", "bow", "fast"):
         out = subprocess.run(
             [sys.executable, __file__, "--world", str(world), "--mode", mode],
             check=True,

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,7 @@ from topomap.datasets import shared_data_dir
 from topomap.features import extract_features
 from topomap.io.sequences import read_sequence
 from topomap.localize import MapLocalizer, localization_accuracy, regions_to_places
-from topomap.mapping import MapConfig, build_map_timed
+from topomap.mapping import PRESETS, MapConfig, build_map_timed
 from topomap.types import FeatureSet
 
 # name -> MapLocalizer keyword arguments; the first is the reference of the ratios
@@ -151,7 +152,10 @@ def corridor() -> None:
     ref = read_sequence(data / "corridor/ref")
     query = read_sequence(data / "corridor/query")
     truth = read_frame_ground_truth(data / "corridor/ground_truth.csv")
-    topo = build_map_timed(ref, MapConfig(merge="none", levels=4), quiet=True).map
+    # without odometry the bag-of-words communities: colour-histogram ones are coarse by
+    # design and rely on the odometry merge to tell places apart (a single region here)
+    config = replace(PRESETS["bow"], merge="none", levels=4)
+    topo = build_map_timed(ref, config, quiet=True).map
     sizes = np.bincount(topo.regions) / len(topo.regions)
     # chance: a region drawn with probability = its share of frames holds a true ref
     chance = np.mean(

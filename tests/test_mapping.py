@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import warnings
+
 import networkx as nx
 import numpy as np
 import pytest
 
-from topomap.errors import InputError
+from topomap.errors import InputError, TopomapWarning
 from topomap.evaluation import clustering_report
 from topomap.io.mapfile import save_map
 from topomap.io.sequences import read_sequence
-from topomap.mapping import MapConfig, build_map, region_transitions
+from topomap.mapping import PRESETS, MapConfig, build_map, region_transitions
 
 
 def _join(communities, pieces, piece_groups):
@@ -75,9 +77,15 @@ def test_frames_without_poses_need_merge_none(small_world):
     no_pose = replace(seq, positions=None, headings=None)
     with pytest.raises(InputError, match="odometry merge needs poses"):
         build_map(no_pose, MapConfig(levels=2), quiet=True)
-    m = build_map(no_pose, MapConfig(levels=2, merge="none"), quiet=True)
+    with pytest.warns(TopomapWarning, match="need the odometry merge"):
+        m = build_map(no_pose, MapConfig(levels=2, merge="none"), quiet=True)
     # without merging, regions are the back-merged pieces = the communities
     assert m.n_regions == int(m.communities.max()) + 1
+    # bag-of-words communities are the advised ones without odometry: no warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TopomapWarning)
+        bow = build_map(no_pose, replace(PRESETS["bow"], levels=2, merge="none"), quiet=True)
+    assert bow.n_regions == int(bow.communities.max()) + 1
 
 
 def test_zero_keypoint_frames_do_not_crash(small_world):

@@ -180,7 +180,7 @@ def test_non_utf8_file_names_build_with_and_without_cache(tiny, tmp_path, capsys
     frames.mkdir()
     for i, p in enumerate(sorted((tiny / "images").iterdir())[:40]):
         shutil.copy(p, frames / os.fsdecode(b"f\xff%03d.png" % i))
-    args = ["build", str(frames), "--merge", "none", *_FAST]
+    args = ["build", str(frames), "--merge", "none", "--preset", "bow", *_FAST]
     assert main([*args, "-o", str(tmp_path / "a.map"), "--no-cache"]) == 0
     cache = ["--cache-dir", str(tmp_path / "cache")]
     assert main([*args, "-o", str(tmp_path / "b.map"), *cache]) == 0
@@ -476,8 +476,8 @@ def test_cli_failures_are_one_line(tiny, tiny_map, tmp_path, capsys):
     ones.mkdir()
     for i in range(4):
         cv2.imwrite(str(ones / f"{i}.png"), np.zeros((1, 1, 3), np.uint8))
-    fails("build", str(ones), "-o", str(tmp_path / "m.map"), "--merge", "none", "--no-cache",
-          parts=("0.png", "1 x 1 pixels"))  # fmt: skip
+    fails("build", str(ones), "-o", str(tmp_path / "m.map"), "--merge", "none", "--preset", "bow",
+          "--no-cache", parts=("0.png", "1 x 1 pixels"))  # fmt: skip
     assert not (tmp_path / "m.map").exists()
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import platform
 import time
+import warnings
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -17,7 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from topomap.communities import consensus_communities
-from topomap.errors import InputError
+from topomap.errors import InputError, TopomapWarning
 from topomap.features import MAX_FEATURES, FeatureConfig, extract_features
 from topomap.merge import ROBUST_CONTACT, ROBUST_SHARE, back_merge, merge_pieces, split_regions
 from topomap.similarity import (
@@ -263,7 +264,11 @@ PRESETS: dict[str, MapConfig] = {
         region_contact=0.0,
         consensus=1,
     ),
-    "bow": MapConfig(community_signature="", graph="dense", resolution=1.0, backend="igraph"),
+    # one run of the NumPy Louvain: on the complete graph a consensus of 8 igraph runs takes
+    # 88 s at 3000 frames (benchmarks/bench_build.py), one dense-backend run about 2 s
+    "bow": MapConfig(
+        community_signature="", graph="dense", resolution=1.0, backend="dense", consensus=1
+    ),
     "fast": MapConfig(
         community_signature="", graph="knn", knn=20, resolution=1.0, backend="igraph"
     ),
@@ -413,6 +418,14 @@ def build_map_timed(
 ) -> BuildResult:
     """:func:`build_map` that also reports the seconds spent in each stage."""
     _check_sequence(seq, config)
+    if config.merge == "none" and config.community_signature == "colour-histogram":
+        warnings.warn(
+            "colour-histogram communities are coarse by design and need the odometry merge to "
+            "tell places apart; a map without it is better built with bag-of-words "
+            "communities (--preset bow, or --community-signature '')",
+            TopomapWarning,
+            stacklevel=2,
+        )
     t: dict[str, float] = {}
     clock = time.perf_counter()
 

@@ -110,9 +110,9 @@ def main() -> None:
         ).stdout
         results.append(json.loads(out.strip().splitlines()[-1]))
     stages = list(results[0]["timings"])
-    print(f"\n{'stage':<22}" + "".join(f"{r['mode']:>14}" for r in results))
+    print(f"\n{'stage':<22}" + "".join(f"{r['mode']:>16}" for r in results))
     for s in stages:
-        print(f"{s:<22}" + "".join(f"{r['timings'].get(s, 0):>14.2f}" for r in results))
+        print(f"{s:<22}" + "".join(f"{r['timings'].get(s, 0):>16.2f}" for r in results))
     goals = {"dense": 0.5, "knn": 0.25}
     for r in results:
         t = r["timings"]

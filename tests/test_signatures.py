@@ -494,3 +494,15 @@ def test_tfidf_scorings_rank_alike(world):
     assert np.array_equal(
         np.argsort(-s, axis=1, kind="stable"), np.argsort(-c, axis=1, kind="stable")
     )
+
+
+def test_l1_kernel_does_not_depend_on_threads():
+    from topomap.signatures.common import l1_similarity
+
+    rng = np.random.default_rng(3)
+    a = rng.random((700, 24))
+    b = rng.random((300, 24))
+    one = l1_similarity(a, b, block=64, workers=1)
+    assert np.array_equal(one, l1_similarity(a, b, block=64, workers=3))
+    expect = -np.abs(a[:, None] - b[None]).mean(axis=2)
+    assert np.allclose(one, expect, atol=1e-6)

@@ -267,7 +267,14 @@ def _top_k(s: np.ndarray, k: int) -> np.ndarray:
     better = s > kth
     tie = s == kth
     need = k - better.sum(axis=1, keepdims=True)  # >= 1: the k-th value itself is a tie
-    return better | (tie & (np.cumsum(tie, axis=1) <= need))
+    out = better | tie
+    # only rows with more ties than places left need the first-ties rule (a cumulative count
+    # over every row cost 0.37 of the 0.43 s of this function at 3000 x 3000)
+    crowded = np.flatnonzero(tie.sum(axis=1) > need[:, 0])
+    if crowded.size:
+        t = tie[crowded]
+        out[crowded] = better[crowded] | (t & (np.cumsum(t, axis=1) <= need[crowded]))
+    return out
 
 
 def _context_norms(csr: sp.csr_matrix, frames: int) -> np.ndarray:

@@ -7,6 +7,9 @@ and extract features once.
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 from scipy.spatial.distance import cdist
 
@@ -119,10 +122,15 @@ def labelled_class_ids(classes: dict[int, str], present: np.ndarray) -> np.ndarr
     return np.array(ids, dtype=np.int64)
 
 
-def l1_similarity(a: np.ndarray, b: np.ndarray, *, block: int = 256) -> np.ndarray:
+def l1_similarity(
+    a: np.ndarray, b: np.ndarray, *, block: int = 256, workers: int | None = None
+) -> np.ndarray:
     """(Na, Nb) negative mean absolute difference of rows (higher = more similar).
 
-    Computed by SciPy's C ``cityblock`` distance in row blocks (a few MB of temporaries).
+    Computed by SciPy's C ``cityblock`` distance in row blocks (a few MB of temporaries), the
+    blocks in ``workers`` threads (default: the CPU count; SciPy releases the GIL). Each block
+    is computed alone, so the result does not depend on ``workers``. Two threads on two cores:
+    1.6-1.8x faster on 3000 x 3000 rows of 192 bins (0.50-0.63 s against 0.87-0.98 s).
 
     Examples
     --------
@@ -135,8 +143,18 @@ def l1_similarity(a: np.ndarray, b: np.ndarray, *, block: int = 256) -> np.ndarr
         raise InputError(None, f"signature shapes do not match: {a.shape} vs {b.shape}")
     out = np.empty((len(a), len(b)), dtype=np.float32)
     width = max(1, a.shape[1])
-    for s in range(0, len(a), block):
+
+    def rows(s: int) -> None:
         out[s : s + block] = -cdist(a[s : s + block], b, metric="cityblock") / width
+
+    starts = range(0, len(a), block)
+    n_threads = min(len(starts), workers or os.cpu_count() or 1)
+    if n_threads > 1:
+        with ThreadPoolExecutor(max_workers=n_threads) as pool:
+            list(pool.map(rows, starts))
+    else:
+        for s in starts:
+            rows(s)
     return out
 
 

@@ -23,7 +23,6 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import numpy as np
-from sklearn.cluster import KMeans
 
 from topomap.errors import InputError
 from topomap.io.checks import check_finite, check_offsets, check_shape, meta_int
@@ -261,6 +260,8 @@ class BosvwSignature(_SemanticFeatures):
             if len(x) <= self.k:
                 w = x  # k = n: every descriptor is a word (Flores §4)
             else:
+                from sklearn.cluster import KMeans  # imported when used: 0.9 s
+
                 km = KMeans(n_clusters=self.k, n_init=3, random_state=int(rng.integers(2**31)))
                 w = km.fit(x).cluster_centers_.astype(np.float32)
             words.append(w)

@@ -315,14 +315,14 @@ def test_freiburg_building_unchanged(tmp_path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("world_seed", "floor"), [(3, 0.77), (5, 0.71)])
+@pytest.mark.parametrize(("world_seed", "floor"), [(3, 0.79), (5, 0.71)])
 def test_random_buildings_end_to_end(tmp_path, world_seed, floor) -> None:
     """Two procedural buildings, simulated at 800 frames and mapped with the defaults.
 
-    Measured (Leiden and multilevel Louvain alike): world 3 (loop corridor, 6 places) ARI
-    0.819, 5 regions; world 5 (T corridor, 5 places) ARI 0.759, 3 regions (a room behind
-    another shares its region). The floors leave
-    a margin of about 0.05 for float differences between machines.
+    Measured: world 3 (loop corridor, 6 places) ARI 0.839, 6 regions (multilevel Louvain:
+    0.819, 5 regions); world 5 (T corridor, 5 places) ARI 0.759, 3 regions (a room behind
+    another shares its region). The floors leave a margin of about 0.05 for float
+    differences between machines.
     """
     from topomap.evaluation import clustering_report
     from topomap.io.sequences import read_sequence

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import topomap
@@ -17,3 +19,13 @@ def child_env() -> dict[str, str]:
         "MPLBACKEND": "Agg",
         "PYTHONPATH": root + (os.pathsep + path if path else ""),
     }
+
+
+def cli_process(*argv: str, stdout: int | None = None) -> subprocess.Popen[bytes]:
+    """``python -m topomap.cli ARGV`` started in a child process (stderr piped)."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "topomap.cli", *argv],
+        stdout=stdout,
+        stderr=subprocess.PIPE,
+        env=child_env(),
+    )

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from childproc import child_env
+from childproc import child_env, cli_process
 
 from topomap.cli import main
 from topomap.errors import InputError
@@ -330,25 +330,10 @@ def test_sigterm_during_a_map_save_leaves_no_temporary(tiny_map, tmp_path):
 
 def test_sigterm_during_simulate_leaves_no_partial_folder(tmp_path):
     out = tmp_path / "sim"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "topomap.cli",
-            "simulate",
-            str(out),
-            "--frames",
-            "2000",
-            "--width",
-            "32",
-            "--height",
-            "24",
-            "-q",
-        ],
+    proc = cli_process(
+        "simulate", str(out), "--frames", "2000", "--width", "32", "--height", "24", "-q",
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        env=child_env(),
-    )
+    )  # fmt: skip
     try:
         deadline = time.monotonic() + 120
         while not any((tmp_path).glob(".sim.*.tmp/images/*.png")):
@@ -534,22 +519,8 @@ def test_opencv_errors_are_described():
 
 
 def test_broken_pipe_is_one_line(tiny_map):
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "topomap.cli",
-            "export",
-            str(tiny_map),
-            "--format",
-            "json",
-            "-o",
-            "-",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        env=child_env(),
-    )
+    args = ("export", str(tiny_map), "--format", "json", "-o", "-")
+    proc = cli_process(*args, stdout=subprocess.PIPE)
     assert proc.stdout is not None and proc.stderr is not None
     proc.stdout.close()  # the reader goes away before the output is written
     err = proc.stderr.read().decode()

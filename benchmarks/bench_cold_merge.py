@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from benchcommon import add_param_option, robust_overrides
 from sklearn.metrics import adjusted_rand_score, normalized_mutual_info_score
 
 from topomap.datasets import shared_data_dir
@@ -189,25 +190,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--contact", type=float, default=ROBUST_CONTACT, help="region split, m (robust column)"
     )
     ap.add_argument("--threshold", type=float, default=0.78, help="paper inconsistency cut")
-    ap.add_argument(
-        "--param",
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help=f"override a robust parameter ({', '.join(ROBUST_DEFAULTS)}); repeatable",
-    )
+    add_param_option(ap)
     ap.add_argument("--family", action="store_true", help="also run 24 over-segmentations")
     ap.add_argument("--loo", action="store_true", help="leave-one-out choice of offset_fraction")
     ap.add_argument("--json", action="store_true", help="print one JSON document instead")
     args = ap.parse_args(argv)
 
     trajs = [read_cold_lst(p) for p in _paths(args.paths)]
-    robust = dict(ROBUST_DEFAULTS)
-    for item in args.param:
-        key, _, value = item.partition("=")
-        if key not in robust:
-            raise SystemExit(f"--param {item}: unknown; known: {', '.join(robust)}")
-        robust[key] = float(value)
+    robust = {**ROBUST_DEFAULTS, **robust_overrides(args.param)}
     t0 = time.perf_counter()
     doc = collect(trajs, args, robust)
     doc["seconds"] = time.perf_counter() - t0

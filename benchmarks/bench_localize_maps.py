@@ -1,6 +1,6 @@
 """Localization through real maps: synthetic cross-condition and Corridor.
 
-1. Synthetic world (default 3000 frames, the issue's size): map from the cloudy traverse 0;
+1. Synthetic world (default 3000 frames): map from the cloudy traverse 0;
    queries = every ``--query-step``-th frame of traverse 1 under sunny and night, and of the
    map's own frames (sanity). Methods: exact feature voting (the reference), BoW voting with
    its default search (approximate index over the words) and BoW voting with exact search.

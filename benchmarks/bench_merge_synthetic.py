@@ -58,6 +58,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+from benchcommon import add_param_option, robust_overrides
 from sklearn.metrics import adjusted_rand_score
 
 from topomap.merge import (
@@ -247,22 +248,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--refine", type=float, default=0.0, help="refine_boundaries distance (m)")
     ap.add_argument("--share", type=float, default=ROBUST_SHARE, help="back-merge share")
     ap.add_argument("--contact", type=float, default=ROBUST_CONTACT, help="region split (m)")
-    ap.add_argument(
-        "--param",
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help=f"override a robust parameter ({', '.join(ROBUST_DEFAULTS)}); repeatable",
-    )
+    add_param_option(ap)
     ap.add_argument("--compare", action="store_true", help="also the legacy robust merge")
     ap.add_argument("--json", action="store_true", help="print one JSON document instead")
     args = ap.parse_args(argv)
-    params = {}
-    for item in args.param:
-        key, _, value = item.partition("=")
-        if key not in ROBUST_DEFAULTS:
-            raise SystemExit(f"--param {item}: unknown; known: {', '.join(ROBUST_DEFAULTS)}")
-        params[key] = float(value)
+    params = robust_overrides(args.param)
     worlds = range(args.world_seeds[0], args.world_seeds[1] + 1)
     methods: dict[str, Stage] = {
         "default": stages(refine=args.refine, share=args.share, contact=args.contact, **params),

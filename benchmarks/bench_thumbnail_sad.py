@@ -32,7 +32,12 @@ from scipy.spatial.distance import cdist
 
 from topomap.datasets import shared_data_dir
 from topomap.sequence import seqslam
-from topomap.signatures.thumbnail import _grid, patch_normalise, sad_similarity, thumbnail
+from topomap.signatures.thumbnail import (
+    patch_normalise,
+    power_of_two_grid,
+    sad_similarity,
+    thumbnail,
+)
 
 
 def random_thumbnails(n: int, seed: int, width: int = 64, height: int = 32) -> np.ndarray:
@@ -104,7 +109,9 @@ def bench(n: int, rows: int, repeats: int) -> None:
     )
     lo, hi = min(db.min(), q.min()), max(db.max(), q.max())
     print(f"error vs exact on {rows} x {n}: {errors(new[:rows], exact.astype(np.float64))}")
-    print(f"(values in [{lo:.2f}, {hi:.2f}], grid step {_grid(float(lo), float(hi))[0]})")
+    print(
+        f"(values in [{lo:.2f}, {hi:.2f}], grid step {power_of_two_grid(float(lo), float(hi))[0]})"
+    )
     print()
 
 

@@ -137,13 +137,13 @@ def test_dense_refuses_huge_graphs():
 
 
 def test_igraph_construction_paths_agree():
-    from topomap.communities import _igraph
+    from topomap.communities import to_igraph
 
     s = np.random.default_rng(0).uniform(0.3, 1.0, (7, 7))
     complete = dense_graph((s + s.T) / 2)  # Graph.Full path
     partial = WeightedGraph(7, complete.edges[::2], complete.weights[::2])  # edge-list path
     for g in (complete, partial):
-        ig_graph = _igraph(g)
+        ig_graph = to_igraph(g)
         assert ig_graph.get_edgelist() == [tuple(e) for e in g.edges.tolist()]
         assert np.array_equal(ig_graph.es["weight"], g.weights)
 

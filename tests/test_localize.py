@@ -8,14 +8,18 @@ import json
 import numpy as np
 import pytest
 
-import topomap.localize as L
+import topomap.region_vocabularies as RV
 from topomap.errors import InputError
+from topomap.kernels import index as IX
+from topomap.kernels import kmeans as KM
+from topomap.kernels import nn as NN
 from topomap.localize import (
     FeatureVotingLocalizer,
     Localization,
     RegionBowLocalizer,
     localization_accuracy,
     regions_to_places,
+    voting,
 )
 from topomap.types import FeatureSet
 
@@ -215,16 +219,16 @@ def test_region_ratio_scope_votes_like_the_nearest_neighbour(binary, search):
     plain = FeatureVotingLocalizer(search=search).fit(x, regions, binary)
     scoped = FeatureVotingLocalizer(search=search, ratio=0.9, ratio_scope="region")
     scoped.fit(x, regions, binary)
-    v_plain, v_scoped = plain._votes(q), scoped._votes(q)
+    v_plain, v_scoped = plain.votes(q), scoped.votes(q)
     voted = v_scoped >= 0
     assert 0 < voted.sum() < len(q)
     np.testing.assert_array_equal(v_scoped[voted], v_plain[voted])
     # the per-region minima agree with brute force
-    g = scoped._index.group_minima(L._prep_queries(q, binary), scoped._row_region, 5)
+    g = scoped.index.group_minima(NN.prep_queries(q, binary), scoped.row_regions_, 5)
     ref = brute_force(q, np.asarray(x)[np.argsort(regions, kind="stable")], binary)
     if not binary:
         ref = ref - (q.astype(np.float64) ** 2).sum(1)[:, None]
-    ref_g = np.stack([ref[:, scoped._row_region == r].min(1) for r in range(5)], axis=1)
+    ref_g = np.stack([ref[:, scoped.row_regions_ == r].min(1) for r in range(5)], axis=1)
     if search == "exact":
         np.testing.assert_allclose(g, ref_g, rtol=1e-4, atol=1e-2)
     else:  # probed cells only: never below the true minimum
@@ -263,7 +267,7 @@ def test_exact_search_matches_brute_force(binary, width):
         x = rng.normal(size=(300, width)).astype(np.float32)
         q = rng.normal(size=(40, width)).astype(np.float32)
     ref = brute_force(q, x, binary)
-    best = L._ExactIndex(x, binary).search(L._prep_queries(q, binary), two=True)
+    best = IX.ExactIndex(x, binary).search(NN.prep_queries(q, binary), two=True)
     d1, d2 = best.d1, best.d2
     if not binary:
         qq = (q.astype(np.float64) ** 2).sum(1)
@@ -282,8 +286,8 @@ def test_approx_with_all_cells_probed_is_exact(binary):
     x, _, _ = clustered(rng, 5, 80, binary, 32 if binary else 8)
     q = x[rng.choice(len(x), 60, replace=False)]
     q = q ^ 1 if binary else q + 0.1
-    exact = L._ExactIndex(x, binary).search(L._prep_queries(q, binary), two=True)
-    ivf = L._IVFIndex(x, binary, n_probe=10_000, seed=0).search(L._prep_queries(q, binary), True)
+    exact = IX.ExactIndex(x, binary).search(NN.prep_queries(q, binary), two=True)
+    ivf = IX.IVFIndex(x, binary, n_probe=10_000, seed=0).search(NN.prep_queries(q, binary), True)
     assert (exact.i1 == ivf.i1).all()
     np.testing.assert_allclose(exact.d1, ivf.d1, rtol=1e-5, atol=1e-3)
     np.testing.assert_allclose(exact.d2, ivf.d2, rtol=1e-5, atol=1e-3)
@@ -309,8 +313,8 @@ def test_approx_recall_on_random_descriptors():
     rng = np.random.default_rng(4)
     x = rng.integers(0, 256, (5000, 32), dtype=np.uint8)
     q = x[:500] ^ np.packbits(rng.random((500, 256)) < 0.1, axis=1)  # ~26 bits of noise
-    exact = L._ExactIndex(x, True).search(L._prep_queries(q, True), two=False)
-    ivf = L._IVFIndex(x, True, n_probe=8, seed=0).search(L._prep_queries(q, True), False)
+    exact = IX.ExactIndex(x, True).search(NN.prep_queries(q, True), two=False)
+    ivf = IX.IVFIndex(x, True, n_probe=8, seed=0).search(NN.prep_queries(q, True), False)
     assert (exact.i1 == np.arange(500)).all()
     assert np.mean(ivf.i1 == exact.i1) > 0.5  # uniform random bits: the worst case for cells
 
@@ -335,10 +339,10 @@ def test_vocabulary_sizes_per_region():
 
 
 def test_allocation_of_words_to_cells():
-    k = L._allocate(10, np.array([1, 3, 30, 6]))
+    k = RV.allocate(10, np.array([1, 3, 30, 6]))
     assert k.sum() == 10 and (k >= 1).all() and (k <= [1, 3, 30, 6]).all()
     assert k.tolist() == [1, 1, 7, 1]
-    assert L._allocate(4, np.array([1, 1, 1, 100])).tolist() == [1, 1, 1, 1]
+    assert RV.allocate(4, np.array([1, 1, 1, 100])).tolist() == [1, 1, 1, 1]
 
 
 def test_allocation_properties():
@@ -346,7 +350,7 @@ def test_allocation_properties():
     for _ in range(20):
         sizes = rng.integers(1, 300, rng.integers(1, 200))
         total = int(rng.integers(len(sizes), sizes.sum() + 1))
-        k = L._allocate(total, sizes)
+        k = RV.allocate(total, sizes)
         assert k.sum() == total and (k >= 1).all() and (k <= sizes).all()
         share = total * sizes / sizes.sum()
         assert (k <= np.maximum(np.ceil(share), 1)).all()  # never more than rounded up
@@ -359,7 +363,7 @@ def test_partition_is_a_partition_into_small_leaves(binary, leaf):
     rng = np.random.default_rng(15)
     x, _, _ = clustered(rng, 5, 120, binary, 32 if binary else 8)
     x = np.vstack([x, np.repeat(x[:1], 50, axis=0)])  # 50 duplicates: splits must still end
-    leaves = L._partition(x, binary, np.random.default_rng(0), leaf)
+    leaves = RV.partition(x, binary, np.random.default_rng(0), leaf)
     rows = np.concatenate(leaves)
     assert np.array_equal(np.sort(rows), np.arange(len(x)))
     assert all(0 < len(c) <= leaf for c in leaves)
@@ -368,7 +372,7 @@ def test_partition_is_a_partition_into_small_leaves(binary, leaf):
 def test_partition_keeps_tight_clusters_together():
     rng = np.random.default_rng(16)
     x, _, _ = clustered(rng, 8, 30, True, 32)  # 8 clusters of 30, far apart
-    leaves = L._partition(x, True, np.random.default_rng(1), 30)
+    leaves = RV.partition(x, True, np.random.default_rng(1), 30)
     assert sorted(len(c) for c in leaves) == [30] * 8
     assert all(len(np.unique(c // 30)) == 1 for c in leaves)
 
@@ -378,12 +382,12 @@ def test_partition_along_exact_case():
     paths = np.array(
         [[0, 0], [0, 0], [0, 1], [0, 1], [0, 2], [0, 3], [1, 4], [1, 4]], dtype=np.int64
     )
-    leaves, big = L._partition_along(paths, 4)
+    leaves, big = RV.partition_along(paths, 4)
     # node 1 fits whole; node 0 is cut by level 2 and its children packed in sibling order
     assert [c.tolist() for c in leaves] == [[6, 7], [0, 1, 2, 3], [4, 5]]
     assert big == []
     # a word holding more rows than a leaf is handed back for the k-means partition
-    leaves, big = L._partition_along(np.zeros((5, 2), np.int64), 3)
+    leaves, big = RV.partition_along(np.zeros((5, 2), np.int64), 3)
     assert leaves == [] and [b.tolist() for b in big] == [[0, 1, 2, 3, 4]]
 
 
@@ -393,7 +397,7 @@ def test_partition_along_properties(leaf):
     level1 = rng.integers(0, 4, 300)
     paths = np.stack([level1, level1 * 10 + rng.integers(0, 10, 300)], axis=1)
     paths = np.hstack([paths, paths[:, 1:] * 7 + rng.integers(0, 7, (300, 1))])
-    leaves, big = L._partition_along(paths, leaf)
+    leaves, big = RV.partition_along(paths, leaf)
     rows = np.concatenate(leaves + big)
     assert np.array_equal(np.sort(rows), np.arange(300))  # a partition of the rows
     assert all(0 < len(c) <= leaf for c in leaves)
@@ -435,8 +439,8 @@ def test_grouped_nearest_matches_brute_force(binary, monkeypatch):
     ks = np.array([1, 5, 1, 12, 3])
     centres = x[rng.choice(500, ks.sum(), replace=False)]
     centres[1] = centres[2]  # a tie inside group 1: the lowest index wins
-    monkeypatch.setattr(L, "_GROUP_BATCH", 256)  # several batches, groups cut into pieces
-    got = L._grouped_nearest(L._prep_queries(x, binary), groups, centres, ks, binary)
+    monkeypatch.setattr(KM, "GROUP_BATCH", 256)  # several batches, groups cut into pieces
+    got = KM.grouped_nearest(NN.prep_queries(x, binary), groups, centres, ks, binary)
     starts = np.r_[0, np.cumsum(ks)]
     for g, rows in enumerate(groups):
         ref = brute_force(x[rows], centres[starts[g] : starts[g + 1]], binary)
@@ -457,8 +461,8 @@ def test_grouped_plusplus_draws_distinct_rows_of_each_group(binary):
     valid = np.ones((3, 10), bool)
     valid[0, 4:] = False  # a group of 4 rows (the rest is padding)
     ks = np.array([4, 3, 9])
-    prepared = L._prep_queries(x.reshape(30, -1), binary).reshape(3, 10, -1)
-    seeds = L._grouped_plusplus(prepared, valid, ks, binary, np.random.default_rng(0))
+    prepared = NN.prep_queries(x.reshape(30, -1), binary).reshape(3, 10, -1)
+    seeds = KM.grouped_plusplus(prepared, valid, ks, binary, np.random.default_rng(0))
     assert seeds.shape == (3, 9)
     for g in range(3):
         s = seeds[g, : ks[g]]
@@ -474,13 +478,13 @@ def test_grouped_kmeans_words_do_not_depend_on_the_batches_of_lloyd_steps(binary
     x = x.astype(np.uint8 if binary else np.float32)
     groups = np.array_split(rng.permutation(600), [5, 130, 131, 400])
     ks = np.array([2, 40, 1, 80, 60])
-    monkeypatch.setattr(L, "_SEED_BATCH", 300)  # groups seeded in several batches
+    monkeypatch.setattr(KM, "SEED_BATCH", 300)  # groups seeded in several batches
 
     def fit() -> np.ndarray:
-        return L._grouped_kmeans(x, groups, ks, binary, np.random.default_rng(0), 3, plusplus=True)
+        return KM.grouped_kmeans(x, groups, ks, binary, np.random.default_rng(0), 3, plusplus=True)
 
     ref = fit()
-    monkeypatch.setattr(L, "_GROUP_BATCH", 1)  # every group alone in its Lloyd batch
+    monkeypatch.setattr(KM, "GROUP_BATCH", 1)  # every group alone in its Lloyd batch
     np.testing.assert_array_equal(fit(), ref)
     assert ref.shape == (ks.sum(), x.shape[1])
     lone = int(np.r_[0, np.cumsum(ks)][2])  # the one-row group keeps its row as its word
@@ -493,7 +497,7 @@ def test_grouped_kmeans_finds_the_majorities_of_separate_clusters():
     g2 = [np.stack([with_bits(100), with_bits(104)]), np.stack([with_bits(200)] * 3)]
     x = np.vstack(g1 + g2)
     groups = [np.arange(5), np.arange(5, 10)]
-    words = L._grouped_kmeans(
+    words = KM.grouped_kmeans(
         x, groups, np.array([2, 2]), True, np.random.default_rng(3), 10, plusplus=True
     )
     majority = [np.packbits(np.unpackbits(c, axis=1).sum(0) * 2 >= len(c)) for c in g1 + g2]
@@ -618,7 +622,7 @@ def test_seeded_determinism(binary):
 
 @pytest.mark.parametrize("make", LOCALIZERS)
 def test_localize_many_equals_frame_by_frame(make, monkeypatch):
-    monkeypatch.setattr(L, "_BATCH", 50)  # several batches, frames cut at batch boundaries
+    monkeypatch.setattr(voting, "QUERY_BATCH", 50)  # several batches, frames cut at their ends
     rng = np.random.default_rng(10)
     x, regions, _ = clustered(rng, 4, 100, True, 32)
     q = x[rng.permutation(len(x))[:240]] ^ 3
@@ -715,10 +719,10 @@ def test_default_searches_and_lazy_index():
     assert args.search is None  # MapLocalizer: each method's own default
     x, regions = two_region_binary_map()
     bow = RegionBowLocalizer().fit(x, regions, True)
-    assert bow._built is None  # a map build stores vocabularies and never pays for an index
-    assert bow.build_index() is bow and isinstance(bow._built, L._IVFIndex)
+    assert not bow.index_built  # a map build stores vocabularies and never pays for an index
+    assert bow.build_index() is bow and isinstance(bow.index, IX.IVFIndex)
     assert isinstance(
-        FeatureVotingLocalizer().fit(x, regions, True).build_index()._built, L._ExactIndex
+        FeatureVotingLocalizer().fit(x, regions, True).build_index().index, IX.ExactIndex
     )
 
 

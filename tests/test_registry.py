@@ -11,14 +11,27 @@ from topomap.errors import InputError
 from topomap.registry import Registry
 
 
-def test_register_create_and_unknown_name():
+def test_add_get_and_unknown_name():
     r: Registry[int] = Registry("things")
-    r.register("one")(lambda: 1)
-    assert r.create("one") == 1 and "one" in r and list(r) == ["one"]
+    assert r.add("one", 1) == 1
+    assert r.get("one") == 1 and "one" in r and list(r) == ["one"] and r.names() == ["one"]
     with pytest.raises(InputError, match="unknown things 'two' \\(choices: one\\)"):
         r.get("two")
     with pytest.raises(ValueError, match="already registered"):
-        r.register("one")(lambda: 2)
+        r.add("one", 2)
+    r.add("one", 1)  # the same entry again is no conflict
+    with pytest.raises(ValueError, match="bad things name"):
+        r.add(" one", 3)
+
+
+def test_decorator_registers_the_object_unchanged():
+    r: Registry[type] = Registry("things")
+
+    @r.register("cls")
+    class Thing:
+        pass
+
+    assert r.get("cls") is Thing
 
 
 def test_third_party_entry_point_is_loaded(monkeypatch):
@@ -35,4 +48,4 @@ def test_third_party_entry_point_is_loaded(monkeypatch):
     monkeypatch.setattr(registry_module, "entry_points", fake_entry_points)
     r: Registry[object] = Registry("things")
     assert "plugin" in r
-    assert r.create("plugin", width=16).width == 16
+    assert r.get("plugin")(width=16).width == 16

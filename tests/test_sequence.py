@@ -34,7 +34,7 @@ from topomap.sequence import (
     transition_templates,
     window_dtw,
 )
-from topomap.sequence.search import _offsets
+from topomap.sequence.search import window_offsets
 from topomap.sequence.synthetic import toy_traverse, toy_world
 
 # ----------------------------------------------------------------------------- references
@@ -55,7 +55,7 @@ def seqslam_reference(d, *, ds, v_min, v_max, n_velocities, enhance_window, anch
     """(db, Q) brute-force trajectory scores: every query, db frame, velocity, offset."""
     e = enhance_contrast(d, enhance_window).astype(np.float64)
     n_db, n_q = d.shape
-    ks = _offsets(ds, anchor)
+    ks = window_offsets(ds, anchor)
     vs = np.linspace(v_min, v_max, n_velocities) if n_velocities > 1 else np.array([v_min])
     out = np.full((n_db, n_q), np.inf)
     for q in range(n_q):

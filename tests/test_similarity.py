@@ -81,13 +81,13 @@ def test_knn_with_all_neighbours_equals_dense(rng):
     n=st.integers(2, 60), k=st.integers(1, 12), levels=st.integers(1, 4), seed=st.integers(0, 999)
 )
 def test_top_k_is_the_stable_sort_cut_at_k(n, k, levels, seed):
-    from topomap.similarity import _top_k
+    from topomap.kernels.nn import top_k_mask
 
     rng = np.random.default_rng(seed)
     s = rng.integers(0, levels, (5, n)).astype(np.float32)  # few levels: ties everywhere
     s[0, 0] = -np.inf
     k = min(k, n)
-    got = _top_k(s, k)
+    got = top_k_mask(s, k)
     expect = np.zeros_like(got)
     np.put_along_axis(expect, np.argsort(-s, axis=1, kind="stable")[:, :k], True, axis=1)
     np.testing.assert_array_equal(got, expect)
@@ -165,9 +165,9 @@ def test_context_similarity_matrix_equals_windows_then_similarity(rng):
 
 @pytest.mark.parametrize("n, frames", [(1, 0), (1, 3), (2, 1), (6, 2), (6, 9)])
 def test_window_sums_are_the_clipped_window_totals(rng, n, frames):
-    from topomap.similarity import _window_sums
+    from topomap.similarity import window_sums
 
     a = rng.random((n, 3))
     expect = np.stack([a[max(0, i - frames) : i + frames + 1].sum(axis=0) for i in range(n)])
-    np.testing.assert_allclose(_window_sums(a, frames, 0), expect, rtol=1e-12)
-    np.testing.assert_allclose(_window_sums(a.T.copy(), frames, 1), expect.T, rtol=1e-12)
+    np.testing.assert_allclose(window_sums(a, frames, 0), expect, rtol=1e-12)
+    np.testing.assert_allclose(window_sums(a.T.copy(), frames, 1), expect.T, rtol=1e-12)

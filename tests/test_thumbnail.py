@@ -16,7 +16,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from topomap.errors import InputError
-from topomap.signatures.thumbnail import _grid, patch_normalise, sad_similarity, thumbnail
+from topomap.signatures.thumbnail import (
+    patch_normalise,
+    power_of_two_grid,
+    sad_similarity,
+    thumbnail,
+)
 
 
 def brute_sad(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -84,7 +89,7 @@ def test_bound_holds_for_any_range(na, nb, w, scale, offset, seed):
 def test_grid_is_the_finest_power_of_two_that_fits(lo, span):
     hi = float(np.float32(lo + span))
     lo = float(np.float32(lo))
-    h, o = _grid(lo, hi)
+    h, o = power_of_two_grid(lo, hi)
     assert np.log2(h) == round(np.log2(h))  # a power of two
     assert 0 <= np.rint(lo / h) - o and np.rint(hi / h) - o <= 255  # every value fits
     if hi > lo:

@@ -356,7 +356,7 @@ def _listeners(port: int) -> set[str]:
 def test_serve_binds_loopback_only_and_cleans_up(analytics_off) -> None:
     with viz.serve(demo_map(30)) as server:
         server.wait_ready(timeout=30)
-        tmp = server._cleanup[-1]
+        tmp = server.temp_paths[-1]
         assert (tmp / "map.rrd").is_file()
         for port in (server.web_port, server.grpc_port):
             # 0100007F is 127.0.0.1 in /proc's little-endian hex

@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 
 from topomap.errors import InputError, MapFileError
 from topomap.io.bundle import save_bundle
-from topomap.vocabulary import VocabularyTree, _cluster_centres, flat_words
+from topomap.kernels.kmeans import cluster_centres
+from topomap.vocabulary import VocabularyTree, flat_words
 
 
 def _brute_path(voc: VocabularyTree, x: np.ndarray) -> np.ndarray:
@@ -110,7 +111,7 @@ def test_cluster_update_matches_numpy(rng, n_keys):
     x = _binary(rng, 3000, p=0.3)
     rows = rng.choice(3000, 2500, replace=False)
     key = rng.integers(0, n_keys, len(rows)) * 7  # sparse key values, some absent
-    present, centres = _cluster_centres(x.view(np.uint64), rows, key, True)
+    present, centres = cluster_centres(x.view(np.uint64), rows, key, True)
     assert present.tolist() == np.unique(key).tolist()
     for k, c in zip(present, centres, strict=True):
         members = x[rows[key == k]]
@@ -118,7 +119,7 @@ def test_cluster_update_matches_numpy(rng, n_keys):
         expected = np.packbits(2 * votes >= len(members))
         np.testing.assert_array_equal(c.view(np.uint8), expected)
     xf = rng.random((3000, 3), dtype=np.float32)
-    present, means = _cluster_centres(xf, rows, key, False)
+    present, means = cluster_centres(xf, rows, key, False)
     for k, c in zip(present, means, strict=True):
         np.testing.assert_allclose(c, xf[rows[key == k]].mean(axis=0), rtol=1e-5)
 
@@ -431,7 +432,7 @@ def test_same_tree_and_words_whatever_the_threads(rng, binary):
             np.testing.assert_array_equal(ca, cb)
         np.testing.assert_array_equal(words_a, words_b)
         assert (vec_a != vec_b).nnz == 0
-        b._chunk = 97  # small descent chunks: the rows go down in several threads
+        b.descent_chunk = 97  # small descent chunks: the rows go down in several threads
         np.testing.assert_array_equal(b.words(x), words_a)
     assert len(a.level_centres_[1]) > 5  # several groups at level 2 were split in parts
 

@@ -15,7 +15,6 @@ The NumPy ``dense`` backend draws its node orders from ``np.random.default_rng(s
 from __future__ import annotations
 
 import random
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -56,6 +55,7 @@ class CommunityBackend(Protocol):
     ) -> list[np.ndarray]: ...
 
 
+# name -> backend function; built-ins: topomap.plugins
 BACKENDS: Registry[CommunityBackend] = Registry("community_backends")
 
 
@@ -85,7 +85,7 @@ def _is_complete(graph: WeightedGraph) -> bool:
     return bool(np.all(i < j) and np.all(np.diff(i * n + j) > 0))
 
 
-def _igraph(graph: WeightedGraph):
+def to_igraph(graph: WeightedGraph):
     import igraph as ig
 
     # building from Python lists dominated the backend on dense graphs (3000 frames: ~3 s of
@@ -150,10 +150,9 @@ def _modularity(
     return float(inside / m - resolution * np.sum((degree / (2 * m)) ** 2))
 
 
-@BACKENDS.register("igraph")
 def igraph_multilevel(graph: WeightedGraph, *, resolution: float, seed: int) -> list[np.ndarray]:
     """igraph's C multilevel Louvain (what the reference implementation called)."""
-    g = _igraph(graph)
+    g = to_igraph(graph)
     with _SeededIgraphRNG(seed):
         levels = g.community_multilevel(weights="weight", return_levels=True, resolution=resolution)
     return [np.asarray(lv.membership, dtype=np.int64) for lv in levels]
@@ -234,7 +233,6 @@ def _move_nodes(
     return comm if moved else None
 
 
-@BACKENDS.register("dense")
 def dense_louvain(graph: WeightedGraph, *, resolution: float, seed: int) -> list[np.ndarray]:
     """Blondel et al.'s multilevel Louvain in NumPy on the dense adjacency matrix.
 
@@ -298,7 +296,6 @@ def dense_louvain(graph: WeightedGraph, *, resolution: float, seed: int) -> list
     return levels
 
 
-@BACKENDS.register("python-louvain")
 def python_louvain(graph: WeightedGraph, *, resolution: float, seed: int) -> list[np.ndarray]:
     """python-louvain (``community.generate_dendrogram``), the design card's package."""
     import community as community_louvain
@@ -314,7 +311,6 @@ def python_louvain(graph: WeightedGraph, *, resolution: float, seed: int) -> lis
     return out
 
 
-@BACKENDS.register("networkx")
 def networkx_louvain(graph: WeightedGraph, *, resolution: float, seed: int) -> list[np.ndarray]:
     """networkx's ``louvain_partitions`` (pure Python; slow on dense graphs)."""
     import networkx as nx
@@ -331,10 +327,9 @@ def networkx_louvain(graph: WeightedGraph, *, resolution: float, seed: int) -> l
     return out
 
 
-@BACKENDS.register("leiden")
 def igraph_leiden(graph: WeightedGraph, *, resolution: float, seed: int) -> list[np.ndarray]:
     """Leiden (Traag et al. 2019) on the modularity objective, iterated to convergence."""
-    g = _igraph(graph)
+    g = to_igraph(graph)
     with _SeededIgraphRNG(seed):
         part = g.community_leiden(
             objective_function="modularity",
@@ -376,7 +371,7 @@ def detect_communities(
     if graph.weights.size == 0:
         # no edges: every frame is its own community
         return Communities(np.arange(n, dtype=np.int64), 0.0, 1, backend)
-    fn: Callable[..., list[np.ndarray]] = BACKENDS.get(backend)
+    fn = BACKENDS.get(backend)
     # a backend that finds no improving move returns no level: every frame stays alone
     levels = fn(graph, resolution=resolution, seed=seed) or [np.arange(n, dtype=np.int64)]
     strength = _strength(graph)

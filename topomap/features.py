@@ -90,7 +90,8 @@ class Detector(Protocol):
     def detect(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...
 
 
-DETECTORS: Registry[Detector] = Registry("detectors")
+# name -> factory(n_features=...) of a Detector; built-ins: topomap.plugins
+DETECTORS: Registry[Callable[..., Detector]] = Registry("detectors")
 
 
 class OpenCVDetector:
@@ -137,7 +138,6 @@ class OpenCVDetector:
         return xy[order], resp[order], size[order], np.ascontiguousarray(desc[order], dtype=dtype)
 
 
-@DETECTORS.register("orb")
 def orb(n_features: int = 300) -> Detector:
     """ORB, 256-bit binary descriptors (32 bytes), Hamming distance."""
     # ORB spreads nfeatures over its pyramid levels, so ORB(f) is not the f strongest:
@@ -151,7 +151,6 @@ def orb(n_features: int = 300) -> Detector:
     )
 
 
-@DETECTORS.register("sift")
 def sift(n_features: int = 300) -> Detector:
     """SIFT, 128-D float descriptors, L2 distance (the float stand-in for SURF)."""
     return OpenCVDetector(
@@ -163,23 +162,20 @@ def sift(n_features: int = 300) -> Detector:
     )
 
 
-if hasattr(cv2, "AKAZE_create"):
-
-    @DETECTORS.register("akaze")
-    def akaze(n_features: int = 300) -> Detector:
-        """AKAZE, 486-bit binary MLDB descriptors (61 bytes), Hamming distance."""
-        return OpenCVDetector(
-            "akaze",
-            cv2.AKAZE_create,
-            binary=True,
-            descriptor_width=61,
-            n_features=n_features,
-        )
+def akaze(n_features: int = 300) -> Detector:
+    """AKAZE, 486-bit binary MLDB descriptors (61 bytes), Hamming distance."""
+    return OpenCVDetector(
+        "akaze",
+        cv2.AKAZE_create,
+        binary=True,
+        descriptor_width=61,
+        n_features=n_features,
+    )
 
 
 def make_detector(config: FeatureConfig) -> Detector:
     """Instantiate the detector of ``config``."""
-    return DETECTORS.create(config.detector, n_features=config.n_features)
+    return DETECTORS.get(config.detector)(n_features=config.n_features)
 
 
 def to_grey(image: np.ndarray) -> np.ndarray:

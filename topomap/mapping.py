@@ -21,6 +21,7 @@ from topomap.communities import consensus_communities
 from topomap.errors import InputError, TopomapWarning
 from topomap.features import MAX_FEATURES, FeatureConfig, extract_features
 from topomap.merge import ROBUST_CONTACT, ROBUST_SHARE, back_merge, merge_pieces, split_regions
+from topomap.region_vocabularies import fit_region_vocabularies
 from topomap.similarity import (
     context_similarity_matrix,
     dense_graph,
@@ -519,15 +520,17 @@ def build_map_timed(
     transitions = region_transitions(regions)
     region_vocabularies = None
     if config.region_vocabulary_alpha > 0:
-        from topomap.localize import RegionBowLocalizer
-
         desc_regions = regions[features.frame_of_row()]
-        loc = RegionBowLocalizer(alpha=config.region_vocabulary_alpha, seed=config.seed)
         # the map's vocabulary tree already partitions the descriptors: cutting regions
-        # along it saves a third of the cost of their vocabularies (RegionBowLocalizer Notes)
+        # along it saves a third of the cost of their vocabularies (region_vocabularies)
         paths = None if vocab is None or words is None else vocab.ancestors(words)
-        region_vocabularies = loc.fit(
-            features.descriptors, desc_regions, features.binary, paths=paths
+        region_vocabularies = fit_region_vocabularies(
+            features.descriptors,
+            desc_regions,
+            features.binary,
+            alpha=config.region_vocabulary_alpha,
+            seed=config.seed,
+            paths=paths,
         ).to_arrays()
     lap("region_vocabularies")
 

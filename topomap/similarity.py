@@ -14,6 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from topomap.errors import InputError
+from topomap.kernels.nn import top_k_mask
 
 #: The smallest S (orthogonal unit vectors, or an empty signature against anything).
 S_MIN = 1.0 - np.sqrt(2.0) / 2.0
@@ -139,7 +140,7 @@ def similarity_matrix(
     return distance_to_similarity(_gram(vectors, b))
 
 
-def _window_sums(a: np.ndarray, frames: int, axis: int) -> np.ndarray:
+def window_sums(a: np.ndarray, frames: int, axis: int) -> np.ndarray:
     """Sums of ``a`` over [i - frames, i + frames] along ``axis`` (cut at the ends).
 
     Shifted adds, 2·frames passes: for the short windows used (a few frames) 3-7x faster
@@ -189,7 +190,7 @@ def context_similarity_matrix(vectors: sp.csr_matrix | np.ndarray, frames: int) 
         return similarity_matrix(vectors)
     gram = vectors @ vectors.T
     gram = gram.toarray() if sp.issparse(gram) else np.asarray(gram)
-    gram = _window_sums(_window_sums(gram.astype(np.float64), frames, 0), frames, 1)
+    gram = window_sums(window_sums(gram.astype(np.float64), frames, 0), frames, 1)
     norm = np.sqrt(np.clip(np.diagonal(gram), 0.0, None))
     scale = np.divide(1.0, norm, out=np.zeros_like(norm), where=norm > 0)
     dot = gram * scale[:, None]
@@ -257,26 +258,6 @@ def dense_graph(similarity: np.ndarray) -> WeightedGraph:
     return WeightedGraph(n, np.stack([i[keep], j[keep]], axis=1).astype(np.int64), w[keep])
 
 
-def _top_k(s: np.ndarray, k: int) -> np.ndarray:
-    """(B, N) bool: each row's ``k`` largest entries, ties going to the smaller index.
-
-    The same set as a stable argsort of ``-s`` cut at ``k``, from one partition and a few
-    passes instead of a sort (3000 columns: ~6x faster). ``s`` must have no NaN.
-    """
-    kth = -np.partition(-s, k - 1, axis=1)[:, k - 1 : k]  # the k-th largest value of each row
-    better = s > kth
-    tie = s == kth
-    need = k - better.sum(axis=1, keepdims=True)  # >= 1: the k-th value itself is a tie
-    out = better | tie
-    # only rows with more ties than places left need the first-ties rule (a cumulative count
-    # over every row cost 0.37 of the 0.43 s of this function at 3000 x 3000)
-    crowded = np.flatnonzero(tie.sum(axis=1) > need[:, 0])
-    if crowded.size:
-        t = tie[crowded]
-        out[crowded] = better[crowded] | (t & (np.cumsum(t, axis=1) <= need[crowded]))
-    return out
-
-
 def _context_norms(csr: sp.csr_matrix, frames: int) -> np.ndarray:
     """L2 norms of the summed windows of :func:`temporal_context` (before normalising)."""
     summed = sp.csr_matrix(_window_matrix(csr.shape[0], frames) @ csr.astype(np.float64))
@@ -339,15 +320,15 @@ def knn_graph(
         elif context:
             # the block's windows reach `context` rows beyond it (cut at the sequence ends)
             lo, hi = max(0, start - context), min(n, stop + context)
-            gram = _window_sums(_gram(csr[lo:hi], csr).astype(np.float64), context, 1)
-            gram = _window_sums(gram, context, 0)[start - lo : stop - lo]
+            gram = window_sums(_gram(csr[lo:hi], csr).astype(np.float64), context, 1)
+            gram = window_sums(gram, context, 0)[start - lo : stop - lo]
             gram *= scale[start:stop, None]
             gram *= scale[None, :]
             s = distance_to_similarity(gram.astype(np.float32))
         else:
             s = distance_to_similarity(_gram(csr[start:stop], csr))
         s[np.arange(stop - start), np.arange(start, stop)] = -np.inf  # no self-loops
-        r, c = np.nonzero(_top_k(s, k))
+        r, c = np.nonzero(top_k_mask(s, k))
         rows.append(r + start)
         cols.append(c)
         vals.append(s[r, c])

@@ -41,6 +41,8 @@ import scipy.sparse as sp
 from topomap.errors import InputError, MapFileError
 from topomap.io.bundle import BundleLimits, load_bundle, save_bundle
 from topomap.io.checks import Shaped, check_finite, check_range, check_shape, meta_int
+from topomap.kernels.kmeans import cluster_centres
+from topomap.kernels.nn import hamming_rows, popsum, sqdist_rows
 from topomap.progress import progress
 
 __all__ = ["VocabularyTree", "flat_words"]
@@ -155,29 +157,6 @@ def _word_counts(words: np.ndarray, off: np.ndarray, n_words: int) -> _WordCount
 # distance kernels (shared by training and descent, so both break ties the same way)
 
 
-def _popsum(pc: np.ndarray) -> np.ndarray:
-    """Sum of per-uint64 popcounts (uint8) over the last axis: uint16 for 4 words, else uint32."""
-    if pc.shape[-1] == 4 and pc.flags.c_contiguous:
-        # 32-byte descriptors (ORB): add the four counts as two uint16 lanes, which is 2-3x
-        # faster than a reduction over an axis of length 4. Each count is <= 64, so the byte
-        # sums are <= 128 and never carry into the next byte.
-        v = pc.view(np.uint16)
-        t = v[..., 0] + v[..., 1]
-        return (t & 0xFF) + (t >> 8)
-    return pc.sum(axis=-1, dtype=np.uint32)
-
-
-def _hamming_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise Hamming distances of two (n, W) uint64 arrays, as float64."""
-    return _popsum(np.bitwise_count(a ^ b)).astype(np.float64)
-
-
-def _sqdist_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise squared L2 distances of two (n, D) float32 arrays, as float64."""
-    d = a - b
-    return np.einsum("nd,nd->n", d, d).astype(np.float64)
-
-
 def _key_dtype(width: int, n_ids: int) -> tuple[type[np.unsignedinteger], int]:
     """Key dtype and shift for ``distance << shift | id`` with ids < n_ids, 8·width-bit words."""
     shift = max(1, (n_ids - 1).bit_length())
@@ -203,7 +182,7 @@ def _nearest_binary(
     else:
         c = blocks.take(node, axis=1)  # the method: np.take's wrapper costs ~1 µs a call
         np.bitwise_xor(c, x, out=c)
-    key = _popsum(np.bitwise_count(c)).astype(ids.dtype)
+    key = popsum(np.bitwise_count(c)).astype(ids.dtype)
     key <<= shift
     key |= ids
     return np.minimum.reduce(key, axis=0) & ((1 << shift) - 1)
@@ -271,64 +250,6 @@ class _Kernel:
 # training
 
 
-def _cluster_centres(
-    x: np.ndarray, rows: np.ndarray, key: np.ndarray, binary: bool
-) -> tuple[np.ndarray, np.ndarray]:
-    """Centres of the clusters of rows ``x[rows]`` labelled ``key``: (keys present, centres).
-
-    Binary: bitwise majority, a bit is set when at least half of the members have it (DBoW2's
-    ``>= ceil(n/2)`` rule). Members are sorted by cluster and their bits summed along
-    contiguous rows of a transposed copy (``reduceat`` over axis 0 of a (n, W) array is ~10x
-    slower), eight counters at a time in the byte lanes of uint64 words (SWAR), in blocks of
-    at most 255 members so a lane never overflows. Float: the mean (pass float64 ``x`` to
-    accumulate in float64).
-    """
-    order = np.argsort(key)
-    ks = key[order]
-    new = np.empty(len(ks), bool)
-    new[0] = True
-    np.not_equal(ks[1:], ks[:-1], out=new[1:])
-    starts = np.flatnonzero(new)
-    sizes = np.diff(starts, append=len(ks))
-    members = rows[order]
-    n_keys = len(starts)
-    if not binary:
-        # sums as a sparse one-hot product (members sorted, so the CSR arrays come for free):
-        # ~7x faster than reduceat over a transposed copy
-        onehot = sp.csr_matrix(
-            (np.ones(len(ks)), members, np.append(starts, len(ks))), shape=(n_keys, len(x))
-        )
-        return ks[starts], ((onehot @ x) / sizes[:, None]).astype(np.float32)
-    # (B, members) uint64 for B descriptor bytes: byte i of lanes[j, m] is bit i of byte j of
-    # member m (unpackbits on a flat array is ~4x faster than a 256-entry table lookup)
-    member_bytes = np.ascontiguousarray(x.view(np.uint8)[members].T)
-    n_bytes = len(member_bytes)
-    lanes = np.unpackbits(member_bytes.ravel()).view(np.uint64).reshape(n_bytes, -1)
-    if sizes.max() <= 255:
-        # all in SWAR: adding 128 - ceil(size/2) to every byte counter sets its top bit exactly
-        # when the bit has a majority (no byte overflows: count + 128 - ceil(size/2) <= 255);
-        # the multiply then gathers the eight top bits of a word into one byte, bit 7 first
-        counts = np.add.reduceat(lanes, starts, axis=1)
-        counts += ((128 - (sizes + 1) // 2) * 0x0101010101010101).astype(np.uint64)
-        counts &= 0x8080808080808080
-        counts >>= 7
-        counts *= 0x8040201008040201
-        counts >>= 56
-        centres = counts.astype(np.uint8).T
-        return ks[starts], np.ascontiguousarray(centres).view(np.uint64)
-    # large clusters: byte counters summed over blocks of <= 255 members, then blocks in int32
-    pos = np.arange(len(ks)) - np.repeat(starts, sizes)
-    block = np.flatnonzero(new | (pos % 255 == 0))
-    part = np.add.reduceat(lanes, block, axis=1).view(np.uint8)
-    part = np.ascontiguousarray(
-        part.reshape(n_bytes, len(block), 8).transpose(0, 2, 1), dtype=np.int32
-    )
-    counts = np.add.reduceat(part, np.searchsorted(block, starts), axis=2)
-    major = counts.transpose(0, 2, 1) >= ((sizes + 1) // 2)[None, :, None]
-    centres = np.packbits(major, axis=-1).reshape(n_bytes, n_keys).T
-    return ks[starts], np.ascontiguousarray(centres).view(np.uint64)
-
-
 def _kmeans_level(
     x: np.ndarray,
     group: np.ndarray,
@@ -375,7 +296,7 @@ def _lloyd(
     sizes = np.bincount(group, minlength=n_groups)
     ends = np.cumsum(sizes)
     starts = ends - sizes
-    dist = _hamming_rows if kernel.binary else _sqdist_rows
+    dist = hamming_rows if kernel.binary else sqdist_rows
 
     # k-means++ seeding, each round for all groups at once: the next seed of a group is drawn
     # with probability proportional to the distance to its nearest seed so far (D for Hamming,
@@ -442,7 +363,7 @@ def _lloyd_steps(
     values = x if kernel.binary else x.astype(np.float64)  # float means accumulate in float64
     for _ in range(n_iter):
         key = labels[rows] * n_groups + group[rows]
-        present, c = _cluster_centres(values, rows, key, kernel.binary)
+        present, c = cluster_centres(values, rows, key, kernel.binary)
         flat[present] = c  # empty clusters keep their previous centre
         centres[pad] = np.broadcast_to(centres[0], centres.shape)[pad]
         new = kernel.assign(x[rows], group[rows], centres)
@@ -531,7 +452,7 @@ def _build_tree(
             centres_prev = np.empty((1, x.shape[1]), x.dtype)
             if through[0]:
                 values = x if kernel.binary else x.astype(np.float64)
-                _, centres_prev = _cluster_centres(
+                _, centres_prev = cluster_centres(
                     values, np.arange(len(x)), np.zeros(len(x), np.intp), kernel.binary
                 )
         centres[first[through]] = centres_prev[through]
@@ -603,6 +524,8 @@ class VocabularyTree:
         Centres of the nodes of each level; ``level_centres_[-1]`` are the word centres.
     level_children_ : tuple of L arrays (n_{l-1}, K) int32
         Child tables (see the module docstring for the padding and pass-through rules).
+    descent_chunk : int
+        Descriptors sent down the tree together (a tuning knob; the words do not depend on it).
 
     Notes
     -----
@@ -795,7 +718,7 @@ class VocabularyTree:
         """
         k = int(self.branching)
         d = self.n_features_in_
-        self._chunk = _Kernel(self.binary_, k, d).chunk
+        self.descent_chunk = _Kernel(self.binary_, k, d).chunk
         width = -(-d // 8) * 8
         self._levels = []
         for c, ch in zip(self.level_centres_, self.level_children_, strict=True):
@@ -905,8 +828,11 @@ class VocabularyTree:
             x = _padded_words(x, self._levels[0][0].shape[2] * 8)
         out = np.empty(len(x), np.int64)
         # whole chunks per thread; below a few chunks threads cost more than they save
-        n_parts = min(self._n_workers(), max(1, len(x) // (4 * self._chunk)))
-        cuts = np.linspace(0, -(-len(x) // self._chunk), n_parts + 1).astype(np.intp) * self._chunk
+        n_parts = min(self._n_workers(), max(1, len(x) // (4 * self.descent_chunk)))
+        cuts = (
+            np.linspace(0, -(-len(x) // self.descent_chunk), n_parts + 1).astype(np.intp)
+            * self.descent_chunk
+        )
         spans = [(a, min(b, len(x))) for a, b in itertools.pairwise(cuts.tolist())]
         _in_threads(lambda a, b: self._descend_rows(x, out, a, b), spans, n_parts)
         return out
@@ -914,8 +840,8 @@ class VocabularyTree:
     def _descend_rows(self, x: np.ndarray, out: np.ndarray, start: int, stop: int) -> None:
         """Words of rows ``start:stop`` of prepared ``x`` into ``out``, a chunk at a time."""
         k = int(self.branching)
-        for s in range(start, stop, self._chunk):
-            xc = x[s : min(s + self._chunk, stop)]
+        for s in range(start, stop, self.descent_chunk):
+            xc = x[s : min(s + self.descent_chunk, stop)]
             node = np.zeros(len(xc), np.intp)
             for blocks, child, shift in self._levels:
                 if self.binary_:

@@ -36,7 +36,7 @@ from topomap.io.checks import (
     meta_int,
 )
 from topomap.io.outputs import write_output
-from topomap.localize import RegionBowLocalizer
+from topomap.region_vocabularies import RegionVocabularies
 from topomap.types import FeatureSet, TopoMap
 from topomap.vocabulary import VocabularyTree
 
@@ -323,7 +323,7 @@ def _check_layout(meta: dict[str, Any], a: Mapping[str, Shaped]) -> None:
         raise InputError(None, "vocabulary arrays without vocabulary parameters")
     if g["rv"]:
         rv = {k: a[v] for k, v in g["rv"].items()}
-        RegionBowLocalizer.check_layout(rv)
+        RegionVocabularies.check_layout(rv)
         desc = a.get("feat_descriptors")
         if desc is not None and (
             rv["words"].dtype != desc.dtype or rv["words"].shape[1] != desc.shape[1]
@@ -404,7 +404,7 @@ def _assemble(path: Path, meta: dict[str, Any], a: dict[str, np.ndarray]) -> Top
     region_vocabularies = None
     if g["rv"]:
         region_vocabularies = {k: a[v] for k, v in g["rv"].items()}
-        RegionBowLocalizer.check_arrays(region_vocabularies)
+        RegionVocabularies.check_arrays(region_vocabularies)
         ids = region_vocabularies["region_ids"]
         check_range(ids, "per-region vocabulary region ids", 0, n_regions)
         total = int(region_vocabularies["region_sizes"].sum())

@@ -51,13 +51,18 @@ import numpy as np
 from topomap.errors import InputError
 from topomap.io.images import cv_path, imdecode
 from topomap.io.labels import IMAGE_SUFFIXES, frame_name, labels_for, read_label_lines
+from topomap.registry import Registry
 from topomap.types import Sequence
 
 __all__ = [
+    "BUILTIN_READERS",
     "FORMATS",
     "POSE_FORMATS",
+    "READERS",
     "VIDEO_SUFFIXES",
     "PoseTable",
+    "ReadOptions",
+    "SequenceReader",
     "associate",
     "detect_format",
     "heading_from_rotation",
@@ -1003,44 +1008,148 @@ def read_sequence(
     (2, [0.0, 1.0])
     """
     path = Path(path)
-    if fmt != "auto" and fmt not in FORMATS:
-        raise InputError(None, f"fmt must be 'auto' or one of {FORMATS}, got {fmt!r}")
+    known = (*FORMATS, *(n for n in READERS.names() if n not in FORMATS))
+    if fmt != "auto" and fmt not in READERS:
+        raise InputError(None, f"fmt must be 'auto' or one of {known}, got {fmt!r}")
     if fmt == "auto":
         fmt = detect_format(path, poses=poses, pose_format=pose_format)
     elif poses is not None and pose_format not in ("auto", fmt) and fmt in POSE_FORMATS:
         raise InputError(poses, f"pose_format {pose_format!r} contradicts fmt {fmt!r}")
     if not path.exists():
         raise InputError(path, "does not exist")
-    sidecars = {"labels": labels, "masks": masks, "depth": depth}
-    if poses is not None and fmt in ("folder", "cold", "cold-list"):
-        raise InputError(poses, f"fmt {fmt!r} takes no pose file (use fmt='csv', 'kitti' or 'tum')")
-    if fmt == "video":
-        return read_video(path, poses=poses, **sidecars)
-    if fmt == "cold-list":
-        if any(v is not None for v in sidecars.values()):
-            raise InputError(path, "a COLD list has its own labels and no images for masks/depth")
-        return read_cold_list(path)
-    if not path.is_dir():
-        raise InputError(path, f"fmt {fmt!r} reads a folder, this is a file")
-    if fmt == "topomap":
-        root = path.parent if path.name == "images" and _scan_images(path) else path
-        return read_topomap_folder(root, poses=poses, validate=validate, **sidecars)
-    if fmt == "folder":
-        return read_image_folder(path, validate=validate, **sidecars)
-    if fmt == "cold":
-        return read_cold_folder(path, validate=validate, **sidecars)
-    if fmt == "csv":
-        return read_csv_sequence(path, poses, validate=validate, **sidecars)
-    if fmt == "kitti":
-        return read_kitti(path, poses, validate=validate, **sidecars)
-    return read_tum(
-        path,
-        poses,
+    reader = READERS.get(fmt)
+    options = ReadOptions(
+        poses=poses,
+        labels=labels,
+        masks=masks,
+        depth=depth,
+        pose_format=pose_format,
         max_time_diff=max_time_diff,
         unmatched=unmatched,
         validate=validate,
-        **sidecars,
     )
+    if poses is not None and not reader.takes_poses:
+        raise InputError(poses, f"fmt {fmt!r} takes no pose file (use fmt='csv', 'kitti' or 'tum')")
+    if reader.no_sidecars and any(v is not None for v in (labels, masks, depth)):
+        raise InputError(path, reader.no_sidecars)
+    if reader.source == "folder" and not path.is_dir():
+        raise InputError(path, f"fmt {fmt!r} reads a folder, this is a file")
+    return reader.read(path, options)
+
+
+# --------------------------------------------------------------------------- readers
+
+
+@dataclass(frozen=True)
+class ReadOptions:
+    """What :func:`read_sequence` passes to every reader (parameters as there)."""
+
+    poses: Path | None = None
+    labels: Path | None = None
+    masks: Path | None = None
+    depth: Path | None = None
+    pose_format: str = "auto"
+    max_time_diff: float = 0.02
+    unmatched: str = "error"
+    validate: bool = False
+
+    def sidecars(self) -> dict[str, Path | None]:
+        """``labels``, ``masks`` and ``depth`` as keyword arguments."""
+        return {"labels": self.labels, "masks": self.masks, "depth": self.depth}
+
+
+@dataclass(frozen=True)
+class SequenceReader:
+    """One sequence format of :data:`READERS`.
+
+    Attributes
+    ----------
+    read : callable (path, ReadOptions) -> Sequence
+    source : {"file", "folder"}
+        What ``path`` must be (checked before ``read`` is called).
+    takes_poses : bool
+        Whether an explicit pose file (``ReadOptions.poses``) may be given.
+    no_sidecars : str
+        Non-empty: the format refuses label / mask / depth overrides, for this reason.
+    description : str
+        One line for ``--help`` and the docs.
+    """
+
+    read: Callable[[Path, ReadOptions], Sequence]
+    source: str
+    takes_poses: bool
+    no_sidecars: str = ""
+    description: str = ""
+
+
+def _topomap_root(path: Path) -> Path:
+    return path.parent if path.name == "images" and _scan_images(path) else path
+
+
+# the built-in formats, registered by topomap.plugins (in FORMATS order)
+BUILTIN_READERS: dict[str, SequenceReader] = {
+    "topomap": SequenceReader(
+        lambda p, o: read_topomap_folder(
+            _topomap_root(p), poses=o.poses, validate=o.validate, **o.sidecars()
+        ),
+        "folder",
+        takes_poses=True,
+        description="topomap sequence folder (what topomap simulate writes)",
+    ),
+    "folder": SequenceReader(
+        lambda p, o: read_image_folder(p, validate=o.validate, **o.sidecars()),
+        "folder",
+        takes_poses=False,
+        description="a folder of images, in natural name order, no poses",
+    ),
+    "cold": SequenceReader(
+        lambda p, o: read_cold_folder(p, validate=o.validate, **o.sidecars()),
+        "folder",
+        takes_poses=False,
+        description="COLD images named t<time>_x<x>_y<y>_a<heading>",
+    ),
+    "cold-list": SequenceReader(
+        lambda p, o: read_cold_list(p),
+        "file",
+        takes_poses=False,
+        no_sidecars="a COLD list has its own labels and no images for masks/depth",
+        description="a COLD .lst file: <image name> <label> per line",
+    ),
+    "tum": SequenceReader(
+        lambda p, o: read_tum(
+            p,
+            o.poses,
+            max_time_diff=o.max_time_diff,
+            unmatched=o.unmatched,
+            validate=o.validate,
+            **o.sidecars(),
+        ),
+        "folder",
+        takes_poses=True,
+        description="TUM RGB-D layout (rgb.txt / groundtruth.txt, time association)",
+    ),
+    "kitti": SequenceReader(
+        lambda p, o: read_kitti(p, o.poses, validate=o.validate, **o.sidecars()),
+        "folder",
+        takes_poses=True,
+        description="KITTI odometry layout (poses.txt of 3x4 matrices, times.txt)",
+    ),
+    "csv": SequenceReader(
+        lambda p, o: read_csv_sequence(p, o.poses, validate=o.validate, **o.sidecars()),
+        "folder",
+        takes_poses=True,
+        description="images with poses.csv (name, timestamp, x, y, z, heading)",
+    ),
+    "video": SequenceReader(
+        lambda p, o: read_video(p, poses=o.poses, **o.sidecars()),
+        "file",
+        takes_poses=True,
+        description="a video file (every frame; poses from a pose file)",
+    ),
+}
+
+# name -> SequenceReader; built-ins: topomap.plugins (BUILTIN_READERS)
+READERS: Registry[SequenceReader] = Registry("readers")
 
 
 # --------------------------------------------------------------------------- internals

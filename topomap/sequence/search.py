@@ -83,7 +83,7 @@ class SequenceMatches:
         return -self.score
 
 
-def _offsets(ds: int, anchor: str) -> np.ndarray:
+def window_offsets(ds: int, anchor: str) -> np.ndarray:
     if anchor == "end":  # online: the last ds query frames, ending at the query
         return np.arange(-(ds - 1), 1)
     if anchor == "centre":  # offline: ds frames around the query, as OpenSeqSLAM
@@ -244,7 +244,7 @@ def seqslam(
         )
     n_db, n_q = d.shape
     top_k = min(top_k, n_db)
-    ks = _offsets(ds, anchor)
+    ks = window_offsets(ds, anchor)
     velocities = np.linspace(v_min, v_max, n_velocities) if n_velocities > 1 else np.array([v_min])
     shifts = np.rint(velocities[:, None] * ks[None, :]).astype(np.int64)  # (V, ds)
     # order the steps from the query outwards so that velocities share long prefixes

@@ -10,6 +10,7 @@ Third-party signatures register through the entry-point group ``topomap.signatur
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
@@ -83,7 +84,8 @@ class Signature(Protocol):
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]: ...
 
 
-SIGNATURES: Registry[Signature] = Registry("signatures")
+# name -> Signature class (or factory taking its parameters); built-ins: topomap.plugins
+SIGNATURES: Registry[Callable[..., Signature]] = Registry("signatures")
 
 
 def l2_normalise_rows(m: np.ndarray) -> np.ndarray:
@@ -118,6 +120,4 @@ def cosine_similarity(a: Matrix, b: Matrix) -> np.ndarray:
 
 def create_signature(name: str, **params: Any) -> Signature:
     """Instantiate the registered signature ``name`` with ``params``."""
-    import topomap.signatures  # noqa: F401  (registers the built-in signatures)
-
-    return SIGNATURES.create(name, **params)
+    return SIGNATURES.get(name)(**params)

@@ -21,7 +21,7 @@ import scipy.sparse as sp
 
 from topomap.errors import InputError
 from topomap.io.checks import check_shape
-from topomap.signatures.base import SIGNATURES, FrameData, cosine_similarity
+from topomap.signatures.base import FrameData, cosine_similarity
 from topomap.signatures.common import frame_features, frame_masks
 from topomap.similarity import similarity_matrix
 from topomap.types import FeatureSet
@@ -56,7 +56,6 @@ def vocabulary_from_arrays(meta: dict[str, Any], arrays: dict[str, np.ndarray]) 
     return VocabularyTree.from_arrays(meta, arrays)
 
 
-@SIGNATURES.register("tfidf-bow")
 class TfidfBowSignature:
     """TF-IDF bag of visual words on a vocabulary tree.
 
@@ -227,7 +226,6 @@ def patch_fraction(
     return (num[y, x] / den[y, x]).astype(np.float32)
 
 
-@SIGNATURES.register("semantic-pruned-bow")
 class SemanticPrunedBowSignature(TfidfBowSignature):
     """TF-IDF BoW whose database frames keep only features on the kept classes.
 

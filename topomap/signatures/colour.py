@@ -23,7 +23,7 @@ import numpy as np
 from topomap.errors import InputError
 from topomap.features import COLOUR_BINS, hsv_histogram
 from topomap.progress import progress
-from topomap.signatures.base import SIGNATURES, FrameData
+from topomap.signatures.base import FrameData
 from topomap.signatures.common import as_dense, l1_similarity
 
 
@@ -45,7 +45,6 @@ def intersection_similarity(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.clip(out, 0.0, 1.0).astype(np.float32)
 
 
-@SIGNATURES.register("colour-histogram")
 class ColourHistogramSignature:
     """Joint HSV histograms compared by histogram intersection (see the module docstring).
 

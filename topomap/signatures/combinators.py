@@ -31,7 +31,7 @@ import scipy.sparse as sp
 
 from topomap.errors import InputError
 from topomap.io.checks import check_finite, check_shape
-from topomap.signatures.base import SIGNATURES, FrameData, Matrix, Signature, create_signature
+from topomap.signatures.base import FrameData, Matrix, Signature, create_signature
 from topomap.signatures.state import (
     nest,
     signature_from_arrays,
@@ -144,7 +144,6 @@ def _pair_scores(sig: Signature, a: Matrix, b: Matrix) -> np.ndarray:
     return np.asarray(sig.similarity(a, b), dtype=np.float32)
 
 
-@SIGNATURES.register("fusion")
 class FusionSignature(_Pair):
     """Linear fusion S = (1 − α)·S_a + α·S_b of two signatures.
 
@@ -251,7 +250,6 @@ class FusionSignature(_Pair):
         return sig
 
 
-@SIGNATURES.register("holistic")
 class HolisticSignature(FusionSignature):
     """Colour layout + gradient grid: ``colour-thumbnail`` fused with ``hog``.
 
@@ -344,7 +342,6 @@ def rerank_choice(
     return np.int64(cur), np.array([cur, *rest], dtype=np.int64)
 
 
-@SIGNATURES.register("rerank")
 class RerankSignature(_Pair):
     """Two-stage re-ranking of a base signature by a semantic one (TSVLoc).
 

@@ -21,7 +21,7 @@ import math
 import cv2
 import numpy as np
 
-from topomap.features import DETECTORS, Detector
+from topomap.features import Detector
 
 
 class DenseSift:
@@ -77,7 +77,6 @@ class DenseSift:
         return xy[keep], np.ones(int(keep.sum()), np.float32), size[keep], desc[keep]
 
 
-@DETECTORS.register("dense-sift")
 def dense_sift(n_features: int = 300) -> Detector:
     """Dense SIFT on a grid of about ``n_features`` points (see :mod:`topomap.signatures.dense`)."""
     return DenseSift(n_features)

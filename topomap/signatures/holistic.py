@@ -30,7 +30,7 @@ from topomap.errors import InputError
 from topomap.features import to_grey
 from topomap.io.checks import meta_int
 from topomap.progress import progress
-from topomap.signatures.base import SIGNATURES, FrameData, cosine_similarity
+from topomap.signatures.base import FrameData, cosine_similarity
 from topomap.signatures.common import as_dense, l1_similarity
 
 
@@ -97,7 +97,6 @@ def shifted_l1_similarity(
     return best
 
 
-@SIGNATURES.register("colour-thumbnail")
 class ColourThumbnailSignature:
     """Standardised Lab thumbnails compared by shifted mean absolute difference.
 
@@ -229,7 +228,6 @@ def hog_descriptor(
     return v.ravel()
 
 
-@SIGNATURES.register("hog")
 class HogSignature:
     """Dense HOG grid of the whole image.
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.io.checks import check_finite, check_offsets, check_shape, meta_int
-from topomap.signatures.base import SIGNATURES, FrameData, cosine_similarity
+from topomap.signatures.base import FrameData, cosine_similarity
 from topomap.signatures.common import (
     as_dense,
     frame_features,
@@ -81,7 +81,6 @@ class _SemanticFeatures:
         return cosine_similarity(as_dense(a), as_dense(b))
 
 
-@SIGNATURES.register("bosw")
 class BoswSignature(_SemanticFeatures):
     """Bag of semantic words: per-class mean descriptors, concatenated, L1-normalised.
 
@@ -189,7 +188,6 @@ def _cosines(x: np.ndarray, words: np.ndarray) -> np.ndarray:
     return xs @ ws.T
 
 
-@SIGNATURES.register("bosvw")
 class BosvwSignature(_SemanticFeatures):
     """Bag of semantic visual words: one small vocabulary per class, frequency histograms.
 
@@ -343,7 +341,6 @@ class BosvwSignature(_SemanticFeatures):
         return sig
 
 
-@SIGNATURES.register("bosvw-star")
 class BosvwStarSignature(BosvwSignature):
     """BoSVW* (Flores et al.): bins sum the cosine distances of their assigned descriptors."""
 

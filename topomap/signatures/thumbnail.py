@@ -17,7 +17,7 @@ from topomap.errors import InputError
 from topomap.features import to_grey
 from topomap.io.checks import meta_int
 from topomap.progress import progress
-from topomap.signatures.base import SIGNATURES, FrameData
+from topomap.signatures.base import FrameData
 
 
 def patch_normalise(img: np.ndarray, patch: int) -> np.ndarray:
@@ -53,7 +53,7 @@ def thumbnail(image: np.ndarray, width: int = 64, height: int = 32, patch: int =
 _QUERY_BLOCK = 8
 
 
-def _grid(lo: float, hi: float) -> tuple[float, int]:
+def power_of_two_grid(lo: float, hi: float) -> tuple[float, int]:
     """Finest power-of-two step ``h`` and integer origin ``o`` with ``rint(x / h) - o`` in
     0..255 for every ``x`` in [lo, hi]."""
     # a power of two makes x / h exact and puts the grid points on the lattice h * Z whatever
@@ -148,7 +148,7 @@ def sad_similarity(a: np.ndarray, b: np.ndarray, *, block: int = 1024) -> np.nda
     if not (np.isfinite(lo) and np.isfinite(hi)):  # max/min propagate NaN
         raise InputError(None, "thumbnails hold NaN or inf values")
     block = max(1, int(block))
-    h, o = _grid(lo, hi)
+    h, o = power_of_two_grid(lo, hi)
     qa, qb = _quantise(a, h, o, block), _quantise(b, h, o, block)
     # OpenCV parallelises over the rows of its first operand: give it the longer one
     rows, cols, target = (qa, qb, out) if len(qa) >= len(qb) else (qb, qa, out.T)
@@ -169,7 +169,6 @@ def sad_similarity(a: np.ndarray, b: np.ndarray, *, block: int = 1024) -> np.nda
     return out
 
 
-@SIGNATURES.register("thumbnail")
 class ThumbnailSignature:
     """Patch-normalised grey thumbnails compared by SAD.
 

@@ -30,7 +30,7 @@ import numpy as np
 from topomap.errors import InputError
 from topomap.io.checks import meta_int
 from topomap.progress import progress
-from topomap.signatures.base import SIGNATURES, FrameData, l2_normalise_rows
+from topomap.signatures.base import FrameData, l2_normalise_rows
 from topomap.signatures.common import UNLABELLED_NAMES, as_dense, frame_depths, frame_masks
 
 VARIANTS = ("se", "seb", "sebd")
@@ -182,7 +182,6 @@ def segment_depths(labels: np.ndarray, n: int, depth: np.ndarray) -> np.ndarray:
     return out
 
 
-@SIGNATURES.register("vsa-scene")
 class VsaSceneSignature:
     """Semantic scene vector of a mask (and depth) by vector-symbolic binding.
 

@@ -357,7 +357,7 @@ class ViewerServer:
     web_port: int
     grpc_port: int
     log_path: Path
-    _cleanup: list[Path] = field(default_factory=list)
+    temp_paths: list[Path] = field(default_factory=list)
 
     @property
     def grpc_url(self) -> str:
@@ -392,7 +392,7 @@ class ViewerServer:
                 except ProcessLookupError:
                     pass
                 self.process.wait(timeout=10)
-        for p in self._cleanup:
+        for p in self.temp_paths:
             shutil.rmtree(p, ignore_errors=True)
 
     def __enter__(self) -> ViewerServer:
@@ -493,7 +493,7 @@ def serve(
     tmp = Path(tempfile.mkdtemp(prefix="topomap-view-"))
     rrd = save_rrd(topo, tmp / "map.rrd", **kwargs)
     server = serve_rrd(rrd, web_port=web_port, grpc_port=grpc_port)
-    server._cleanup.append(tmp)
+    server.temp_paths.append(tmp)
     return server
 
 

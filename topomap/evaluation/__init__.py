@@ -1,0 +1,21 @@
+"""Scores against ground truth: clustering of a map, localization of query frames.
+
+- :mod:`topomap.evaluation.clustering`: mis-clustered % per place, ARI, NMI of a map's regions.
+- :mod:`topomap.evaluation.localization`: % of query frames in a region of their place.
+"""
+
+from topomap.evaluation.clustering import ClusteringReport, PlaceScore, clustering_report
+from topomap.evaluation.localization import (
+    LocalizationScore,
+    localization_accuracy,
+    regions_to_places,
+)
+
+__all__ = [
+    "ClusteringReport",
+    "LocalizationScore",
+    "PlaceScore",
+    "clustering_report",
+    "localization_accuracy",
+    "regions_to_places",
+]

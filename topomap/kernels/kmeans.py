@@ -1,0 +1,418 @@
+"""k-means (L2) and k-majority (Hamming) with k-means++ seeding, alone or in many groups.
+
+:func:`kmeans` clusters one set of rows; :func:`grouped_kmeans` clusters many groups of rows
+at once (groups of similar sizes padded into one ``(L, n, .)`` array, so seeding and every
+Lloyd step are a few whole-array operations instead of thousands of small k-means).
+:func:`cluster_centres` (means, or bitwise majorities as DBoW2: a bit is set when at least
+half of the members have it) is shared with the vocabulary tree's training.
+
+Seeding is k-means++ with probability D^2 (squared Hamming or squared L2 distance to the
+nearest seed so far).
+
+Examples
+--------
+>>> import numpy as np
+>>> rng = np.random.default_rng(0)
+>>> x = np.r_[rng.normal(0, 0.1, (20, 2)), rng.normal(5, 0.1, (20, 2))].astype(np.float32)
+>>> c = kmeans(x, 2, False, np.random.default_rng(1), n_iter=5, plusplus=True)
+>>> sorted(np.round(c.mean(axis=1)).astype(int).tolist())
+[0, 5]
+>>> groups = [np.arange(20), np.arange(20, 40)]
+>>> g = grouped_kmeans(x, groups, np.array([1, 1]), False, np.random.default_rng(1), 3,
+...                    plusplus=True)
+>>> np.round(g).astype(int).tolist()
+[[0, 0], [5, 5]]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import sparse
+
+from topomap.kernels.nn import Rows, assign, distances, prep_queries, to_words
+
+__all__ = [
+    "GROUP_BATCH",
+    "SEED_BATCH",
+    "centre_update",
+    "cluster_centres",
+    "group_distances",
+    "grouped_kmeans",
+    "grouped_nearest",
+    "grouped_plusplus",
+    "kmeans",
+    "padded",
+    "padded_centres",
+    "plusplus_seeds",
+    "size_batches",
+]
+
+# Elements of one padded (groups x rows x centres) distance array in grouped k-means.
+GROUP_BATCH = 1 << 18
+# Padded (groups x rows) elements seeded together by k-means++: its steps touch one distance
+# per row, so batches of GROUP_BATCH / k would leave numpy's per-call overhead dominant
+SEED_BATCH = 1 << 16
+
+
+def cluster_centres(
+    x: np.ndarray, rows: np.ndarray, key: np.ndarray, binary: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Centres of the clusters of rows ``x[rows]`` labelled ``key``: (keys present, centres).
+
+    Binary: bitwise majority, a bit is set when at least half of the members have it (DBoW2's
+    ``>= ceil(n/2)`` rule). Members are sorted by cluster and their bits summed along
+    contiguous rows of a transposed copy (``reduceat`` over axis 0 of a (n, W) array is ~10x
+    slower), eight counters at a time in the byte lanes of uint64 words (SWAR), in blocks of
+    at most 255 members so a lane never overflows. Float: the mean (pass float64 ``x`` to
+    accumulate in float64).
+    """
+    order = np.argsort(key)
+    ks = key[order]
+    new = np.empty(len(ks), bool)
+    new[0] = True
+    np.not_equal(ks[1:], ks[:-1], out=new[1:])
+    starts = np.flatnonzero(new)
+    sizes = np.diff(starts, append=len(ks))
+    members = rows[order]
+    n_keys = len(starts)
+    if not binary:
+        # sums as a sparse one-hot product (members sorted, so the CSR arrays come for free):
+        # ~7x faster than reduceat over a transposed copy
+        onehot = sparse.csr_matrix(
+            (np.ones(len(ks)), members, np.append(starts, len(ks))), shape=(n_keys, len(x))
+        )
+        return ks[starts], ((onehot @ x) / sizes[:, None]).astype(np.float32)
+    # (B, members) uint64 for B descriptor bytes: byte i of lanes[j, m] is bit i of byte j of
+    # member m (unpackbits on a flat array is ~4x faster than a 256-entry table lookup)
+    member_bytes = np.ascontiguousarray(x.view(np.uint8)[members].T)
+    n_bytes = len(member_bytes)
+    lanes = np.unpackbits(member_bytes.ravel()).view(np.uint64).reshape(n_bytes, -1)
+    if sizes.max() <= 255:
+        # all in SWAR: adding 128 - ceil(size/2) to every byte counter sets its top bit exactly
+        # when the bit has a majority (no byte overflows: count + 128 - ceil(size/2) <= 255);
+        # the multiply then gathers the eight top bits of a word into one byte, bit 7 first
+        counts = np.add.reduceat(lanes, starts, axis=1)
+        counts += ((128 - (sizes + 1) // 2) * 0x0101010101010101).astype(np.uint64)
+        counts &= 0x8080808080808080
+        counts >>= 7
+        counts *= 0x8040201008040201
+        counts >>= 56
+        centres = counts.astype(np.uint8).T
+        return ks[starts], np.ascontiguousarray(centres).view(np.uint64)
+    # large clusters: byte counters summed over blocks of <= 255 members, then blocks in int32
+    pos = np.arange(len(ks)) - np.repeat(starts, sizes)
+    block = np.flatnonzero(new | (pos % 255 == 0))
+    part = np.add.reduceat(lanes, block, axis=1).view(np.uint8)
+    part = np.ascontiguousarray(
+        part.reshape(n_bytes, len(block), 8).transpose(0, 2, 1), dtype=np.int32
+    )
+    counts = np.add.reduceat(part, np.searchsorted(block, starts), axis=2)
+    major = counts.transpose(0, 2, 1) >= ((sizes + 1) // 2)[None, :, None]
+    centres = np.packbits(major, axis=-1).reshape(n_bytes, n_keys).T
+    return ks[starts], np.ascontiguousarray(centres).view(np.uint64)
+
+
+def plusplus_seeds(data: np.ndarray, k: int, binary: bool, rng: np.random.Generator) -> np.ndarray:
+    """k-means++ seeding (D^2 sampling in Hamming or L2): indices of k distinct rows."""
+    q = prep_queries(data, binary)
+    rows = Rows(data, binary)
+    n = len(data)
+    # small sets: one (n, n) matrix of sampling weights (<= 8 MB) turns each of the k
+    # sequential steps into a few cheap vector operations
+    table = n <= 1024
+
+    def weights(index: np.ndarray | slice) -> np.ndarray:
+        d = distances(q[index], rows).astype(np.float64)
+        if binary:
+            return d * d
+        return np.maximum(d + rows.sq[index, None], 0.0)  # squared L2 already is D^2
+
+    w_all = weights(slice(None)) if table else None
+    chosen = np.empty(k, np.int64)
+    taken = np.zeros(n, bool)
+    i = int(rng.integers(n))
+    dmin = np.full(n, np.inf)
+    cum = np.empty(n)
+    for j in range(k):
+        chosen[j] = i
+        taken[i] = True
+        row = w_all[i] if w_all is not None else weights(slice(i, i + 1))[0]
+        np.minimum(dmin, row, out=dmin)
+        dmin[i] = 0.0  # round-off in the L2 trick must not leave a chosen row drawable
+        if j == k - 1:
+            break
+        np.cumsum(dmin, out=cum)
+        total = cum[-1]
+        if total > 0:
+            # zero-weight rows (chosen, or duplicates of chosen) are never drawn
+            i = int(np.searchsorted(cum, rng.random() * total, side="right"))
+            i = min(i, n - 1)
+            while dmin[i] == 0.0:  # round-off at the top of the cumulative sum
+                i -= 1
+        else:  # only duplicates of chosen rows are left: any unchosen row
+            i = int(rng.choice(np.flatnonzero(~taken)))
+    return chosen
+
+
+def centre_update(
+    data: np.ndarray,
+    labels: np.ndarray,
+    centres: np.ndarray,
+    binary: bool,
+    values: np.ndarray | None = None,
+) -> np.ndarray:
+    """New centres: means (float) or bitwise majorities (binary); empty clusters keep theirs.
+
+    ``values``: float rows as float64 (what the means sum), when the caller already has them.
+    """
+    new = centres.copy()  # empty clusters keep their centre
+    if binary:
+        # majority as DBoW2 (a bit is set when at least half of the members have it), by the
+        # vocabulary tree's byte-lane sums: ~10 % of a region vocabulary's fit saved over
+        # summing unpacked bits
+        present, major = cluster_centres(to_words(data), np.arange(len(labels)), labels, True)
+        new[present] = major.view(np.uint8)[:, : data.shape[1]]
+        return new
+    k = len(centres)
+    n = len(labels)
+    if values is None:
+        values = data.astype(np.float64)
+    counts = np.bincount(labels, minlength=k)
+    present = counts > 0
+    # one-hot sparse product (built as the (n, k) CSR transposed: no sort, no conversion):
+    # ~4x faster than sorting + np.add.reduceat on the values
+    onehot = sparse.csr_matrix((np.ones(n, values.dtype), labels, np.arange(n + 1)), shape=(n, k)).T
+    sums = np.asarray(onehot @ values)
+    new[present] = (sums[present] / counts[present, None]).astype(np.float32)
+    return new
+
+
+def kmeans(
+    data: np.ndarray,
+    k: int,
+    binary: bool,
+    rng: np.random.Generator,
+    *,
+    n_iter: int,
+    plusplus: bool,
+) -> np.ndarray:
+    """Lloyd iterations (k-means in L2, k-majority in Hamming) from a seeded start.
+
+    Returns (k, D) centres, dtype of ``data``; stops early once assignments are stable.
+    """
+    n = len(data)
+    k = min(k, n)
+    if k == n:
+        return data.copy()
+    if plusplus:
+        start = plusplus_seeds(data, k, binary, rng)
+    else:
+        start = np.sort(rng.choice(n, k, replace=False))
+    centres = data[start].copy()
+    q = prep_queries(data, binary)
+    labels = None
+    for _ in range(n_iter):
+        new_labels = assign(q, Rows(centres, binary))
+        if labels is not None and np.array_equal(new_labels, labels):
+            break
+        labels = new_labels
+        centres = centre_update(data, labels, centres, binary)
+    return centres
+
+
+def group_distances(x: np.ndarray, c: np.ndarray, binary: bool) -> np.ndarray:
+    """(L, n, k) distances between the rows and the centres of L groups at once.
+
+    ``x``: (L, n, W) uint64 words or (L, n, D) float32; ``c`` likewise (L, k, .). Hamming
+    as int32, or squared L2 minus ``|x|^2`` (a per-row constant) as float32.
+    """
+    if binary:
+        acc = np.bitwise_count(x[:, :, None, 0] ^ c[:, None, :, 0]).astype(np.int32)
+        for j in range(1, x.shape[2]):
+            acc += np.bitwise_count(x[:, :, None, j] ^ c[:, None, :, j])
+        return acc
+    sq = np.einsum("lkd,lkd->lk", c, c)
+    if c.shape[1] == 1:
+        # one centre per group (k-means++ steps): OpenBLAS's threaded GEMM with k = 1 costs
+        # milliseconds per call on a busy machine, numpy's own loop microseconds
+        prod = np.einsum("lnd,lkd->lnk", x, c)
+    else:
+        prod = np.matmul(x, c.transpose(0, 2, 1))
+    return sq[:, None, :] - 2.0 * prod
+
+
+def size_batches(n: np.ndarray, k: np.ndarray, budget: int = GROUP_BATCH) -> list[np.ndarray]:
+    """Groups (``n`` rows, ``k`` centres each) in batches of similar sizes.
+
+    Groups are taken by increasing size and a batch closes before its padded distance
+    array (groups x max n x max k) would pass ``budget`` elements: little padding, and
+    temporaries that stay in cache.
+    """
+    order = np.argsort(n, kind="stable")
+    out = []
+    first = 0
+    while first < len(order):
+        last, n_max, k_max = first + 1, n[order[first]], k[order[first]]
+        while last < len(order):
+            n2, k2 = max(n_max, n[order[last]]), max(k_max, k[order[last]])
+            if (last - first + 1) * n2 * k2 > budget:
+                break
+            n_max, k_max, last = n2, k2, last + 1
+        out.append(order[first:last])
+        first = last
+    return out
+
+
+def padded(groups: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(L, max n) row indices of the groups (0 in the padding) and the mask of real rows."""
+    sizes = np.array([len(g) for g in groups])
+    valid = np.arange(sizes.max())[None, :] < sizes[:, None]
+    pos = np.zeros(valid.shape, np.int64)
+    pos[valid] = np.concatenate(groups)
+    return pos, valid
+
+
+def padded_centres(
+    centres: np.ndarray, ks: np.ndarray, binary: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Prepared (L, max k, .) centres of L groups and the (L, 1, max k) padding penalty.
+
+    ``centres`` (sum ks, D) in group order; the penalty (0 or far beyond any distance)
+    keeps padding centres from ever being nearest.
+    """
+    cvalid = np.arange(ks.max())[None, :] < ks[:, None]
+    prepared = prep_queries(centres, binary)
+    c = np.zeros((len(ks), cvalid.shape[1], prepared.shape[1]), prepared.dtype)
+    c[cvalid] = prepared
+    if binary:
+        penalty = np.where(cvalid, 0, 1 << 20).astype(np.int32)
+    else:
+        penalty = np.where(cvalid, 0.0, np.inf).astype(np.float32)
+    return c, penalty[:, None, :]
+
+
+def grouped_nearest(
+    q: np.ndarray, groups: list[np.ndarray], centres: np.ndarray, ks: np.ndarray, binary: bool
+) -> list[np.ndarray]:
+    """For every group of rows (of prepared ``q``), each row's nearest of the group's centres.
+
+    ``centres`` (sum ks, D) hold ``ks[g]`` centres per group, in group order. Returns, per
+    group, indices into its own centres (lowest on ties).
+    """
+    starts = np.r_[0, np.cumsum(ks)]
+    # groups too big for one batch are cut into pieces that share the group's centres
+    piece_group, piece_rows = [], []
+    for g, rows in enumerate(groups):
+        step = max(1, GROUP_BATCH // int(ks[g]))
+        for a in range(0, len(rows), step):
+            piece_group.append(g)
+            piece_rows.append(rows[a : a + step])
+    pg = np.array(piece_group)
+    labels: list[np.ndarray] = [np.empty(0, np.int64)] * len(piece_rows)
+    for batch in size_batches(np.array([len(r) for r in piece_rows]), ks[pg]):
+        members = pg[batch]
+        cidx = np.concatenate([np.arange(starts[g], starts[g + 1]) for g in members])
+        c, penalty = padded_centres(centres[cidx], ks[members], binary)
+        pos, _ = padded([piece_rows[i] for i in batch])
+        lab = (group_distances(q[pos], c, binary) + penalty).argmin(axis=2)
+        for j, i in enumerate(batch):
+            labels[i] = lab[j, : len(piece_rows[i])]
+    out: list[list[np.ndarray]] = [[] for _ in groups]
+    for g, lab in zip(piece_group, labels, strict=True):
+        out[g].append(lab)
+    return [np.concatenate(parts) for parts in out]
+
+
+def grouped_plusplus(
+    x: np.ndarray, valid: np.ndarray, ks: np.ndarray, binary: bool, rng: np.random.Generator
+) -> np.ndarray:
+    """k-means++ seeding in L groups at once: (L, max k) row indices, -1 past each k.
+
+    ``x`` (L, n, .) prepared rows, ``valid`` (L, n) marks real rows (the rest is padding),
+    ``ks`` (L,) seeds wanted per group (<= its rows). Step j draws the j-th seed of every
+    group, with probability D^2 as :func:`plusplus_seeds`.
+    """
+    n_groups, n = valid.shape
+    gid = np.arange(n_groups)
+    chosen = np.full((n_groups, int(ks.max())), -1, np.int64)
+    dmin = np.where(valid, np.inf, 0.0)
+    i = np.minimum((rng.random(n_groups) * valid.sum(axis=1)).astype(np.int64), n - 1)
+    for j in range(chosen.shape[1]):
+        chosen[:, j] = np.where(j < ks, i, -1)
+        if j == chosen.shape[1] - 1:
+            break
+        d = group_distances(x, x[gid, i][:, None], binary)[:, :, 0].astype(np.float64)
+        if binary:
+            d *= d
+        else:  # true squared L2: add back |x|^2
+            d = np.maximum(d + np.einsum("lnd,lnd->ln", x, x), 0.0)
+        # groups that already have all their seeds keep drawing: harmless, never recorded
+        np.minimum(dmin, d, out=dmin)
+        dmin[gid, i] = 0.0  # round-off in the L2 trick must not leave a chosen row drawable
+        cum = np.cumsum(dmin, axis=1)
+        empty = cum[:, -1] <= 0
+        if empty.any():  # only duplicates of chosen rows left: any unchosen row, uniformly
+            taken = ~valid[empty]
+            taken[np.arange(len(taken))[:, None], np.maximum(chosen[empty, : j + 1], 0)] = True
+            cum[empty] = np.cumsum(~taken, axis=1)
+        u = rng.random(n_groups) * cum[:, -1]
+        i = (cum <= u[:, None]).sum(axis=1)
+        # u rounded up to the total: the last drawable row (none: the group is complete)
+        for g in np.flatnonzero(i >= n):
+            drawable = np.flatnonzero(np.diff(cum[g], prepend=0.0) > 0)
+            i[g] = drawable[-1] if len(drawable) else 0
+    return chosen
+
+
+def grouped_kmeans(
+    data: np.ndarray,
+    groups: list[np.ndarray],
+    ks: np.ndarray,
+    binary: bool,
+    rng: np.random.Generator,
+    n_iter: int,
+    *,
+    plusplus: bool,
+) -> np.ndarray:
+    """``ks[g]`` centres for every group of rows of ``data``, concatenated in group order.
+
+    Like :func:`kmeans` in each group (k-means++ or distinct random rows as start, at most
+    ``n_iter`` Lloyd steps, stopping once the batch is stable), but groups of similar sizes
+    are padded into one (L, n, .) array, so seeding and every Lloyd step are a few
+    whole-array operations instead of thousands of small k-means.
+    """
+    q = prep_queries(data, binary)
+    sizes = np.array([len(g) for g in groups])
+    # seeds first, in batches of their own (see SEED_BATCH): rows of data, per group
+    seeds: list[np.ndarray] = [np.empty(0, np.int64)] * len(groups)
+    for batch in size_batches(sizes, np.ones_like(ks), SEED_BATCH):
+        kb = ks[batch]
+        pos, valid = padded([groups[i] for i in batch])
+        if plusplus:
+            picked = grouped_plusplus(q[pos], valid, kb, binary, rng)
+        else:  # distinct random rows: the first k of a random order of each group's rows
+            keys = np.where(valid, rng.random(valid.shape), np.inf)
+            picked = np.argsort(keys, axis=1)[:, : int(kb.max())]
+        for j, g in enumerate(batch):
+            seeds[g] = pos[j, picked[j, : kb[j]]]
+    out: list[np.ndarray] = [np.empty((0, data.shape[1]), data.dtype)] * len(groups)
+    for batch in size_batches(sizes, ks):
+        kb = ks[batch]
+        pos, valid = padded([groups[i] for i in batch])
+        x = q[pos]
+        centres = data[np.concatenate([seeds[g] for g in batch])]
+        rows = data[pos[valid]]
+        values = None if binary else rows.astype(np.float64)
+        offsets = np.r_[0, np.cumsum(kb)[:-1]]
+        labels = None
+        for _ in range(n_iter):
+            c, penalty = padded_centres(centres, kb, binary)
+            nearest = (group_distances(x, c, binary) + penalty).argmin(axis=2)
+            new = (nearest + offsets[:, None])[valid]
+            if labels is not None and np.array_equal(new, labels):
+                break
+            labels = new
+            centres = centre_update(rows, labels, centres, binary, values)
+        for i, c in zip(batch, np.split(centres, np.cumsum(kb)[:-1]), strict=True):
+            out[i] = c
+    return np.concatenate(out)

@@ -1,0 +1,75 @@
+"""Every built-in plugin, registered in one place.
+
+:func:`register_builtins` runs once, on the first lookup of any registry
+(:class:`topomap.registry.Registry`). A new built-in is one new module plus one line here:
+
+- a sequence reader: ``topomap/io/sequences.py`` (or its own module under ``topomap/io/``),
+  an entry of :data:`topomap.io.sequences.READERS`;
+- a feature detector: a factory ``(n_features=...) -> Detector`` in :data:`DETECTORS`;
+- a signature: a class following :class:`topomap.signatures.Signature` in :data:`SIGNATURES`;
+- a community backend: a function ``(graph, *, resolution, seed) -> levels`` in
+  :data:`BACKENDS`.
+
+Third-party packages register the same entries through entry points (``topomap.readers``,
+``topomap.detectors``, ``topomap.signatures``, ``topomap.community_backends``).
+
+Examples
+--------
+>>> from topomap.features import DETECTORS
+>>> DETECTORS.names()[:3]
+['akaze', 'dense-sift', 'orb']
+"""
+
+from __future__ import annotations
+
+import cv2
+
+__all__ = ["register_builtins"]
+
+
+def register_builtins() -> None:
+    """Register the built-in readers, detectors, signatures and community backends."""
+    from topomap import communities, features
+    from topomap.io import sequences
+    from topomap.signatures import (
+        bow,
+        colour,
+        combinators,
+        dense,
+        holistic,
+        semantic,
+        thumbnail,
+        vsa,
+    )
+    from topomap.signatures.base import SIGNATURES
+
+    for name, reader in sequences.BUILTIN_READERS.items():
+        sequences.READERS.add(name, reader)
+
+    detectors = features.DETECTORS
+    detectors.add("orb", features.orb)
+    detectors.add("sift", features.sift)
+    if hasattr(cv2, "AKAZE_create"):  # in every OpenCV build this project supports
+        detectors.add("akaze", features.akaze)
+    detectors.add("dense-sift", dense.dense_sift)
+
+    SIGNATURES.add("tfidf-bow", bow.TfidfBowSignature)
+    SIGNATURES.add("semantic-pruned-bow", bow.SemanticPrunedBowSignature)
+    SIGNATURES.add("bosw", semantic.BoswSignature)
+    SIGNATURES.add("bosvw", semantic.BosvwSignature)
+    SIGNATURES.add("bosvw-star", semantic.BosvwStarSignature)
+    SIGNATURES.add("vsa-scene", vsa.VsaSceneSignature)
+    SIGNATURES.add("thumbnail", thumbnail.ThumbnailSignature)
+    SIGNATURES.add("colour-thumbnail", holistic.ColourThumbnailSignature)
+    SIGNATURES.add("hog", holistic.HogSignature)
+    SIGNATURES.add("colour-histogram", colour.ColourHistogramSignature)
+    SIGNATURES.add("fusion", combinators.FusionSignature)
+    SIGNATURES.add("holistic", combinators.HolisticSignature)
+    SIGNATURES.add("rerank", combinators.RerankSignature)
+
+    backends = communities.BACKENDS
+    backends.add("leiden", communities.igraph_leiden)
+    backends.add("igraph", communities.igraph_multilevel)
+    backends.add("dense", communities.dense_louvain)
+    backends.add("python-louvain", communities.python_louvain)
+    backends.add("networkx", communities.networkx_louvain)

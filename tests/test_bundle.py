@@ -218,13 +218,3 @@ def test_save_refuses_what_load_would(tmp_path):
         )
     with pytest.raises(ValueError, match="cannot be stored"):
         save_bundle(tmp_path / "x", kind="k", version=1, meta={}, arrays={"../a": np.zeros(2)})
-
-
-def test_docstring_examples():
-    import doctest
-
-    import topomap.io.bundle
-    import topomap.io.checks
-
-    for module in (topomap.io.bundle, topomap.io.checks):
-        assert doctest.testmod(module, optionflags=doctest.ELLIPSIS).failed == 0

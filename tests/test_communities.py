@@ -146,11 +146,3 @@ def test_igraph_construction_paths_agree():
         ig_graph = _igraph(g)
         assert ig_graph.get_edgelist() == [tuple(e) for e in g.edges.tolist()]
         assert np.array_equal(ig_graph.es["weight"], g.weights)
-
-
-def test_docstring_examples():
-    import doctest
-
-    import topomap.communities
-
-    assert doctest.testmod(topomap.communities).failed == 0

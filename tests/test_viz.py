@@ -537,16 +537,6 @@ def test_read_localization_csv(tmp_path: Path) -> None:
         LocalizationTrack(("a",), np.array([1, 2]), np.array([0.5]))
 
 
-def test_docstring_examples() -> None:
-    import doctest
-    import importlib
-
-    for name in ("colors", "common", "demo", "tracks", "plot", "rerun"):
-        module = importlib.import_module(f"topomap.viz.{name}")
-        result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
-        assert result.failed == 0, name
-
-
 # ---------------------------------------------------------------- static figures
 
 

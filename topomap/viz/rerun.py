@@ -221,7 +221,11 @@ def log_map(
     --------
     >>> from topomap.viz.demo import demo_map
     >>> rec = new_recording()
+    >>> mem = rec.memory_recording()
     >>> log_map(demo_map(40), recording=rec)
+    >>> rec.flush()
+    >>> len(mem.drain_as_bytes()) > 1000
+    True
     """
     rec = recording if recording is not None else rr.get_data_recording()
     if rec is None:

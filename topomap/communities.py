@@ -40,6 +40,15 @@ class Communities:
     n_levels : int
         Levels in the backend's dendrogram (1 for non-hierarchical backends).
     backend : str
+
+    Examples
+    --------
+    Two triangles joined by one weak edge:
+
+    >>> e = np.array([[0, 1], [1, 2], [0, 2], [3, 4], [4, 5], [3, 5], [2, 3]])
+    >>> c = detect_communities(WeightedGraph(6, e, np.array([1, 1, 1, 1, 1, 1, 0.1])))
+    >>> c.labels.tolist(), round(c.modularity, 3), c.n_levels, c.backend
+    ([0, 0, 0, 1, 1, 1], 0.484, 1, 'igraph')
     """
 
     labels: np.ndarray
@@ -152,7 +161,15 @@ def _modularity(
 
 @BACKENDS.register("igraph")
 def igraph_multilevel(graph: WeightedGraph, *, resolution: float, seed: int) -> list[np.ndarray]:
-    """igraph's C multilevel Louvain (what the reference implementation called)."""
+    """igraph's C multilevel Louvain (what the reference implementation called).
+
+    Examples
+    --------
+    >>> e = np.array([[0, 1], [1, 2], [0, 2], [3, 4], [4, 5], [3, 5], [2, 3]])
+    >>> g = WeightedGraph(6, e, np.array([1, 1, 1, 1, 1, 1, 0.1]))
+    >>> [renumber(lv).tolist() for lv in igraph_multilevel(g, resolution=1.0, seed=0)]
+    [[0, 0, 0, 1, 1, 1]]
+    """
     g = _igraph(graph)
     with _SeededIgraphRNG(seed):
         levels = g.community_multilevel(weights="weight", return_levels=True, resolution=resolution)
@@ -300,7 +317,15 @@ def dense_louvain(graph: WeightedGraph, *, resolution: float, seed: int) -> list
 
 @BACKENDS.register("python-louvain")
 def python_louvain(graph: WeightedGraph, *, resolution: float, seed: int) -> list[np.ndarray]:
-    """python-louvain (``community.generate_dendrogram``), the design card's package."""
+    """python-louvain (``community.generate_dendrogram``), the design card's package.
+
+    Examples
+    --------
+    >>> e = np.array([[0, 1], [1, 2], [0, 2], [3, 4], [4, 5], [3, 5], [2, 3]])
+    >>> g = WeightedGraph(6, e, np.array([1, 1, 1, 1, 1, 1, 0.1]))
+    >>> [renumber(lv).tolist() for lv in python_louvain(g, resolution=1.0, seed=0)]
+    [[0, 0, 0, 1, 1, 1]]
+    """
     import community as community_louvain
 
     g = graph.to_networkx()
@@ -316,7 +341,15 @@ def python_louvain(graph: WeightedGraph, *, resolution: float, seed: int) -> lis
 
 @BACKENDS.register("networkx")
 def networkx_louvain(graph: WeightedGraph, *, resolution: float, seed: int) -> list[np.ndarray]:
-    """networkx's ``louvain_partitions`` (pure Python; slow on dense graphs)."""
+    """networkx's ``louvain_partitions`` (pure Python; slow on dense graphs).
+
+    Examples
+    --------
+    >>> e = np.array([[0, 1], [1, 2], [0, 2], [3, 4], [4, 5], [3, 5], [2, 3]])
+    >>> g = WeightedGraph(6, e, np.array([1, 1, 1, 1, 1, 1, 0.1]))
+    >>> [renumber(lv).tolist() for lv in networkx_louvain(g, resolution=1.0, seed=0)]
+    [[0, 0, 0, 1, 1, 1]]
+    """
     import networkx as nx
 
     g = graph.to_networkx()
@@ -333,7 +366,15 @@ def networkx_louvain(graph: WeightedGraph, *, resolution: float, seed: int) -> l
 
 @BACKENDS.register("leiden")
 def igraph_leiden(graph: WeightedGraph, *, resolution: float, seed: int) -> list[np.ndarray]:
-    """Leiden (Traag et al. 2019) on the modularity objective, iterated to convergence."""
+    """Leiden (Traag et al. 2019) on the modularity objective, iterated to convergence.
+
+    Examples
+    --------
+    >>> e = np.array([[0, 1], [1, 2], [0, 2], [3, 4], [4, 5], [3, 5], [2, 3]])
+    >>> g = WeightedGraph(6, e, np.array([1, 1, 1, 1, 1, 1, 0.1]))
+    >>> [renumber(lv).tolist() for lv in igraph_leiden(g, resolution=1.0, seed=0)]
+    [[0, 0, 0, 1, 1, 1]]
+    """
     g = _igraph(graph)
     with _SeededIgraphRNG(seed):
         part = g.community_leiden(

@@ -28,7 +28,17 @@ class PlaceScore:
 
 @dataclass(frozen=True)
 class ClusteringReport:
-    """Scores of a region labelling against place labels."""
+    """Scores of a region labelling against place labels.
+
+    Examples
+    --------
+    >>> r = clustering_report(np.array([0, 0, 0, 1, 1, 2]), ["a", "a", "b", "b", "b", "b"])
+    >>> print(r.table())
+    place  frames  region  mis-clustered %
+    a           2       0              0.0
+    b           4       1             50.0
+    mean mis-clustered 25.0%  max 50.0%  ARI 0.037  NMI 0.386  regions 3  places 2
+    """
 
     places: tuple[PlaceScore, ...]
     mean_misclustered_pct: float

@@ -59,6 +59,15 @@ class FeatureConfig:
         A name in :data:`DETECTORS` (``orb``, ``sift``, ``akaze`` where available).
     n_features : int
         f, the number of strongest keypoints kept per image (Balaska: 300).
+
+    Examples
+    --------
+    >>> FeatureConfig("sift", 500)
+    FeatureConfig(detector='sift', n_features=500)
+    >>> FeatureConfig(n_features=0)
+    Traceback (most recent call last):
+    ...
+    topomap.errors.InputError: n_features must be a whole number in [1, 1048576], got 0
     """
 
     detector: str = "orb"
@@ -98,6 +107,13 @@ class OpenCVDetector:
 
     Keypoints are ordered by decreasing response (ties by position), so the top-f cut and
     the descriptor order are deterministic.
+
+    Examples
+    --------
+    >>> img = (np.random.default_rng(0).random((120, 160)) * 255).astype(np.uint8)
+    >>> xy, response, size, desc = orb(20).detect(img)
+    >>> xy.shape, desc.shape, bool(np.all(np.diff(response) <= 0))  # strongest first
+    ((20, 2), (20, 32), True)
     """
 
     def __init__(
@@ -153,7 +169,15 @@ def orb(n_features: int = 300) -> Detector:
 
 @DETECTORS.register("sift")
 def sift(n_features: int = 300) -> Detector:
-    """SIFT, 128-D float descriptors, L2 distance (the float stand-in for SURF)."""
+    """SIFT, 128-D float descriptors, L2 distance (the float stand-in for SURF).
+
+    Examples
+    --------
+    >>> img = (np.random.default_rng(0).random((120, 160)) * 255).astype(np.uint8)
+    >>> xy, response, size, desc = sift(10).detect(img)
+    >>> len(xy), desc.dtype, desc.shape[1]
+    (10, dtype('float32'), 128)
+    """
     return OpenCVDetector(
         "sift",
         lambda: cv2.SIFT_create(nfeatures=n_features),
@@ -178,12 +202,26 @@ if hasattr(cv2, "AKAZE_create"):
 
 
 def make_detector(config: FeatureConfig) -> Detector:
-    """Instantiate the detector of ``config``."""
+    """Instantiate the detector of ``config``.
+
+    Examples
+    --------
+    >>> det = make_detector(FeatureConfig("sift", 50))
+    >>> det.name, det.binary, det.descriptor_width
+    ('sift', False, 128)
+    """
     return DETECTORS.create(config.detector, n_features=config.n_features)
 
 
 def to_grey(image: np.ndarray) -> np.ndarray:
-    """(H, W) uint8 grey image from a BGR, BGRA or grey array."""
+    """(H, W) uint8 grey image from a BGR, BGRA or grey array.
+
+    Examples
+    --------
+    >>> red = np.zeros((2, 3, 3), np.uint8); red[..., 2] = 255
+    >>> to_grey(red).tolist()  # OpenCV's luma of pure red: 0.299 x 255
+    [[76, 76, 76], [76, 76, 76]]
+    """
     if image.ndim == 2:
         return image if image.dtype == np.uint8 else cv2.convertScaleAbs(image)
     if image.ndim == 3 and image.shape[2] == 3:
@@ -266,7 +304,17 @@ def _stack(
 
 
 def concatenate(parts: list[FeatureSet]) -> FeatureSet:
-    """Join feature sets of consecutive frame ranges into one."""
+    """Join feature sets of consecutive frame ranges into one.
+
+    Examples
+    --------
+    >>> img = (np.random.default_rng(0).random((120, 160)) * 255).astype(np.uint8)
+    >>> a = extract_image(img, FeatureConfig(n_features=10))
+    >>> b = extract_image(img[::-1].copy(), FeatureConfig(n_features=20))
+    >>> both = concatenate([a, b])
+    >>> len(both), both.offsets.tolist(), both.descriptors.shape
+    (2, [0, 10, 30], (30, 32))
+    """
     if not parts:
         raise InputError(None, "no feature sets to concatenate")
     offsets = [np.zeros(1, np.int64)]
@@ -379,6 +427,23 @@ def extract_features(
     -------
     FeatureSet
         Same result whatever ``workers`` and whether it came from the cache.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from topomap.io.sequences import read_sequence
+    >>> from topomap.sim import simulate
+    >>> d = Path(tempfile.mkdtemp())
+    >>> seq = read_sequence(simulate(d / "w", frames=4, width=160, height=120, quiet=True))
+    >>> config = FeatureConfig(n_features=100)
+    >>> fs = extract_features(seq, config, cache_dir=d / "cache", quiet=True)
+    >>> len(fs), int(fs.offsets[1]), fs.histograms.shape, fs.image_sizes[0].tolist()
+    (4, 100, (4, 192), [160, 120])
+    >>> len(list((d / "cache" / "features").iterdir()))  # one chunk of up to 128 frames
+    1
+    >>> again = extract_features(seq, config, cache_dir=d / "cache", quiet=True)  # cached
+    >>> bool((again.descriptors == fs.descriptors).all())
+    True
     """
     det0 = make_detector(config)
     n = len(seq)

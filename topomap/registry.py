@@ -53,7 +53,19 @@ class Registry(Generic[T]):
                 self._factories[ep.name] = ep.load()
 
     def get(self, name: str) -> Callable[..., T]:
-        """The factory registered as ``name``; a clear error listing the choices otherwise."""
+        """The factory registered as ``name``; a clear error listing the choices otherwise.
+
+        Examples
+        --------
+        >>> r: Registry[int] = Registry("demo")
+        >>> _ = r.register("one")(lambda: 1)
+        >>> r.get("one")()
+        1
+        >>> r.get("two")
+        Traceback (most recent call last):
+        ...
+        topomap.errors.InputError: unknown demo 'two' (choices: one)
+        """
         self._load_entry_points()
         try:
             return self._factories[name]

@@ -63,6 +63,15 @@ class Matches:
         Registered name of the signature that ranked.
     timings : dict
         Seconds spent: ``fit``, ``encode_db``, ``encode_queries``, ``match``.
+
+    Examples
+    --------
+    Two queries, the two best of three database frames each:
+
+    >>> m = Matches(("q0", "q1"), np.array([[2, 0], [1, 2]]), np.array([[0.9, 0.4], [0.8, 0.7]]),
+    ...             np.array([["c", "a"], ["b", "c"]]), n_db=3)
+    >>> len(m), m.k, m.db_names[:, 0].tolist()
+    (2, 2, ['c', 'b'])
     """
 
     query_names: tuple[str, ...]
@@ -359,6 +368,14 @@ class RetrievalReport:
     top1_distances : (Nq,) float64 or None
         Query -> top-1 distances (all queries), when poses exist.
     ms_per_query : float or None
+
+    Examples
+    --------
+    >>> m = Matches(("a", "b", "c"), np.array([[0, 1], [2, 1], [0, 2]]),
+    ...             np.array([[0.9, 0.5], [0.8, 0.7], [0.3, 0.2]]), np.full((3, 2), "x"), n_db=3)
+    >>> print(evaluate_retrieval(m, truth=[[0], [1], []], ks=(1, 2)).table())
+    signature ?: 2 of 3 queries scored (1 without a true match excluded)
+    R@1 0.500  R@2 1.000  AUC-PR 1.000  recall@100%precision 1.000
     """
 
     signature: str
@@ -559,7 +576,18 @@ def evaluate_retrieval(
 def plot_pr_curves(
     reports: Mapping[str, RetrievalReport], path: str | Path, *, title: str = ""
 ) -> Path:
-    """PNG of the precision–recall curves of several signatures (legend: AUC-PR)."""
+    """PNG of the precision–recall curves of several signatures (legend: AUC-PR).
+
+    Examples
+    --------
+    >>> import tempfile, cv2
+    >>> m = Matches(("a", "b", "c"), np.array([[0, 1], [2, 1], [0, 2]]),
+    ...             np.array([[0.9, 0.5], [0.8, 0.7], [0.3, 0.2]]), np.full((3, 2), "x"), n_db=3)
+    >>> report = evaluate_retrieval(m, truth=[[0], [1], []], ks=(1, 2))
+    >>> p = plot_pr_curves({"demo": report}, Path(tempfile.mkdtemp()) / "pr.png")
+    >>> p.name, cv2.imread(str(p)).shape  # 5.5 x 4.5 inches at 120 dpi
+    ('pr.png', (540, 660, 3))
+    """
     # a bare Figure: no pyplot state, no backend switch (notebooks keep their inline backend)
     from matplotlib.figure import Figure
 
@@ -589,6 +617,14 @@ def plot_distance_distributions(
     """PNG of the query -> top-1 distance distribution per signature (violin + box, or box).
 
     Flores Fig. 10 shows the same as rain-cloud plots: density and quartiles per signature.
+
+    Examples
+    --------
+    >>> import tempfile, cv2
+    >>> d = {"a": np.array([0.5, 1.0, 3.0]), "b": np.array([2.0, 4.0, 9.0])}
+    >>> p = plot_distance_distributions(d, Path(tempfile.mkdtemp()) / "distances.png")
+    >>> p.name, cv2.imread(str(p)).shape  # 1.2 inches per signature + 2, at 120 dpi
+    ('distances.png', (540, 528, 3))
     """
     from matplotlib.figure import Figure
 

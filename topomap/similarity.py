@@ -206,6 +206,16 @@ class WeightedGraph:
     n_nodes : int
     edges : (E, 2) int64, ``edges[:, 0] < edges[:, 1]``, sorted
     weights : (E,) float64, > 0
+
+    Examples
+    --------
+    >>> g = WeightedGraph(3, np.array([[0, 1], [1, 2]]), np.array([0.5, 2.0]))
+    >>> g.to_sparse().toarray()
+    array([[0. , 0.5, 0. ],
+           [0.5, 0. , 2. ],
+           [0. , 2. , 0. ]])
+    >>> sorted(g.to_networkx().edges(data="weight"))
+    [(0, 1, 0.5), (1, 2, 2.0)]
     """
 
     n_nodes: int

@@ -64,6 +64,16 @@ class SequenceMatches:
         Their scores negated (higher = better), as :class:`topomap.retrieval.Matches` wants.
     ds : int
         Sequence length used.
+
+    Examples
+    --------
+    >>> d = np.ones((20, 10), dtype=np.float32)
+    >>> d[np.arange(5, 15), np.arange(10)] = 0.0  # the queries replay database frames 5..14
+    >>> m = seqslam(d, ds=4, enhance_window=None)
+    >>> len(m), m.ds, m.best_db[:3].tolist(), m.velocity[:3].tolist()
+    (10, 4, [5, 6, 7], [1.0, 1.0, 1.0])
+    >>> bool((m.similarity == -m.score).all()), bool((m.margin > 0).all())
+    (True, True)
     """
 
     best_db: np.ndarray

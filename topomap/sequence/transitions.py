@@ -285,7 +285,14 @@ def detect_transitions(
 
 
 def detected_mask(detections: Sequence[Detection], n_frames: int) -> np.ndarray:
-    """(N,) bool: frames inside a detected window."""
+    """(N,) bool: frames inside a detected window.
+
+    Examples
+    --------
+    >>> found = [Detection(frame=5, start=3, template=0, distance=0.1)]
+    >>> detected_mask(found, 8).astype(int).tolist()
+    [0, 0, 0, 1, 1, 1, 0, 0]
+    """
     mask = np.zeros(n_frames, dtype=bool)
     for d in detections:
         mask[d.start : d.frame + 1] = True
@@ -337,7 +344,15 @@ class DetectionTable:
 
 
 def detection_table(predicted: np.ndarray, truth: np.ndarray) -> DetectionTable:
-    """Count frames: predicted transition vs true transition, both (N,) bool."""
+    """Count frames: predicted transition vs true transition, both (N,) bool.
+
+    Examples
+    --------
+    >>> t = detection_table(np.array([1, 1, 0, 0, 0], bool), np.array([1, 0, 0, 0, 1], bool))
+    >>> print(t.table("demo"))
+    test    TP%    FP%    TN%    FN%  frames
+    demo   20.0   20.0   40.0   20.0       5
+    """
     p = np.asarray(predicted, dtype=bool)
     t = np.asarray(truth, dtype=bool)
     if p.shape != t.shape or p.ndim != 1:
@@ -388,7 +403,18 @@ def confusion_matrix(
     predicted: Sequence[str] | np.ndarray,
     labels: Sequence[str] | None = None,
 ) -> ConfusionMatrix:
-    """Confusion matrix of predicted vs true labels (labels sorted unless given)."""
+    """Confusion matrix of predicted vs true labels (labels sorted unless given).
+
+    Examples
+    --------
+    >>> c = confusion_matrix(["a", "a", "b", "c"], ["a", "b", "b", "b"])
+    >>> print(c.table())
+               a      b      c
+    a      0.5000  0.5000  0.0000
+    b      0.0000  1.0000  0.0000
+    c      0.0000  1.0000  0.0000
+    accuracy 0.5000 over 4 frames
+    """
     t = np.asarray(truth, dtype=str)
     p = np.asarray(predicted, dtype=str)
     if t.shape != p.shape:
@@ -411,6 +437,12 @@ def nearest_neighbour_labels(
     ----------
     similarity : (Ntrain, Nq) array, rows = training (database) frames, higher = more alike
     train_labels : (Ntrain,) str
+
+    Examples
+    --------
+    >>> s = np.array([[0.9, 0.1], [0.2, 0.3], [0.1, 0.8]])  # three training frames, two queries
+    >>> nearest_neighbour_labels(s, ["a", "b", "c"]).tolist()
+    ['a', 'c']
     """
     s = np.asarray(similarity)
     lab = np.asarray(train_labels, dtype=str)

@@ -37,6 +37,17 @@ class FrameData:
     cache : dict
         Per-call scratch space shared by signatures on the same frames (e.g. masks read
         once for two semantic signatures). Not part of the result.
+
+    Examples
+    --------
+    >>> from pathlib import Path
+    >>> data = FrameData(Sequence(("f0",), (Path("f0.png"),), np.zeros(1)))
+    >>> len(data)
+    1
+    >>> data.require("masks", who="bosw")
+    Traceback (most recent call last):
+    ...
+    topomap.errors.InputError: signature 'bosw' needs semantic masks (a masks/ folder ...)
     """
 
     sequence: Sequence
@@ -69,6 +80,13 @@ class Signature(Protocol):
     dense or CSR matrix; ``similarity(a, b)`` gives the (Na, Nb) float matrix of scores,
     higher = more similar (rows = ``a``). ``to_arrays``/``from_arrays`` store the fitted
     state as plain arrays (no pickle) so maps can carry it.
+
+    Examples
+    --------
+    >>> isinstance(create_signature("hog"), Signature)
+    True
+    >>> sorted(create_signature("bosw").needs)
+    ['features', 'masks']
     """
 
     name: ClassVar[str]
@@ -101,7 +119,17 @@ def l2_normalise_rows(m: np.ndarray) -> np.ndarray:
 
 
 def cosine_similarity(a: Matrix, b: Matrix) -> np.ndarray:
-    """(Na, Nb) cosine similarity of rows (rows need not be normalised; zero rows give 0)."""
+    """(Na, Nb) cosine similarity of rows (rows need not be normalised; zero rows give 0).
+
+    Examples
+    --------
+    >>> a = np.array([[1.0, 0.0], [1.0, 1.0]])
+    >>> cosine_similarity(a, 3 * a).round(3)
+    array([[1.   , 0.707],
+           [0.707, 1.   ]], dtype=float32)
+    >>> cosine_similarity(sp.csr_matrix(a), np.zeros((1, 2))).tolist()  # sparse rows work too
+    [[0.0], [0.0]]
+    """
 
     def norm(m: Matrix) -> Matrix:
         if sp.issparse(m):
@@ -117,7 +145,14 @@ def cosine_similarity(a: Matrix, b: Matrix) -> np.ndarray:
 
 
 def create_signature(name: str, **params: Any) -> Signature:
-    """Instantiate the registered signature ``name`` with ``params``."""
+    """Instantiate the registered signature ``name`` with ``params``.
+
+    Examples
+    --------
+    >>> sig = create_signature("thumbnail", width=32, height=16)
+    >>> sig.name, sig.width, sig.height
+    ('thumbnail', 32, 16)
+    """
     import topomap.signatures  # noqa: F401  (registers the built-in signatures)
 
     return SIGNATURES.create(name, **params)

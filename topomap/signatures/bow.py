@@ -47,12 +47,29 @@ MAN_MADE_CLASSES = (
 
 
 def vocabulary_to_arrays(voc: VocabularyTree) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """A fitted vocabulary as ``(meta, arrays)``."""
+    """A fitted vocabulary as ``(meta, arrays)``.
+
+    Examples
+    --------
+    >>> x = np.random.default_rng(1).random((50, 8), dtype=np.float32)
+    >>> meta, arrays = vocabulary_to_arrays(VocabularyTree(3, 2).fit(x, [0, 25, 50]))
+    >>> meta["branching"], meta["levels"], sorted(arrays)
+    (3, 2, ['centres_1', 'centres_2', 'children_1', 'children_2', 'idf'])
+    """
     return voc.to_arrays()
 
 
 def vocabulary_from_arrays(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> VocabularyTree:
-    """Inverse of :func:`vocabulary_to_arrays` (validated by the vocabulary)."""
+    """Inverse of :func:`vocabulary_to_arrays` (validated by the vocabulary).
+
+    Examples
+    --------
+    >>> x = np.random.default_rng(1).random((50, 8), dtype=np.float32)
+    >>> voc = VocabularyTree(3, 2).fit(x, [0, 25, 50])
+    >>> back = vocabulary_from_arrays(*vocabulary_to_arrays(voc))
+    >>> bool((back.words(x) == voc.words(x)).all())
+    True
+    """
     return VocabularyTree.from_arrays(meta, arrays)
 
 
@@ -79,6 +96,21 @@ class TfidfBowSignature:
     Attributes
     ----------
     vocabulary_ : VocabularyTree
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from topomap.io.sequences import read_sequence
+    >>> from topomap.sim import simulate
+    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
+    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> sig = TfidfBowSignature(n_features=100, levels=2).fit(data)
+    >>> v = sig.transform(data)  # at most 10^2 words
+    >>> v.shape, np.round(sp.linalg.norm(v, axis=1), 3).tolist()
+    ((6, 100), [1.0, 1.0, 1.0, 1.0, 1.0, 1.0])
+    >>> sig.similarity(v, v).argmax(axis=1).tolist()  # every frame finds itself
+    [0, 1, 2, 3, 4, 5]
     """
 
     name: ClassVar[str] = "tfidf-bow"
@@ -247,6 +279,21 @@ class SemanticPrunedBowSignature(TfidfBowSignature):
     Use :func:`~topomap.signatures.state.transform_database` (retrieval and map building do)
     for database frames: plain ``transform`` is the query encoding and prunes nothing.
     Scoring defaults to the cosine (the paper), which ranks exactly as Balaska S.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from topomap.io.sequences import read_sequence
+    >>> from topomap.sim import simulate
+    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
+    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> sig = SemanticPrunedBowSignature(n_features=100, levels=2).fit(data)
+    >>> [data.sequence.classes[c] for c in sig.kept_ids_]  # MAN_MADE_CLASSES in the table
+    ['wall', 'door', 'window', 'poster', 'furniture']
+    >>> keep = sig.keep(data)  # a feature whose patch is mostly floor or ceiling is dropped
+    >>> bool(0 < keep.mean() < 1)
+    True
     """
 
     name: ClassVar[str] = "semantic-pruned-bow"

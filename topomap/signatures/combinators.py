@@ -266,6 +266,21 @@ class HolisticSignature(FusionSignature):
         0.80–0.86 for any α in 0.2–0.5).
     colour_params, hog_params : dict or None
         Parameters of the two components.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from topomap.io.sequences import read_sequence
+    >>> from topomap.sim import simulate
+    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
+    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> sig = HolisticSignature().fit(data)
+    >>> sig.first_.name, sig.second_.name, sorted(sig.needs)
+    ('colour-thumbnail', 'hog', [])
+    >>> v = transform_database(sig, data)
+    >>> sig.similarity(v, v).argmax(axis=1).tolist()  # every frame finds itself
+    [0, 1, 2, 3, 4, 5]
     """
 
     name: ClassVar[str] = "holistic"
@@ -372,6 +387,22 @@ class RerankSignature(_Pair):
     base top-N scores in decreasing order, assigned to the re-ranked candidates, so the
     choice ranks first, the row keeps the base score range, and the R@1 score used for
     precision–recall is the base top-1 score.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from topomap.io.sequences import read_sequence
+    >>> from topomap.sim import simulate
+    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
+    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> sig = RerankSignature(base_params={"n_features": 100, "levels": 2, "scoring": "cosine"},
+    ...                       semantic_params={"dim": 256}).fit(data)
+    >>> sorted(sig.needs)  # tfidf-bow needs features, vsa-scene masks
+    ['features', 'masks']
+    >>> s = sig.similarity(sig.transform(data), transform_database(sig, data))
+    >>> s.shape, s.argmax(axis=1).tolist()
+    ((6, 6), [0, 1, 2, 3, 4, 5])
     """
 
     name: ClassVar[str] = "rerank"

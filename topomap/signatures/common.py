@@ -30,6 +30,20 @@ def frame_features(
 
     Caller-supplied features must be of the signature's kind (binary or float), otherwise
     a fitted vocabulary would be applied to descriptors it has never seen.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from topomap.io.sequences import read_sequence
+    >>> from topomap.sim import simulate
+    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
+    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> fs = frame_features(data, "orb", 100, who="demo")
+    >>> len(fs), fs.binary, fs.descriptors.shape[1]
+    (6, True, 32)
+    >>> frame_features(data, "orb", 100, who="demo") is fs  # extracted once per FrameData
+    True
     """
     config = FeatureConfig(detector, n_features)
     probe = extract_kind(config)
@@ -55,13 +69,32 @@ def frame_features(
 
 
 def extract_kind(config: FeatureConfig) -> tuple[bool, int]:
-    """(binary, descriptor width) of a detector configuration."""
+    """(binary, descriptor width) of a detector configuration.
+
+    Examples
+    --------
+    >>> extract_kind(FeatureConfig("orb")), extract_kind(FeatureConfig("sift"))
+    ((True, 32), (False, 128))
+    """
     det = make_detector(config)
     return det.binary, det.descriptor_width
 
 
 def frame_masks(data: FrameData, *, who: str, quiet: bool = True) -> list[np.ndarray]:
-    """The (H, W) int32 semantic masks of every frame (clear error when there are none)."""
+    """The (H, W) int32 semantic masks of every frame (clear error when there are none).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from topomap.io.sequences import read_sequence
+    >>> from topomap.sim import simulate
+    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
+    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> masks = frame_masks(data, who="demo")
+    >>> len(masks), masks[0].shape, masks[0].dtype
+    (6, (120, 160), dtype('int32'))
+    """
     data.require("masks", who=who)
     if "masks" not in data.cache:
         seq = data.sequence
@@ -72,7 +105,20 @@ def frame_masks(data: FrameData, *, who: str, quiet: bool = True) -> list[np.nda
 
 
 def frame_depths(data: FrameData, *, who: str, quiet: bool = True) -> list[np.ndarray]:
-    """The (H, W) float32 depth maps in metres of every frame (clear error when absent)."""
+    """The (H, W) float32 depth maps in metres of every frame (clear error when absent).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from topomap.io.sequences import read_sequence
+    >>> from topomap.sim import simulate
+    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
+    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> depths = frame_depths(data, who="demo")
+    >>> len(depths), depths[0].dtype, bool(depths[0].max() > 1.0)
+    (6, dtype('float32'), True)
+    """
     data.require("depth", who=who)
     if "depth" not in data.cache:
         seq = data.sequence
@@ -116,7 +162,14 @@ def keypoint_classes(keypoints: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 
 def labelled_class_ids(classes: dict[int, str], present: np.ndarray) -> np.ndarray:
-    """Sorted class ids of ``present`` without the "unlabelled" ones of the class table."""
+    """Sorted class ids of ``present`` without the "unlabelled" ones of the class table.
+
+    Examples
+    --------
+    >>> classes = {0: "unlabelled", 1: "wall", 2: "floor", 3: "Void"}
+    >>> labelled_class_ids(classes, np.array([[0, 2], [3, 1]])).tolist()
+    [1, 2]
+    """
     drop = {cid for cid, name in classes.items() if name.strip().lower() in UNLABELLED_NAMES}
     ids = sorted({int(c) for c in np.unique(present)} - drop)
     return np.array(ids, dtype=np.int64)
@@ -159,7 +212,15 @@ def l1_similarity(
 
 
 def as_dense(m: np.ndarray) -> np.ndarray:
-    """A dense float32 copy-free view when possible (sparse inputs are densified)."""
+    """A dense float32 copy-free view when possible (sparse inputs are densified).
+
+    Examples
+    --------
+    >>> import scipy.sparse as sp
+    >>> as_dense(sp.csr_matrix(np.eye(2)))
+    array([[1., 0.],
+           [0., 1.]], dtype=float32)
+    """
     if hasattr(m, "toarray"):
         m = m.toarray()
     return np.asarray(m, dtype=np.float32)

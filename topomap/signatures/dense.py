@@ -79,5 +79,13 @@ class DenseSift:
 
 @DETECTORS.register("dense-sift")
 def dense_sift(n_features: int = 300) -> Detector:
-    """Dense SIFT on a grid of about ``n_features`` points (see :mod:`topomap.signatures.dense`)."""
+    """Dense SIFT on a grid of about ``n_features`` points (see :mod:`topomap.signatures.dense`).
+
+    Examples
+    --------
+    >>> from topomap.features import FeatureConfig, make_detector
+    >>> det = make_detector(FeatureConfig("dense-sift", 300))
+    >>> det.name, det.binary, det.descriptor_width, det.grid(120, 160)[1]
+    ('dense-sift', False, 128, 8.0)
+    """
     return DenseSift(n_features)

@@ -243,6 +243,21 @@ class HogSignature:
         L1 (mean absolute difference) is more robust to a few saturated blocks than cosine
         (Corridor R@1 0.61 vs 0.50 with the defaults).
     quiet : bool
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from topomap.io.sequences import read_sequence
+    >>> from topomap.sim import simulate
+    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
+    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> sig = HogSignature(width=64, height=48).fit(data)
+    >>> v = sig.transform(data)
+    >>> v.shape  # (6 - 1) x (8 - 1) blocks of 2 x 2 cells x 9 bins
+    (6, 1260)
+    >>> sig.similarity(v, v).argmax(axis=1).tolist()  # every frame finds itself
+    [0, 1, 2, 3, 4, 5]
     """
 
     name: ClassVar[str] = "hog"

@@ -97,6 +97,21 @@ class BoswSignature(_SemanticFeatures):
         Class ids of the rows, from the database masks.
     width_ : int
         D, descriptor width (bits for binary descriptors).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from topomap.io.sequences import read_sequence
+    >>> from topomap.sim import simulate
+    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
+    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> sig = BoswSignature(n_features=100).fit(data)
+    >>> [data.sequence.classes[c] for c in sig.classes_][:4], sig.width_  # ORB: 256 bits
+    (['wall', 'floor', 'ceiling', 'door'], 256)
+    >>> v = sig.transform(data)
+    >>> v.shape, round(float(v[0].sum()), 6)  # 8 classes x 256 bits, L1-normalised
+    ((6, 2048), 1.0)
     """
 
     name: ClassVar[str] = "bosw"
@@ -213,6 +228,21 @@ class BosvwSignature(_SemanticFeatures):
         All words, class by class.
     word_offsets_ : (M + 1,) int64
         Class m owns words ``word_offsets_[m]:word_offsets_[m + 1]``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from topomap.io.sequences import read_sequence
+    >>> from topomap.sim import simulate
+    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
+    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> sig = BosvwSignature(k=4, n_features=100).fit(data)
+    >>> np.diff(sig.word_offsets_).tolist()  # words per class (no keypoint on the ceiling)
+    [4, 4, 0, 4, 4, 4, 4, 4]
+    >>> v = sig.transform(data)
+    >>> v.shape, sig.similarity(v, v).argmax(axis=1).tolist()
+    ((6, 28), [0, 1, 2, 3, 4, 5])
     """
 
     name: ClassVar[str] = "bosvw"
@@ -345,7 +375,25 @@ class BosvwSignature(_SemanticFeatures):
 
 @SIGNATURES.register("bosvw-star")
 class BosvwStarSignature(BosvwSignature):
-    """BoSVW* (Flores et al.): bins sum the cosine distances of their assigned descriptors."""
+    """BoSVW* (Flores et al.): bins sum the cosine distances of their assigned descriptors.
+
+    Examples
+    --------
+    The same words as :class:`BosvwSignature` (same seed), other bins:
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from topomap.io.sequences import read_sequence
+    >>> from topomap.sim import simulate
+    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
+    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> star = BosvwStarSignature(k=4, n_features=100).fit(data)
+    >>> plain = BosvwSignature(k=4, n_features=100).fit(data)
+    >>> bool((star.words_ == plain.words_).all())
+    True
+    >>> bool(np.allclose(star.transform(data), plain.transform(data)))
+    False
+    """
 
     name: ClassVar[str] = "bosvw-star"
     weighting: ClassVar[str] = "cosine-distance"

@@ -21,7 +21,23 @@ from topomap.signatures.base import SIGNATURES, FrameData, Matrix, Signature
 
 
 def transform_database(signature: Signature, data: FrameData) -> Matrix:
-    """Encode database frames (``transform_database`` when the signature has one)."""
+    """Encode database frames (``transform_database`` when the signature has one).
+
+    Examples
+    --------
+    Semantic pruning drops database features only, so the two encodings differ:
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from topomap.io.sequences import read_sequence
+    >>> from topomap.sim import simulate
+    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
+    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> from topomap.signatures import create_signature
+    >>> sig = create_signature("semantic-pruned-bow", n_features=100, levels=2).fit(data)
+    >>> (transform_database(sig, data) != sig.transform(data)).nnz > 0
+    True
+    """
     fn = getattr(signature, "transform_database", None)
     return fn(data) if callable(fn) else signature.transform(data)
 
@@ -64,11 +80,24 @@ def signature_from_arrays(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -
 
 
 def nest(prefix: str, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> tuple[dict, dict]:
-    """Prefix a component's arrays (``prefix/name``) so two components never collide."""
+    """Prefix a component's arrays (``prefix/name``) so two components never collide.
+
+    Examples
+    --------
+    >>> meta, arrays = nest("a", {"k": 3}, {"words": np.zeros(2)})
+    >>> meta, sorted(arrays)
+    ({'k': 3}, ['a/words'])
+    """
     return meta, {f"{prefix}/{k}": v for k, v in arrays.items()}
 
 
 def unnest(prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The arrays of component ``prefix`` with the prefix removed."""
+    """The arrays of component ``prefix`` with the prefix removed.
+
+    Examples
+    --------
+    >>> sorted(unnest("a", {"a/words": np.zeros(2), "b/words": np.ones(2)}))
+    ['words']
+    """
     head = f"{prefix}/"
     return {k[len(head) :]: v for k, v in arrays.items() if k.startswith(head)}

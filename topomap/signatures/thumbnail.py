@@ -40,7 +40,17 @@ def patch_normalise(img: np.ndarray, patch: int) -> np.ndarray:
 
 
 def thumbnail(image: np.ndarray, width: int = 64, height: int = 32, patch: int = 8) -> np.ndarray:
-    """(height * width,) float32 patch-normalised grey thumbnail of ``image``."""
+    """(height * width,) float32 patch-normalised grey thumbnail of ``image``.
+
+    Examples
+    --------
+    >>> img = np.random.default_rng(0).integers(0, 255, (120, 160, 3), np.uint8)
+    >>> t = thumbnail(img, width=16, height=8, patch=8)
+    >>> patches = t.reshape(8, 2, 8)  # rows, patch, columns within the patch
+    >>> mean, std = patches.mean(axis=(0, 2)), patches.std(axis=(0, 2))
+    >>> t.shape, bool(np.allclose(mean, 0, atol=1e-5)), std.round(4).tolist()
+    ((128,), True, [1.0, 1.0])
+    """
     grey = to_grey(image)
     small = cv2.resize(grey, (width, height), interpolation=cv2.INTER_AREA)
     return patch_normalise(small.astype(np.float32), patch).ravel()
@@ -180,6 +190,19 @@ class ThumbnailSignature:
     patch : int
         Patch-normalisation block size in thumbnail pixels.
     quiet : bool
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from topomap.io.sequences import read_sequence
+    >>> from topomap.sim import simulate
+    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
+    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> sig = ThumbnailSignature(width=32, height=16).fit(data)
+    >>> v = sig.transform(data)
+    >>> v.shape, sig.similarity(v, v).argmax(axis=1).tolist()
+    ((6, 512), [0, 1, 2, 3, 4, 5])
     """
 
     name: ClassVar[str] = "thumbnail"

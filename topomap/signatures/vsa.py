@@ -82,7 +82,15 @@ def involution(a: np.ndarray) -> np.ndarray:
 
 
 def unbind(bound: np.ndarray, key: np.ndarray) -> np.ndarray:
-    """Recover x from ``bound`` = key ⊛ x (approximately for non-unitary keys)."""
+    """Recover x from ``bound`` = key ⊛ x (approximately for non-unitary keys).
+
+    Examples
+    --------
+    >>> key = unitary_vector(np.random.default_rng(0), 64)
+    >>> x = np.random.default_rng(1).standard_normal(64)
+    >>> bool(np.allclose(unbind(bind(key, x), key), x))
+    True
+    """
     return bind(bound, involution(key))
 
 
@@ -160,6 +168,16 @@ def segment_depths(labels: np.ndarray, n: int, depth: np.ndarray) -> np.ndarray:
 
     When the centre of mass falls outside its (non-convex) segment or on a pixel without a
     reading, the median valid depth of the segment stands in.
+
+    Examples
+    --------
+    Segment 0 has a reading at its centre; segment 1's centre (row 1, column 2) has none,
+    so its median reading stands in; segment 2 has no pixel:
+
+    >>> labels = np.array([[0, 0, 1], [0, 0, 1], [-1, 1, 1]])
+    >>> depth = np.array([[1.0, 2.0, 5.0], [3.0, 4.0, 0.0], [9.0, 6.0, 7.0]], np.float32)
+    >>> segment_depths(labels, 3, depth).tolist()
+    [1.0, 6.0, nan]
     """
     if depth.shape != labels.shape:
         depth = cv2.resize(depth, labels.shape[::-1], interpolation=cv2.INTER_NEAREST)

@@ -16,8 +16,8 @@ Third-party packages register the same entries through entry points (``topomap.r
 Examples
 --------
 >>> from topomap.features import DETECTORS
->>> DETECTORS.names()[:3]
-['akaze', 'dense-sift', 'orb']
+>>> {"orb", "sift", "dense-sift"} <= set(DETECTORS.names())
+True
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ import hashlib
 import json
 import os
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -31,7 +31,7 @@ import numpy as np
 
 from topomap.errors import InputError, TopomapWarning
 from topomap.io.bundle import load_bundle, save_bundle
-from topomap.io.images import cv_path
+from topomap.io.frames import frame_source
 from topomap.progress import progress
 from topomap.registry import Registry
 from topomap.types import FeatureSet, Sequence
@@ -381,23 +381,6 @@ def _check_size(image: np.ndarray, where: Path | None = None, frame: str = "") -
         )
 
 
-def _iter_images(seq: Sequence, start: int, stop: int) -> Iterator[np.ndarray]:
-    if seq.video_path is None:
-        for i in range(start, stop):
-            yield seq.image(i)
-        return
-    cap = cv2.VideoCapture(cv_path(seq.video_path))
-    try:
-        cap.set(cv2.CAP_PROP_POS_FRAMES, start)
-        for i in range(start, stop):
-            ok, img = cap.read()
-            if not ok:
-                raise InputError(seq.video_path, f"cannot decode frame {i}")
-            yield img
-    finally:
-        cap.release()
-
-
 def extract_features(
     seq: Sequence,
     config: FeatureConfig = FeatureConfig(),
@@ -461,7 +444,7 @@ def extract_features(
                 if cached is not None:
                     parts.append(cached)
                     continue
-            images = list(_iter_images(seq, start, stop))
+            images = list(frame_source(seq).iter_range(start, stop))
             for j, img in enumerate(images):
                 if seq.video_path is not None:
                     _check_size(img, seq.video_path, f"frame {start + j}: ")

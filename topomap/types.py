@@ -81,9 +81,9 @@ class Sequence:
 
     def image(self, i: int) -> np.ndarray:
         """Frame ``i`` as an (H, W, 3) uint8 BGR array (OpenCV order)."""
-        from topomap.io.images import read_frame
+        from topomap.io.frames import frame_source
 
-        return read_frame(self, i)
+        return frame_source(self).read(i)
 
     def mask(self, i: int) -> np.ndarray:
         """Semantic mask of frame ``i``: (H, W) int32 class ids."""

@@ -82,22 +82,6 @@ def imread(path: str | Path, flags: int = cv2.IMREAD_COLOR) -> np.ndarray:
     return img
 
 
-def read_frame(seq: Sequence, i: int) -> np.ndarray:
-    """Frame ``i`` of ``seq`` as (H, W, 3) uint8 BGR."""
-    if seq.video_path is not None:
-        cap = cv2.VideoCapture(cv_path(seq.video_path))
-        try:
-            cap.set(cv2.CAP_PROP_POS_FRAMES, i)
-            ok, img = cap.read()
-        finally:
-            cap.release()
-        if not ok:
-            raise InputError(seq.video_path, f"cannot decode frame {i}")
-        return img
-    img = imread(seq.image_paths[i], cv2.IMREAD_COLOR)
-    return img
-
-
 def read_mask(seq: Sequence, i: int) -> np.ndarray:
     """Semantic mask ``i``: (H, W) int32 class ids."""
     if seq.mask_paths is None:

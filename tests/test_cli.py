@@ -83,6 +83,25 @@ def test_retrieve_and_evaluate_retrieval(small_world, tmp_path, capsys):
     assert rep["recall_at"]["1"] == 1.0  # every frame retrieves itself (distance 0)
 
 
+def test_retrieve_params_go_to_the_signature(small_world, tmp_path, capsys):
+    from topomap.io.retrieval_files import read_matches
+    from topomap.io.sequences import read_sequence
+    from topomap.retrieval import retrieve
+    from topomap.signatures import create_signature
+
+    out = tmp_path / "m.csv"
+    args = ["retrieve", str(small_world), str(small_world), "--signature", "hog", "-q"]
+    # hog's `block` (cells per block), not retrieve()'s block of queries
+    assert main([*args, "--param", "block=1", "-o", str(out)]) == 0
+    seq = read_sequence(small_world)
+    want = retrieve(seq, seq, create_signature("hog", block=1))
+    assert read_matches(out).indices.tolist() == want.indices.tolist()
+    capsys.readouterr()
+    assert main([*args, "--param", "k=3", "-o", str(tmp_path / "k.csv")]) == 1
+    err = capsys.readouterr().err
+    assert "'k'" in err and "internal error" not in err
+
+
 def test_simulate_random_building(tmp_path, capsys):
     out = tmp_path / "r"
     args = ["simulate", str(out), "--building", "random", "--world-seed", "42", "-q"]

@@ -330,6 +330,7 @@ def cmd_retrieve(args: argparse.Namespace) -> int:
     from topomap.io.retrieval_files import write_matches
     from topomap.io.sequences import read_sequence
     from topomap.retrieval import retrieve
+    from topomap.signatures import create_signature
 
     inputs = [args.db, args.query, args.db_poses, args.query_poses]
     _check_outputs([args.output], inputs)
@@ -351,14 +352,19 @@ def cmd_retrieve(args: argparse.Namespace) -> int:
     params = _params(args.param)
     if "quiet" not in params and _accepts(args.signature, "quiet"):
         params["quiet"] = args.quiet
+    # made here, not by retrieve(): a --param key such as hog's `block` or `k` is the
+    # signature's, not one of retrieve()'s keywords of the same name
+    try:
+        signature = create_signature(args.signature, **params)
+    except TypeError as exc:  # an unknown or misspelt parameter
+        raise InputError(None, f"signature {args.signature!r}: {exc}") from None
     m = retrieve(
         db,
         q,
-        args.signature,
+        signature,
         k=args.k,
         sequence=args.sequence,
         sequence_params=seq_params,
-        **params,
     )
     write_matches(args.output, m)
     ms = m.timings

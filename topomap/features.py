@@ -144,7 +144,7 @@ def orb(n_features: int = 300) -> Detector:
     # ask for CANDIDATE_FACTOR * f candidates and cut by response
     return OpenCVDetector(
         "orb",
-        lambda: cv2.ORB_create(nfeatures=CANDIDATE_FACTOR * n_features),
+        lambda: cv2.ORB.create(nfeatures=CANDIDATE_FACTOR * n_features),
         binary=True,
         descriptor_width=32,
         n_features=n_features,
@@ -156,21 +156,24 @@ def sift(n_features: int = 300) -> Detector:
     """SIFT, 128-D float descriptors, L2 distance (the float stand-in for SURF)."""
     return OpenCVDetector(
         "sift",
-        lambda: cv2.SIFT_create(nfeatures=n_features),
+        lambda: cv2.SIFT.create(nfeatures=n_features),
         binary=False,
         descriptor_width=128,
         n_features=n_features,
     )
 
 
-if hasattr(cv2, "AKAZE_create"):
+# not every OpenCV build has AKAZE in its main module (OpenCV 5 has not)
+_akaze_found: Callable[[], cv2.Feature2D] | None = getattr(cv2, "AKAZE_create", None)
+if _akaze_found is not None:
+    _akaze_create: Callable[[], cv2.Feature2D] = _akaze_found
 
     @DETECTORS.register("akaze")
     def akaze(n_features: int = 300) -> Detector:
         """AKAZE, 486-bit binary MLDB descriptors (61 bytes), Hamming distance."""
         return OpenCVDetector(
             "akaze",
-            cv2.AKAZE_create,
+            _akaze_create,
             binary=True,
             descriptor_width=61,
             n_features=n_features,
@@ -249,7 +252,7 @@ def _stack(
     if results:
         kps = np.concatenate([r[0] for r in results]).astype(np.float32).reshape(-1, 2)
         resp = np.concatenate([r[1] for r in results]).astype(np.float32)
-        sizes = np.concatenate([r[2] for r in results]).astype(np.float32)
+        sizes: np.ndarray = np.concatenate([r[2] for r in results]).astype(np.float32)
         desc = np.concatenate([r[3] for r in results]).astype(dtype).reshape(-1, width)
     else:
         kps, resp, sizes = np.zeros((0, 2), np.float32), np.zeros(0, np.float32), np.zeros(0)

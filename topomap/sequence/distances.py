@@ -26,7 +26,7 @@ DEFAULT_K = 40.0
 
 
 def _dense_2d(x: np.ndarray | sp.spmatrix, what: str) -> np.ndarray:
-    if sp.issparse(x):
+    if not isinstance(x, np.ndarray) and sp.issparse(x):
         x = x.toarray()
     x = np.asarray(x, dtype=np.float64)
     if x.ndim == 1:

@@ -10,8 +10,9 @@ Third-party signatures register through the entry-point group ``topomap.signatur
 
 from __future__ import annotations
 
+from collections.abc import Hashable
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, TypeAlias, runtime_checkable
 
 import numpy as np
 import scipy.sparse as sp
@@ -20,7 +21,7 @@ from topomap.errors import InputError
 from topomap.registry import Registry
 from topomap.types import FeatureSet, Sequence
 
-Matrix = np.ndarray | sp.csr_matrix
+Matrix: TypeAlias = np.ndarray | sp.csr_matrix
 
 
 @dataclass(frozen=True)
@@ -41,7 +42,7 @@ class FrameData:
 
     sequence: Sequence
     features: FeatureSet | None = None
-    cache: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+    cache: dict[Hashable, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def __len__(self) -> int:
         return len(self.sequence)
@@ -104,7 +105,7 @@ def cosine_similarity(a: Matrix, b: Matrix) -> np.ndarray:
     """(Na, Nb) cosine similarity of rows (rows need not be normalised; zero rows give 0)."""
 
     def norm(m: Matrix) -> Matrix:
-        if sp.issparse(m):
+        if not isinstance(m, np.ndarray) and sp.issparse(m):
             n = np.sqrt(np.asarray(m.multiply(m).sum(axis=1)).ravel())
             inv = np.divide(1.0, n, out=np.zeros_like(n), where=n > 0)
             return sp.diags(inv) @ m

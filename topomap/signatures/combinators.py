@@ -24,7 +24,7 @@ when either part is sparse) and split it again in ``similarity``.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -39,6 +39,8 @@ from topomap.signatures.state import (
     transform_database,
     unnest,
 )
+
+_FusionT = TypeVar("_FusionT", bound="FusionSignature")
 
 
 def _make(component: str | Signature, params: dict[str, Any] | None) -> Signature:
@@ -233,7 +235,9 @@ class FusionSignature(_Pair):
         return meta, {**arrays, "scale": self.scale_.copy()}
 
     @classmethod
-    def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> FusionSignature:
+    def from_arrays(
+        cls: type[_FusionT], meta: dict[str, Any], arrays: dict[str, np.ndarray]
+    ) -> _FusionT:
         sig = cls.__new__(cls)
         sig.a = meta["a"]["signature"]
         sig.b = meta["b"]["signature"]
@@ -295,7 +299,7 @@ class HolisticSignature(FusionSignature):
     def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> HolisticSignature:
         sig = super().from_arrays(meta, arrays)
         sig.colour_params = sig.hog_params = None
-        return sig  # type: ignore[return-value]
+        return sig
 
 
 def rerank_choice(
@@ -305,7 +309,7 @@ def rerank_choice(
     gamma1: float = 0.06,
     gamma2: float = 0.4,
     relative: bool = True,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.int64, np.ndarray]:
     """TSVLoc's second stage for one query: the chosen index and the re-ordered top-N.
 
     Parameters

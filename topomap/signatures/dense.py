@@ -17,6 +17,7 @@ Corridor, size = step gave R@1 0.82 at 13 ms per image; half a step 0.49, two st
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import cv2
 import numpy as np
@@ -56,9 +57,9 @@ class DenseSift:
 
     def detect(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if self._engine is None:
-            self._engine = cv2.SIFT_create()
+            self._engine = cv2.SIFT.create()
         pts, step = self.grid(*grey.shape[:2])
-        kps = [cv2.KeyPoint(float(x), float(y), step) for x, y in pts]
+        kps: Sequence[cv2.KeyPoint] = [cv2.KeyPoint(float(x), float(y), step) for x, y in pts]
         kps, desc = self._engine.compute(grey, kps)
         if desc is None or len(kps) == 0:
             return (

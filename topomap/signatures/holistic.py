@@ -304,4 +304,11 @@ class HogSignature:
     def from_arrays(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> HogSignature:
         bounds = {"width": 8192, "height": 8192, "cell": 1024, "block": 64, "bins": 360}
         ints = {k: meta_int(meta, k, 1, hi, what="hog") for k, hi in bounds.items()}
-        return cls(**ints, metric=str(meta["metric"]))
+        return cls(
+            width=ints["width"],
+            height=ints["height"],
+            cell=ints["cell"],
+            block=ints["block"],
+            bins=ints["bins"],
+            metric=str(meta["metric"]),
+        )

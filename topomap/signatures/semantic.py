@@ -68,7 +68,9 @@ class _SemanticFeatures:
         return fs, labels
 
     def _classes(self, data: FrameData, masks: list[np.ndarray]) -> np.ndarray:
-        present = np.unique(np.concatenate([np.unique(m) for m in masks])) if masks else []
+        present: np.ndarray | list[int] = (
+            np.unique(np.concatenate([np.unique(m) for m in masks])) if masks else []
+        )
         ids = labelled_class_ids(data.sequence.classes, np.asarray(present))
         if len(ids) == 0:
             raise InputError(

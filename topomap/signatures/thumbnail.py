@@ -162,7 +162,8 @@ def sad_similarity(a: np.ndarray, b: np.ndarray, *, block: int = 1024) -> np.nda
                 part, group, cv2.CV_32S, normType=cv2.NORM_L1, K=len(group)
             )
             # distances come sorted per row; order[i, k] = column of the k-th smallest
-            np.put_along_axis(dest[:, c : c + len(group)], order, dist, axis=1)
+            # (the stubs type every output Mat as integer-or-float; the index output is CV_32S)
+            np.put_along_axis(dest[:, c : c + len(group)], order, dist, axis=1)  # type: ignore[arg-type]
     # one division by the exact -W / h: correctly rounded float32 (a multiply by -h / W would
     # round twice when W is not a power of two)
     out /= np.float32(-width / h)

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Sized
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from topomap.errors import InputError
+
+if TYPE_CHECKING:
+    from topomap.vocabulary import VocabularyTree
 
 
 @dataclass(frozen=True)
@@ -58,7 +63,7 @@ class Sequence:
         where = self.source or None
         if self.video_path is None and len(self.image_paths) != n:
             raise InputError(where, f"{len(self.image_paths)} images for {n} frame names")
-        checks: list[tuple[str, object]] = [
+        checks: list[tuple[str, Sized | None]] = [
             ("timestamps", self.timestamps),
             ("positions", self.positions),
             ("headings", self.headings),
@@ -67,8 +72,8 @@ class Sequence:
             ("labels", self.labels),
         ]
         for what, value in checks:
-            if value is not None and len(value) != n:  # type: ignore[arg-type]
-                raise InputError(where, f"{len(value)} {what} for {n} frames")  # type: ignore[arg-type]
+            if value is not None and len(value) != n:
+                raise InputError(where, f"{len(value)} {what} for {n} frames")
         if self.positions is not None and np.shape(self.positions) != (n, 3):
             raise InputError(where, f"positions must be (N, 3), got {np.shape(self.positions)}")
 
@@ -257,7 +262,7 @@ class TopoMap:
     transitions: np.ndarray
     signatures: object
     features: FeatureSet | None
-    vocabulary: object | None
+    vocabulary: VocabularyTree | None
     region_vocabularies: dict[str, np.ndarray] | None
     modularity: float
     config: dict

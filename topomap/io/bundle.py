@@ -40,7 +40,7 @@ import zlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, TypeAlias
 
 import numpy as np
 
@@ -331,11 +331,20 @@ def clip(x: object, n: int = 120) -> str:
     return s if len(s) <= n else s[: n - 1] + "…"
 
 
+# an array member's bytes: zipfile's stream, or a stored member read in place (_Window)
+_MemberStream: TypeAlias = io.BufferedIOBase | io.RawIOBase
+
+
 class _Reader:
     """One pass over a bundle's zip: directory checks, manifest, headers, then data."""
 
     def __init__(
-        self, path: Path, zf: zipfile.ZipFile, raw: BinaryIO, kind: str, limits: BundleLimits
+        self,
+        path: Path,
+        zf: zipfile.ZipFile,
+        raw: io.BufferedReader,
+        kind: str,
+        limits: BundleLimits,
     ):
         self.path = path
         self.zf = zf
@@ -501,14 +510,15 @@ class _Reader:
             )
         return h, hbytes
 
-    def open_array(self, info: zipfile.ZipInfo) -> BinaryIO:
+    def open_array(self, info: zipfile.ZipInfo) -> _MemberStream:
         """A stream of the member's inflated bytes, never longer than it declared.
 
         Stored members (what the writer makes) are read straight from the file into the
         array, without zipfile's copies and CRC-32: their SHA-256 covers every byte.
         """
         if info.compress_type != zipfile.ZIP_STORED:
-            return self.zf.open(info)
+            # a ZipExtFile (a BufferedIOBase); typeshed types ZipFile.open as IO[bytes]
+            return self.zf.open(info)  # type: ignore[return-value]
         self.raw.seek(info.header_offset)
         head = self.raw.read(_LOCAL_HEADER)
         if len(head) < _LOCAL_HEADER or head[:4] != b"PK\x03\x04":
@@ -518,14 +528,15 @@ class _Reader:
         if name != info.orig_filename.encode("utf-8" if info.flag_bits & 0x800 else "cp437"):
             raise self.fail(f"member {clip(info.filename)} is named differently in its header")
         start = info.header_offset + _LOCAL_HEADER + name_len + extra_len
-        return _Window(self.raw, start, info.file_size)  # type: ignore[return-value]
+        return _Window(self.raw, start, info.file_size)
 
     def data(self, info: zipfile.ZipInfo, h: ArrayHeader, hbytes: int, digest: str) -> np.ndarray:
         """The member streamed into a fresh array, its SHA-256 checked."""
         name = info.filename[: -len(".npy")]
         sha = hashlib.sha256()
         out = np.empty(h.shape, h.dtype)
-        view = memoryview(out.reshape(-1).view(np.uint8)) if out.size else memoryview(b"")
+        # (NumPy's stubs declare ndarray's buffer protocol only from Python 3.12 on)
+        view = memoryview(out.reshape(-1).view(np.uint8)) if out.size else memoryview(b"")  # type: ignore[arg-type]
         with self.open_array(info) as f:
             head = _read_exactly(f, hbytes)
             sha.update(head)
@@ -584,7 +595,7 @@ class _Reader:
 class _Window(io.RawIOBase):
     """``size`` bytes of ``fp`` from ``start``: a stored member, read in place."""
 
-    def __init__(self, fp: BinaryIO, start: int, size: int) -> None:
+    def __init__(self, fp: io.BufferedReader, start: int, size: int) -> None:
         self.fp, self.pos, self.left = fp, start, size
 
     def readable(self) -> bool:
@@ -601,7 +612,7 @@ class _Window(io.RawIOBase):
         return got
 
 
-def _read_exactly(f: BinaryIO, n: int) -> bytes:
+def _read_exactly(f: _MemberStream, n: int) -> bytes:
     """Up to ``n`` bytes (fewer only at the end of the member)."""
     parts, got = [], 0
     while got < n:

@@ -188,8 +188,7 @@ def meta_int(meta: dict[str, Any], key: str, lo: int, hi: int | None = None, *, 
     topomap.errors.InputError: vocabulary: levels must be an integer in [1, 64], got 3.5
     """
     v = meta.get(key)
-    ok = isinstance(v, int) and not isinstance(v, bool) and v >= lo and (hi is None or v <= hi)
-    if not ok:
+    if not (isinstance(v, int) and not isinstance(v, bool) and v >= lo and (hi is None or v <= hi)):
         bound = f"[{lo}, {hi}]" if hi is not None else f">= {lo}"
         raise InputError(None, f"{what}: {key} must be an integer in {bound}, got {v!r}")
-    return int(v)  # type: ignore[arg-type]
+    return int(v)

@@ -324,9 +324,9 @@ def _check_layout(meta: dict[str, Any], a: Mapping[str, Shaped]) -> None:
     if g["rv"]:
         rv = {k: a[v] for k, v in g["rv"].items()}
         RegionBowLocalizer.check_layout(rv)
-        desc = a.get("feat_descriptors")
-        if desc is not None and (
-            rv["words"].dtype != desc.dtype or rv["words"].shape[1] != desc.shape[1]
+        map_desc = a.get("feat_descriptors")
+        if map_desc is not None and (
+            rv["words"].dtype != map_desc.dtype or rv["words"].shape[1] != map_desc.shape[1]
         ):
             raise InputError(None, "per-region vocabularies do not match the map's descriptors")
     if g["sigstate"] and meta.get("signature_state") is None:

@@ -49,7 +49,7 @@ MATCHES_HEADER = (
 _MAGIC = "# topomap matches v1"
 
 
-def _num(v: float) -> str:
+def _num(v: float | None) -> str:
     return "" if v is None or not math.isfinite(v) else repr(float(v))
 
 

@@ -43,7 +43,7 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import TextIO, TypedDict, overload
 
 import cv2
 import numpy as np
@@ -365,7 +365,9 @@ def read_pose_csv(path: Path, *, require_name: bool = True) -> PoseTable:
         return values[:, numeric.index(c)].copy() if c in numeric else None
 
     z = column("z")
-    positions = np.stack([column("x"), column("y"), np.zeros(len(data)) if z is None else z], 1)
+    x, y = column("x"), column("y")
+    assert x is not None and y is not None  # required columns, checked with the header
+    positions = np.stack([x, y, np.zeros(len(data)) if z is None else z], 1)
     return PoseTable(
         path=path,
         lines=tuple(ln for _, ln in data),
@@ -868,6 +870,7 @@ def read_video(
     if poses is not None:
         table = read_pose_csv(poses, require_name=False)
         fake_paths = [Path(nm) for nm in names]
+        t: np.ndarray | None
         if table.names is not None:
             t, positions, headings = _poses_by_name(table, fake_paths)
         else:
@@ -877,6 +880,7 @@ def read_video(
             if t is not None:
                 _check_increasing(t, table.path, lambda i: f"line {table.lines[i]}")
         if table.timestamps is not None:
+            assert t is not None  # the table's own timestamps, or reordered by name
             times = t
     return _assemble(
         root=None,
@@ -958,6 +962,12 @@ def detect_format(path: Path, *, poses: Path | None = None, pose_format: str = "
     return "folder"
 
 
+class _Sidecars(TypedDict):
+    labels: Path | None
+    masks: Path | None
+    depth: Path | None
+
+
 def read_sequence(
     path: Path,
     *,
@@ -1011,7 +1021,7 @@ def read_sequence(
         raise InputError(poses, f"pose_format {pose_format!r} contradicts fmt {fmt!r}")
     if not path.exists():
         raise InputError(path, "does not exist")
-    sidecars = {"labels": labels, "masks": masks, "depth": depth}
+    sidecars: _Sidecars = {"labels": labels, "masks": masks, "depth": depth}
     if poses is not None and fmt in ("folder", "cold", "cold-list"):
         raise InputError(poses, f"fmt {fmt!r} takes no pose file (use fmt='csv', 'kitti' or 'tum')")
     if fmt == "video":
@@ -1146,6 +1156,10 @@ def _assemble(
             for p in group or ():
                 _validate_file(p, what)
 
+    @overload
+    def frozen(a: np.ndarray) -> np.ndarray: ...
+    @overload
+    def frozen(a: None) -> None: ...
     def frozen(a: np.ndarray | None) -> np.ndarray | None:
         if a is None:
             return None

@@ -191,7 +191,7 @@ def _corridor(
 
     def arm(x0: float, y0: float, x1: float, y1: float) -> str:
         label = "CR" if not arms else f"CR:{len(arms) + 1}"
-        rect = tuple(_r(v) for v in (x0, y0, x1, y1))
+        rect = (_r(x0), _r(y0), _r(x1), _r(y1))
         arms.append(Room(label, "corridor", "corridor", *rect, place="CR" if arms else ""))
         return label
 
@@ -417,7 +417,8 @@ def _furnish(
                 break
         else:
             continue
-        boxes.append(Box(p.label, *(_r(v) for v in b), height, style, _OPPOSITE[side]))
+        bx0, by0, bx1, by1 = (_r(v) for v in b)
+        boxes.append(Box(p.label, bx0, by0, bx1, by1, height, style, _OPPOSITE[side]))
         margins = m
         used.add(side)
     return boxes, margins

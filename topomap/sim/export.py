@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -149,7 +150,7 @@ def write_sequence(
         (tmp / "labels.txt").write_bytes(labels.encode())
         classes = {str(k): v for k, v in CLASSES.items()}
         (tmp / "classes.json").write_bytes(json.dumps(classes, sort_keys=True, indent=1).encode())
-        manifest = {
+        manifest: dict[str, Any] = {
             "format": FORMAT,
             "version": VERSION,
             "depth_scale": DEPTH_SCALE,

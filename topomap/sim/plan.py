@@ -16,6 +16,7 @@ direction is left-to-right for a viewer inside the room.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +26,12 @@ WALL_THICKNESS = 0.12  # m; the gap between two rooms' wall faces
 DOOR_LINTEL = 2.05  # m; top of a normal door opening
 
 Side = str  # "N", "E", "S" or "W"
+
+
+def _rect(values: Iterable[float]) -> tuple[float, float, float, float]:
+    """(x0, y0, x1, y1) of a stored rectangle, as floats."""
+    x0, y0, x1, y1 = map(float, values)
+    return x0, y0, x1, y1
 
 
 @dataclass(frozen=True)
@@ -270,7 +277,7 @@ class FloorPlan:
                 r["label"],
                 r["name"],
                 r["kind"],
-                *map(float, r["rect"]),
+                *_rect(r["rect"]),
                 windows=tuple(r["windows"]),
                 tour=tuple((float(x), float(y)) for x, y in r["tour"]),
                 place="" if r["place"] == r["label"] else r["place"],
@@ -291,7 +298,7 @@ class FloorPlan:
             for q in d["doors"]
         )
         boxes = tuple(
-            Box(b["room"], *map(float, b["rect"]), float(b["height"]), b["style"], b["front"])
+            Box(b["room"], *_rect(b["rect"]), float(b["height"]), b["style"], b["front"])
             for b in d["boxes"]
         )
         return cls(

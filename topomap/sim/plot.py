@@ -4,6 +4,7 @@ under the three conditions (matplotlib, Agg backend; used for ``docs/sim_world.p
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -107,7 +108,9 @@ def plot_world(
         fontsize=9,
     )
     renderer = Renderer(world, camera or Camera())
-    panels = [(c, renderer.render(p[k], c, noise_seed=k).rgb, {}) for c in conditions]
+    panels: list[tuple[str, np.ndarray, dict[str, Any]]] = [
+        (c, renderer.render(p[k], c, noise_seed=k).rgb, {}) for c in conditions
+    ]
     if truth:
         view = renderer.render(p[k], conditions[0], noise_seed=None)
         panels.append(("mask (class ids)", view.mask, {"cmap": "tab10", "vmin": 0, "vmax": 9}))

@@ -357,7 +357,7 @@ class _Planner:
         s1 = g.nodes[v][1]
         arm = g.arms[arm_label]
         dirn = 1.0 if s1 > s0 else -1.0
-        stops = []
+        stops: list[tuple[str, _Stop, _Stop]] = []
         for room, _ in rooms:
             first = self.stops[room][0]
             e = g.edge_of(first.arm, first.s)
@@ -365,14 +365,14 @@ class _Planner:
                 x for x in self.stops[room] if x.arm == arm_label and g.edge_of(x.arm, x.s) == e
             ]
             same.sort(key=lambda x: dirn * x.s)
-            stops.append([room, same[0], same[-1]])
+            stops.append((room, same[0], same[-1]))
         stops.sort(key=lambda x: dirn * x[1].s)
         # a room driven through (in by one door, out by the other) must not pass another
         # room's door that this pass visits: then it is left by the door it was entered by
-        for st in stops:
+        for j, st in enumerate(stops):
             lo, hi = sorted((st[1].s, st[2].s))
             if any(o is not st and lo < o[1].s < hi for o in stops):
-                st[2] = st[1]
+                stops[j] = (st[0], st[1], st[1])
         out: list[Point] = []
         progress = s0
         lead = 0.3  # a waypoint must lie this far ahead of the last one and before the end

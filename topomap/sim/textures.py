@@ -86,7 +86,9 @@ def _colour(rng: np.random.Generator, base: tuple[int, int, int], jitter: float)
 
 def _bright(rng: np.random.Generator) -> tuple:
     """A saturated colour (poster ink, book cover)."""
-    hsv = np.uint8([[[rng.integers(0, 180), rng.integers(120, 256), rng.integers(90, 240)]]])
+    hsv = np.array(
+        [[[rng.integers(0, 180), rng.integers(120, 256), rng.integers(90, 240)]]], dtype=np.uint8
+    )
     return tuple(int(v) for v in cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0])
 
 
@@ -627,10 +629,10 @@ def boxes(rng: np.random.Generator, w: int, h: int) -> Item:
     rgb, cls = _item(h, w, (0, 0, 0), 0)
     x = 0
     while x < w - 10:
-        bw = int(min(w - x, rng.integers(w // 3 + 5, w + 1)))
+        bw = min(w - x, int(rng.integers(w // 3 + 5, w + 1)))
         y = h
         while y > 12:
-            bh = int(min(y, rng.integers(h // 3, h // 2 + 2)))
+            bh = min(y, int(rng.integers(h // 3, h // 2 + 2)))
             c = _colour(rng, (175, 135, 90), 18)
             cv2.rectangle(rgb, (x, y - bh), (x + bw - 2, y - 1), c, -1)
             cv2.rectangle(rgb, (x, y - bh), (x + bw - 2, y - 1), (110, 80, 50), 1)

@@ -653,7 +653,7 @@ def _light_fields(
     X, Y = np.meshgrid(xs, ys)
     day = np.zeros((gh, gw), np.float32)
     lamp = np.zeros((gh, gw), np.float32)
-    sun = np.zeros((gh, gw), np.float32)
+    sun: np.ndarray = np.zeros((gh, gw), np.float32)
     for i, r in enumerate(plan.rooms):
         inside = grid == i
         dists = []

@@ -56,7 +56,8 @@ class CommunityBackend(Protocol):
     ) -> list[np.ndarray]: ...
 
 
-BACKENDS: Registry[CommunityBackend] = Registry("community_backends")
+# the registered callables are the backends themselves (Registry[T] holds callables giving T)
+BACKENDS: Registry[list[np.ndarray]] = Registry("community_backends")
 
 
 def renumber(labels: np.ndarray) -> np.ndarray:

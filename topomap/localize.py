@@ -783,7 +783,8 @@ def _partition_along(paths: np.ndarray, leaf: int) -> tuple[list[np.ndarray], li
         starts = np.r_[0, np.cumsum(sizes)]
         small = sizes <= leaf
         run: list[np.ndarray] = []
-        filled, prev = 0, -1
+        filled = 0
+        prev: int | np.intp = -1
         for g in np.flatnonzero(small):  # greedy packing of consecutive small siblings
             if run and (parent[g] != parent[prev] or filled + sizes[g] > leaf):
                 leaves.append(np.concatenate(run))

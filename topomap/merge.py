@@ -1190,6 +1190,7 @@ def regions_from_communities(
         linkage=linkage,
         depth=depth,
         distance=distance,
+        similarity=None,
         **robust_params,
     )
     regions = back_merge(c, pieces, merged.groups, share=share)

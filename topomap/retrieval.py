@@ -441,7 +441,9 @@ class RetrievalReport:
         return "\n".join(lines)
 
 
-def precision_recall(correct: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray, ...]:
+def precision_recall(
+    correct: np.ndarray, scores: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """VPR-Bench's precision–recall of top-1 matches: (precision, recall, thresholds, auc).
 
     ``correct`` (n,) bool says whether each query's top-1 is a true match, ``scores`` (n,)

@@ -328,8 +328,11 @@ def knn_graph(
     if k <= 0:
         return WeightedGraph(n, np.zeros((0, 2), np.int64), np.zeros(0))
     rows, cols, vals = [], [], []
-    dense = isinstance(vectors, np.ndarray) or not sp.issparse(vectors)
-    csr = sp.csr_matrix(vectors) if dense else vectors.tocsr()
+    csr = (
+        sp.csr_matrix(vectors)
+        if isinstance(vectors, np.ndarray) or not sp.issparse(vectors)
+        else vectors.tocsr()
+    )
     if context:
         norm = _context_norms(csr, context)
         scale = np.divide(1.0, norm, out=np.zeros_like(norm), where=norm > 0)

@@ -464,7 +464,7 @@ def _canonical(
     # canonical order: children sorted by their earliest member (rows are in training order
     # within each group); empty clusters sort last and are dropped
     key = labels * n_groups + group
-    first = np.full(k * n_groups, n, np.intp)
+    first: np.ndarray = np.full(k * n_groups, n, np.intp)
     np.minimum.at(first, key, np.arange(n))
     first = first.reshape(k, n_groups)
     order = np.argsort(first, axis=0, kind="stable")  # new slot j <- old slot order[j]

@@ -179,8 +179,8 @@ def transition_curve(
     lengths = np.array([d.shape[0] for d in mats])
     inc = IncrementalDTW(lengths, buffer=buffer, min_window=min_window)
     padded = np.zeros((n, len(mats), lengths.max()))
-    for t, d in enumerate(mats):
-        padded[:, t, : d.shape[0]] = d.T
+    for j, d in enumerate(mats):
+        padded[:, j, : d.shape[0]] = d.T
     scale = lengths[:, None].astype(np.float64) if normalise else 1.0
     dist = np.full(n, np.inf)
     tmpl = np.full(n, -1, dtype=np.int64)

@@ -139,7 +139,11 @@ class IncrementalDTW:
     """
 
     def __init__(
-        self, template_lengths: Sequence[int], *, buffer: int = BUFFER, min_window: int = MIN_WINDOW
+        self,
+        template_lengths: Sequence[int] | np.ndarray,
+        *,
+        buffer: int = BUFFER,
+        min_window: int = MIN_WINDOW,
     ) -> None:
         lengths = np.asarray(template_lengths, dtype=np.int64)
         if lengths.ndim != 1 or lengths.size == 0 or np.any(lengths < 1):

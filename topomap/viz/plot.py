@@ -14,7 +14,9 @@ Examples
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -29,7 +31,18 @@ _FLOOR = "#f4f1ea"  # a warm light grey: reads as a floor under the coloured pat
 _WALL = "#6b6b6b"
 
 
-def walls_from_plan(plan: object) -> np.ndarray:
+class _Segment(Protocol):
+    @property
+    def a(self) -> tuple[float, float]: ...
+    @property
+    def b(self) -> tuple[float, float]: ...
+
+
+class _Plan(Protocol):
+    def segments(self) -> Iterable[_Segment]: ...
+
+
+def walls_from_plan(plan: _Plan) -> np.ndarray:
     """(K, 2, 2) wall and furniture segments seen from above, from a floor plan.
 
     ``plan`` is anything with ``segments()`` returning items with ``a``, ``b`` and ``kind``
@@ -42,7 +55,7 @@ def walls_from_plan(plan: object) -> np.ndarray:
     >>> walls_from_plan(freiburg_plan()).shape[1:]
     (2, 2)
     """
-    segs = [s for s in plan.segments() if getattr(s, "kind", "") != "lintel"]  # type: ignore[attr-defined]
+    segs = [s for s in plan.segments() if getattr(s, "kind", "") != "lintel"]
     return np.array([[s.a, s.b] for s in segs], dtype=np.float64).reshape(-1, 2, 2)
 
 
@@ -237,7 +250,9 @@ def _floor(ax: Axes, xy: np.ndarray, walls: np.ndarray | None) -> None:
         w = np.asarray(walls, dtype=np.float64)
         from matplotlib.collections import LineCollection
 
-        ax.add_collection(LineCollection(w, colors=_WALL, linewidths=1.2, zorder=1))
+        # an (M, 2, 2) array is a sequence of segments (the stubs take typing Sequences only)
+        segments = LineCollection(w, colors=_WALL, linewidths=1.2, zorder=1)  # type: ignore[arg-type]
+        ax.add_collection(segments)
         pts = np.concatenate([w.reshape(-1, 2), xy])
     else:
         ax.grid(True, color="white", lw=1.0, zorder=0)

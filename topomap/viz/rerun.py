@@ -820,8 +820,8 @@ def _log_keyframes(
     if seq.classes:
         rec.log("/keyframes", _class_context(seq), static=True)
     # a contact sheet: one cell per region, image on top and depth below it when present
-    cells = [(r, index.get(topo.names[int(k)])) for r, k in enumerate(topo.keyframes)]
-    cells = [(r, i) for r, i in cells if i is not None]
+    found = [(r, index.get(topo.names[int(k)])) for r, k in enumerate(topo.keyframes)]
+    cells = [(r, i) for r, i in found if i is not None]
     first = seq.image(cells[0][1])
     h, w = first.shape[:2]
     rows_per_cell = 2 if seq.depth_paths is not None else 1

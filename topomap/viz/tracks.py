@@ -6,6 +6,7 @@ import csv
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -20,6 +21,15 @@ _COLUMNS = {
     "true": ("true", "true_region", "truth", "gt", "gt_region"),
     "timestamp": ("timestamp", "time", "t"),
 }
+
+
+class _FrameResult(Protocol):
+    """What a track reads of a per-frame result (:class:`topomap.localize.Localization`)."""
+
+    @property
+    def region(self) -> int: ...
+    @property
+    def confidence(self) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -72,7 +82,7 @@ class LocalizationTrack:
     def from_localizations(
         cls,
         names: Iterable[str],
-        results: Iterable[object],
+        results: Iterable[_FrameResult],
         true: np.ndarray | None = None,
         timestamps: np.ndarray | None = None,
     ) -> LocalizationTrack:
@@ -89,8 +99,8 @@ class LocalizationTrack:
         results = list(results)
         return cls(
             names=tuple(names),
-            predicted=np.array([r.region for r in results], dtype=np.int64),  # type: ignore[attr-defined]
-            confidence=np.array([r.confidence for r in results], dtype=np.float64),  # type: ignore[attr-defined]
+            predicted=np.array([r.region for r in results], dtype=np.int64),
+            confidence=np.array([r.confidence for r in results], dtype=np.float64),
             true=true,
             timestamps=timestamps,
         )
@@ -146,7 +156,7 @@ def read_localization_csv(path: str | Path) -> LocalizationTrack:
     body = rows[1:]
 
     def column(key: str, kind: type, line_of: int = 2) -> list:
-        out = []
+        out: list[str | int | float] = []
         for k, row in enumerate(body):
             cell = row[where[key]].strip() if where[key] < len(row) else ""
             if kind is str:

@@ -160,7 +160,7 @@ def orb(n_features: int = 300) -> Detector:
     # ask for CANDIDATE_FACTOR * f candidates and cut by response
     return OpenCVDetector(
         "orb",
-        lambda: cv2.ORB_create(nfeatures=CANDIDATE_FACTOR * n_features),
+        lambda: cv2.ORB.create(nfeatures=CANDIDATE_FACTOR * n_features),
         binary=True,
         descriptor_width=32,
         n_features=n_features,
@@ -179,7 +179,7 @@ def sift(n_features: int = 300) -> Detector:
     """
     return OpenCVDetector(
         "sift",
-        lambda: cv2.SIFT_create(nfeatures=n_features),
+        lambda: cv2.SIFT.create(nfeatures=n_features),
         binary=False,
         descriptor_width=128,
         n_features=n_features,
@@ -187,10 +187,14 @@ def sift(n_features: int = 300) -> Detector:
 
 
 def akaze(n_features: int = 300) -> Detector:
-    """AKAZE, 486-bit binary MLDB descriptors (61 bytes), Hamming distance."""
+    """AKAZE, 486-bit binary MLDB descriptors (61 bytes), Hamming distance.
+
+    Registered only where the OpenCV build has AKAZE in its main module (OpenCV 5 has not).
+    """
+    create: Callable[[], cv2.Feature2D] = getattr(cv2, "AKAZE_create")  # noqa: B009
     return OpenCVDetector(
         "akaze",
-        cv2.AKAZE_create,
+        create,
         binary=True,
         descriptor_width=61,
         n_features=n_features,
@@ -283,7 +287,7 @@ def _stack(
     if results:
         kps = np.concatenate([r[0] for r in results]).astype(np.float32).reshape(-1, 2)
         resp = np.concatenate([r[1] for r in results]).astype(np.float32)
-        sizes = np.concatenate([r[2] for r in results]).astype(np.float32)
+        sizes: np.ndarray = np.concatenate([r[2] for r in results]).astype(np.float32)
         desc = np.concatenate([r[3] for r in results]).astype(dtype).reshape(-1, width)
     else:
         kps, resp, sizes = np.zeros((0, 2), np.float32), np.zeros(0, np.float32), np.zeros(0)

@@ -43,7 +43,7 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import TextIO, TypedDict, overload
 
 import cv2
 import numpy as np
@@ -63,6 +63,7 @@ __all__ = [
     "PoseTable",
     "ReadOptions",
     "SequenceReader",
+    "Sidecars",
     "associate",
     "detect_format",
     "heading_from_rotation",
@@ -370,7 +371,9 @@ def read_pose_csv(path: Path, *, require_name: bool = True) -> PoseTable:
         return values[:, numeric.index(c)].copy() if c in numeric else None
 
     z = column("z")
-    positions = np.stack([column("x"), column("y"), np.zeros(len(data)) if z is None else z], 1)
+    x, y = column("x"), column("y")
+    assert x is not None and y is not None  # required columns, checked with the header
+    positions = np.stack([x, y, np.zeros(len(data)) if z is None else z], 1)
     return PoseTable(
         path=path,
         lines=tuple(ln for _, ln in data),
@@ -873,6 +876,7 @@ def read_video(
     if poses is not None:
         table = read_pose_csv(poses, require_name=False)
         fake_paths = [Path(nm) for nm in names]
+        t: np.ndarray | None
         if table.names is not None:
             t, positions, headings = _poses_by_name(table, fake_paths)
         else:
@@ -882,6 +886,7 @@ def read_video(
             if t is not None:
                 _check_increasing(t, table.path, lambda i: f"line {table.lines[i]}")
         if table.timestamps is not None:
+            assert t is not None  # the table's own timestamps, or reordered by name
             times = t
     return _assemble(
         root=None,
@@ -1040,6 +1045,14 @@ def read_sequence(
 # --------------------------------------------------------------------------- readers
 
 
+class Sidecars(TypedDict):
+    """Label file and mask / depth folders replacing a sequence folder's own."""
+
+    labels: Path | None
+    masks: Path | None
+    depth: Path | None
+
+
 @dataclass(frozen=True)
 class ReadOptions:
     """What :func:`read_sequence` passes to every reader (parameters as there)."""
@@ -1053,9 +1066,9 @@ class ReadOptions:
     unmatched: str = "error"
     validate: bool = False
 
-    def sidecars(self) -> dict[str, Path | None]:
+    def sidecars(self) -> Sidecars:
         """``labels``, ``masks`` and ``depth`` as keyword arguments."""
-        return {"labels": self.labels, "masks": self.masks, "depth": self.depth}
+        return Sidecars(labels=self.labels, masks=self.masks, depth=self.depth)
 
 
 @dataclass(frozen=True)
@@ -1255,6 +1268,10 @@ def _assemble(
             for p in group or ():
                 _validate_file(p, what)
 
+    @overload
+    def frozen(a: np.ndarray) -> np.ndarray: ...
+    @overload
+    def frozen(a: None) -> None: ...
     def frozen(a: np.ndarray | None) -> np.ndarray | None:
         if a is None:
             return None

@@ -10,9 +10,9 @@ Third-party signatures register through the entry-point group ``topomap.signatur
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, TypeAlias, runtime_checkable
 
 import numpy as np
 import scipy.sparse as sp
@@ -21,7 +21,7 @@ from topomap.errors import InputError
 from topomap.registry import Registry
 from topomap.types import FeatureSet, Sequence
 
-Matrix = np.ndarray | sp.csr_matrix
+Matrix: TypeAlias = np.ndarray | sp.csr_matrix
 
 
 @dataclass(frozen=True)
@@ -53,7 +53,7 @@ class FrameData:
 
     sequence: Sequence
     features: FeatureSet | None = None
-    cache: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+    cache: dict[Hashable, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def __len__(self) -> int:
         return len(self.sequence)
@@ -134,7 +134,7 @@ def cosine_similarity(a: Matrix, b: Matrix) -> np.ndarray:
     """
 
     def norm(m: Matrix) -> Matrix:
-        if sp.issparse(m):
+        if not isinstance(m, np.ndarray) and sp.issparse(m):
             n = np.sqrt(np.asarray(m.multiply(m).sum(axis=1)).ravel())
             inv = np.divide(1.0, n, out=np.zeros_like(n), where=n > 0)
             return sp.diags(inv) @ m

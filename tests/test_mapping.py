@@ -180,6 +180,19 @@ def test_vocabulary_node_sample_reaches_the_tree(small_world):
     assert MapConfig.from_dict(full.config).vocabulary_node_sample == 0
 
 
+def test_node_descriptor_parameters_in_config_or_signature_params_are_one_path(
+    small_world, small_map
+):
+    """``levels=3`` in the config and ``signature_params`` levels=3 give the same map."""
+    seq = read_sequence(small_world)
+    via_params = build_map(seq, MapConfig(signature_params=(("levels", 3),)), quiet=True)
+    np.testing.assert_array_equal(via_params.regions, small_map.regions)
+    assert via_params.vocabulary is not None and via_params.vocabulary.levels == 3
+    assert (via_params.signatures != small_map.signatures).nnz == 0
+    with pytest.raises(InputError, match="signature 'tfidf-bow'"):
+        build_map(seq, MapConfig(signature_params=(("nope", 1),)), quiet=True)
+
+
 @pytest.mark.parametrize("field", ["context", "vocabulary_node_sample"])
 @pytest.mark.parametrize("bad", ["abc", None, float("nan")])
 def test_whole_number_config_fields_reject_non_numbers(field, bad):

@@ -22,6 +22,8 @@ from topomap.errors import InputError, TopomapWarning
 from topomap.features import MAX_FEATURES, FeatureConfig, extract_features
 from topomap.merge import ROBUST_CONTACT, ROBUST_SHARE, back_merge, merge_pieces, split_regions
 from topomap.region_vocabularies import fit_region_vocabularies
+from topomap.signatures import FrameData, create_signature
+from topomap.signatures.bow import TfidfBowSignature
 from topomap.similarity import (
     context_similarity_matrix,
     dense_graph,
@@ -31,7 +33,6 @@ from topomap.similarity import (
 )
 from topomap.temporal import refine_boundaries, temporal_split
 from topomap.types import FeatureSet, Sequence, TopoMap
-from topomap.vocabulary import VocabularyTree
 
 MERGE_METHODS = ("robust", "paper", "distance", "none")
 
@@ -345,6 +346,28 @@ def region_keyframes(regions: np.ndarray, signatures: sp.csr_matrix | np.ndarray
     return out
 
 
+def _bow_signature(config: MapConfig, quiet: bool) -> TfidfBowSignature:
+    """The default node descriptor: TF-IDF BoW with the config's tree, ``signature_params``
+    overriding (``levels=3`` there is the same as ``levels=3`` in the config)."""
+    params: dict[str, Any] = {
+        "detector": config.feature_config.detector,
+        "n_features": config.feature_config.n_features,
+        "branching": config.branching,
+        "levels": config.levels,
+        "seed": config.seed,
+        "max_descriptors": config.vocabulary_descriptors,
+        "node_sample": config.vocabulary_node_sample or None,
+        **dict(config.signature_params),
+        "quiet": quiet,
+    }
+    try:
+        sig = create_signature("tfidf-bow", **params)
+    except TypeError as exc:
+        raise InputError(None, f"signature 'tfidf-bow': {exc}") from None
+    assert isinstance(sig, TfidfBowSignature)
+    return sig
+
+
 def _plugin_signature(
     seq: Sequence, features: FeatureSet, name: str, params: dict[str, Any], quiet: bool
 ) -> tuple[Any, Any, tuple[dict, dict]]:
@@ -447,19 +470,11 @@ def build_map_timed(
     words: np.ndarray | None = None  # every descriptor's word, with the vocabulary tree
     signature_state = None
     own_graph = config.community_signature in ("", config.signature)
-    if config.signature == "tfidf-bow" and not config.signature_params:
-        vocab = VocabularyTree(
-            config.branching,
-            config.levels,
-            seed=config.seed,
-            max_descriptors=config.vocabulary_descriptors,
-            node_sample=config.vocabulary_node_sample or None,
-            quiet=quiet,
-        )
+    bow = _bow_signature(config, quiet) if config.signature == "tfidf-bow" else None
+    if bow is not None and bow.scoring == "balaska":
         # one descent of the tree serves the IDF and the vectors
-        signatures, words = vocab.fit_transform(
-            features.descriptors, features.offsets, return_words=True
-        )
+        signatures, words = bow.fit_transform_words(FrameData(seq, features))
+        vocab = bow.vocabulary_
         lap("vocabulary+bow")
         if own_graph and config.graph == "dense":
             similarity = context_similarity_matrix(signatures, config.context)

@@ -87,6 +87,8 @@ class TfidfBowSignature:
     seed : int
     max_descriptors : int
         Training subsample size of the tree.
+    node_sample : int or None
+        Rows each tree node is fitted on (``VocabularyTree``; None: all of its rows).
     scoring : {"balaska", "cosine"}
         Balaska S = 1 − 0.5·‖ū − v̄‖ (Eq. 4, range [0.293, 1]) or the cosine ⟨ū, v̄⟩ (what
         TSVLoc's re-ranking thresholds are defined on). Both rank identically.
@@ -125,6 +127,7 @@ class TfidfBowSignature:
         max_descriptors: int = 200_000,
         scoring: str = "balaska",
         quiet: bool = True,
+        node_sample: int | None = None,
     ):
         if scoring not in ("balaska", "cosine"):
             raise InputError(None, f"scoring must be 'balaska' or 'cosine', got {scoring!r}")
@@ -134,6 +137,7 @@ class TfidfBowSignature:
         self.levels = levels
         self.seed = seed
         self.max_descriptors = max_descriptors
+        self.node_sample = node_sample
         self.scoring = scoring
         self.quiet = quiet
         self.vocabulary_: VocabularyTree | None = None
@@ -146,22 +150,42 @@ class TfidfBowSignature:
             raise InputError(None, f"signature {self.name!r} is not fitted")
         return self.vocabulary_
 
-    def fit(self, data: FrameData) -> TfidfBowSignature:
-        fs = self._features(data)
+    def _new_tree(self) -> VocabularyTree:
+        return VocabularyTree(
+            self.branching,
+            self.levels,
+            seed=self.seed,
+            max_descriptors=self.max_descriptors,
+            node_sample=self.node_sample,
+            quiet=self.quiet,
+        )
+
+    def _check_has_features(self, fs: FeatureSet, data: FrameData) -> None:
         if len(fs.descriptors) == 0:
             raise InputError(
                 data.sequence.source or None,
                 f"signature {self.name!r}: the database frames have no local features "
                 f"({self.detector}); try a holistic signature (thumbnail, holistic)",
             )
-        self.vocabulary_ = VocabularyTree(
-            self.branching,
-            self.levels,
-            seed=self.seed,
-            max_descriptors=self.max_descriptors,
-            quiet=self.quiet,
-        ).fit(fs.descriptors, fs.offsets)
+
+    def fit(self, data: FrameData) -> TfidfBowSignature:
+        fs = self._features(data)
+        self._check_has_features(fs, data)
+        self.vocabulary_ = self._new_tree().fit(fs.descriptors, fs.offsets)
         return self
+
+    def fit_transform_words(self, data: FrameData) -> tuple[sp.csr_matrix, np.ndarray]:
+        """:meth:`fit` then :meth:`transform` of the same frames in one descent of the tree.
+
+        Returns the (N, n_words) TF-IDF rows and every descriptor's word ((M,) int64), what
+        the map build uses (the words also cut the per-region vocabularies).
+        """
+        fs = self._features(data)
+        self._check_has_features(fs, data)
+        tree = self._new_tree()
+        vectors, words = tree.fit_transform(fs.descriptors, fs.offsets, return_words=True)
+        self.vocabulary_ = tree
+        return vectors, words
 
     def transform(self, data: FrameData) -> sp.csr_matrix:
         """(N, n_words) CSR float32, L2-normalised TF-IDF rows (zero rows: no features)."""
@@ -182,6 +206,8 @@ class TfidfBowSignature:
             "seed": self.seed,
             "max_descriptors": self.max_descriptors,
             "scoring": self.scoring,
+            # only when set: states stored before the parameter existed stay the same
+            **({"node_sample": self.node_sample} if self.node_sample is not None else {}),
         }
 
     def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:

@@ -17,6 +17,7 @@ import os
 import shutil
 import signal
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -31,7 +32,10 @@ from topomap.viz.colors import palette
 from topomap.viz.demo import demo_map
 from topomap.viz.tracks import LocalizationTrack
 
-viz = pytest.importorskip("topomap.viz.rerun")
+# rerun-sdk is a dependency on Python >= 3.11 only (pyproject.toml): only there may it be absent
+if sys.version_info < (3, 11):
+    pytest.skip("rerun-sdk needs Python >= 3.11", allow_module_level=True)
+import topomap.viz.rerun as viz
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed")

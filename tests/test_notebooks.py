@@ -21,9 +21,8 @@ MAX_SIZE = 500_000  # bytes: notebooks are stored without outputs, or with small
 
 
 def _runner():
-    nbformat = pytest.importorskip("nbformat")
-    nbclient = pytest.importorskip("nbclient")
-    pytest.importorskip("ipykernel")
+    import nbclient  # the test extra installs nbclient, nbformat and ipykernel
+    import nbformat
     from jupyter_client.kernelspec import KernelSpecManager, NoSuchKernel
 
     try:

@@ -207,7 +207,8 @@ def test_non_utf8_file_names_build_with_and_without_cache(tiny, tmp_path, capsys
         == 0
     )
     assert os.fsencode(os.fsdecode(b"f\xff000")) in (tmp_path / "l.csv").read_bytes()
-    pytest.importorskip("rerun")
+    if sys.version_info < (3, 11):
+        pytest.skip("rerun-sdk needs Python >= 3.11")
     rrd = tmp_path / "v.rrd"
     assert (
         main(["view", str(tmp_path / "a.map"), "--seq", str(frames), "--save", str(rrd), "-q"]) == 0
@@ -406,7 +407,8 @@ def test_query_size_mismatch_warns(tiny_map, tmp_path, capsys):
 
 
 def test_view_seq_of_another_run_warns(tiny, tiny_map, tmp_path, capsys):
-    pytest.importorskip("rerun")
+    if sys.version_info < (3, 11):
+        pytest.skip("rerun-sdk needs Python >= 3.11")
     from topomap.sim import simulate
 
     other = simulate(tmp_path / "t1", frames=80, width=96, height=72, traverse=1, quiet=True)

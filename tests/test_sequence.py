@@ -314,11 +314,9 @@ def test_vtbl_beats_vtm_on_toy_world():
 @pytest.mark.slow
 def test_transitions_on_synthetic_world():
     """Doorways of the rendered synthetic world, found by thumbnails + IV-DTW."""
-    sim = pytest.importorskip("topomap.sim", reason="topomap.sim is not importable yet")
-    if not all(hasattr(sim, x) for x in ("build_world", "trajectory", "Renderer", "Camera")):
-        pytest.skip("topomap.sim has no in-memory rendering API yet")
     from scipy.spatial.distance import cdist
 
+    import topomap.sim as sim
     from topomap.signatures.thumbnail import thumbnail
 
     world = sim.build_world()

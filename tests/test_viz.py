@@ -4,6 +4,7 @@ reader (``rerun.chunk.RrdReader``) and checked against the map it came from."""
 from __future__ import annotations
 
 import os
+import sys
 from collections import defaultdict
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -20,9 +21,13 @@ from topomap.viz.common import STAGES, runs, stage_labels
 from topomap.viz.demo import demo_map
 from topomap.viz.tracks import LocalizationTrack, read_localization_csv
 
-rr = pytest.importorskip("rerun")
-viz = pytest.importorskip("topomap.viz.rerun")
-from rerun.chunk import RrdReader  # noqa: E402
+# rerun-sdk is a dependency on Python >= 3.11 only (pyproject.toml): only there may it be absent
+if sys.version_info < (3, 11):
+    pytest.skip("rerun-sdk needs Python >= 3.11", allow_module_level=True)
+
+from rerun.chunk import RrdReader
+
+import topomap.viz.rerun as viz
 
 N = 200
 CLASSES = {0: "floor", 1: "wall", 2: "door"}
@@ -462,7 +467,8 @@ def _textured_sequence(root: Path, n: int = 160) -> Sequence:
 
 
 def test_map_built_by_the_pipeline(tmp_path: Path) -> None:
-    mapping = pytest.importorskip("topomap.mapping")
+    import topomap.mapping as mapping
+
     seq = _textured_sequence(tmp_path)
     config = mapping.MapConfig(
         levels=3,
@@ -494,9 +500,7 @@ def test_map_built_by_the_pipeline(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_synthetic_world_map(tmp_path: Path) -> None:
     """The simulator's world, built and logged with its sequence and floor plan."""
-    sim = pytest.importorskip("topomap.sim")
-    if not hasattr(sim, "simulate"):
-        pytest.skip("topomap.sim.simulate is not there yet")
+    import topomap.sim as sim
     from topomap.io.sequences import read_sequence
     from topomap.mapping import MapConfig, build_map
     from topomap.sim.plan import freiburg_plan
@@ -564,7 +568,7 @@ def test_plot_map_and_stages(topo: TopoMap, tmp_path: Path) -> None:
 
 
 def test_walls_from_plan() -> None:
-    sim_plan = pytest.importorskip("topomap.sim.plan")
+    import topomap.sim.plan as sim_plan
     from topomap.viz.plot import walls_from_plan
 
     walls = walls_from_plan(sim_plan.freiburg_plan())

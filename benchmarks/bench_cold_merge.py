@@ -2,10 +2,10 @@
 
 COLD label files (``t<time>_x<x>_y<y>_a<heading>.jpeg LABEL`` per line) give real odometry and
 the room of every frame, but no images, so Louvain's output is simulated: each room's frames are
-split by heading (:func:`topomap.merge.oversegment_by_heading`; the default set-up, 2 sectors
+split by heading (:func:`oversegment_by_heading`; the default set-up, 2 sectors
 starting at π/2, is the one behind METHODS.md §7's figures), optionally with Louvain-like mistakes
-(:func:`topomap.merge.perturb_communities`). Then the post-Louvain stages as the pipeline
-runs them (:func:`topomap.merge.regions_from_communities`: ``temporal_split`` →
+(:func:`perturb_communities`). Then the post-Louvain stages as the pipeline
+runs them (:func:`regions_from_communities`: ``temporal_split`` →
 ``merge_pieces`` → ``back_merge`` → ``split_regions``), for the paper's procedure and the robust
 default, scored against the room labels: ARI, NMI, and the per-room "mis-clustered" % (Balaska
 Table 2: frames of a room outside the region that holds most of them; mean and max over rooms).
@@ -40,14 +40,16 @@ from benchcommon import add_param_option, robust_overrides
 from sklearn.metrics import adjusted_rand_score, normalized_mutual_info_score
 
 from topomap.datasets import shared_data_dir
+from topomap.evaluation.simulated import (
+    oversegment_by_heading,
+    perturb_communities,
+    regions_from_communities,
+)
 from topomap.io.sequences import read_cold_list
 from topomap.merge import (
     ROBUST_CONTACT,
     ROBUST_DEFAULTS,
     ROBUST_SHARE,
-    oversegment_by_heading,
-    perturb_communities,
-    regions_from_communities,
 )
 
 

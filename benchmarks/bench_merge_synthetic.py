@@ -7,13 +7,13 @@ drifting odometry, the place of every frame. The frame count is drawn per world 
 ``bench_cold_merge.py`` does for COLD, in several variants (``--variants``):
 
 ``clean``
-    Each place split by heading (:func:`topomap.merge.oversegment_by_heading`, 2 sectors from
+    Each place split by heading (:func:`oversegment_by_heading`, 2 sectors from
     pi/2), as Louvain splits a place seen from opposite directions.
 ``family``
     The split drawn per world: 2-4 sectors, a random sector offset, hysteresis 0 or 0.3 rad.
 ``runs``, ``family+runs``
     The above with 5 % of the frames in runs of 5-25 given another community
-    (:func:`topomap.merge.perturb_communities`).
+    (:func:`perturb_communities`).
 ``shift``
     Every change of place happens up to 2 m of path early (uniform): the camera sees the next
     place before the robot crosses the door. The pipeline's boundary refinement
@@ -30,7 +30,7 @@ drifting odometry, the place of every frame. The frame count is drawn per world 
 ``hard``
     ``alias`` + ``shift`` + ``runs`` + ``drift2``.
 
-The stages are those of :func:`topomap.merge.regions_from_communities` (temporal split,
+The stages are those of :func:`regions_from_communities` (temporal split,
 merge, back-merge, region split), after ``refine_boundaries`` when ``--refine`` > 0. Inputs
 are the odometry positions, never the true poses. For each variant the command prints the
 mean, median and 10th percentile ARI over the worlds and the share of worlds with ARI >= 0.8,
@@ -61,13 +61,15 @@ import numpy as np
 from benchcommon import add_param_option, robust_overrides
 from sklearn.metrics import adjusted_rand_score
 
+from topomap.evaluation.simulated import (
+    oversegment_by_heading,
+    perturb_communities,
+    regions_from_communities,
+)
 from topomap.merge import (
     ROBUST_CONTACT,
     ROBUST_DEFAULTS,
     ROBUST_SHARE,
-    oversegment_by_heading,
-    perturb_communities,
-    regions_from_communities,
 )
 from topomap.sim.buildings import random_plan
 from topomap.sim.trajectory import OdometryNoise, plan_trajectory

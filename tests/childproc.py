@@ -29,3 +29,21 @@ def cli_process(*argv: str, stdout: int | None = None) -> subprocess.Popen[bytes
         stderr=subprocess.PIPE,
         env=child_env(),
     )
+
+
+def rerun_home_without_analytics(home: Path) -> dict[str, str]:
+    """XDG folders under ``home`` whose rerun CLI has analytics disabled: the env to add.
+
+    The rerun CLI keeps its analytics switch in ``$XDG_CONFIG_HOME/rerun``.
+    """
+    import topomap.viz.rerun as viz
+
+    env = {"XDG_CONFIG_HOME": str(home / "config"), "XDG_DATA_HOME": str(home / "data")}
+    subprocess.run(
+        [viz.rerun_executable(), "analytics", "disable"],
+        env={**os.environ, **env},
+        capture_output=True,
+        timeout=30,
+        check=True,
+    )
+    return env

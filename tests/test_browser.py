@@ -28,6 +28,8 @@ import pytest
 
 os.environ.setdefault("RERUN_TELEMETRY", "false")
 
+from childproc import rerun_home_without_analytics
+
 from topomap.viz.colors import palette
 from topomap.viz.demo import demo_map
 from topomap.viz.tracks import LocalizationTrack
@@ -182,15 +184,7 @@ def test_web_viewer_renders_the_map(tmp_path: Path) -> None:
         true=topo.regions[:: 200 // q][:q],
     )
     rrd = viz.save_rrd(topo, tmp_path / "map.rrd", localization=track)
-    # the rerun CLI keeps its analytics switch in $XDG_CONFIG_HOME/rerun: off, in a temp home
-    env = {"XDG_CONFIG_HOME": str(tmp_path / "config"), "XDG_DATA_HOME": str(tmp_path / "data")}
-    subprocess.run(
-        [viz.rerun_executable(), "analytics", "disable"],
-        env={**os.environ, **env},
-        capture_output=True,
-        timeout=30,
-        check=True,
-    )
+    env = rerun_home_without_analytics(tmp_path)  # analytics off, in a temp home
     colours = palette(topo.n_regions)
     t0 = time.monotonic()
     timings: dict[str, float] = {}

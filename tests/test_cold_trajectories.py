@@ -16,13 +16,15 @@ import numpy as np
 import pytest
 from sklearn.metrics import adjusted_rand_score
 
+from topomap.evaluation.simulated import (
+    oversegment_by_heading,
+    perturb_communities,
+    regions_from_communities,
+)
 from topomap.io.sequences import read_cold_list
 from topomap.merge import (
     back_merge,
     merge_pieces,
-    oversegment_by_heading,
-    perturb_communities,
-    regions_from_communities,
 )
 from topomap.temporal import temporal_split
 

@@ -9,15 +9,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from topomap.errors import InputError
+from topomap.evaluation.simulated import (
+    oversegment_by_heading,
+    perturb_communities,
+    regions_from_communities,
+)
 from topomap.merge import (
     ROBUST_CONTACT,
     ROBUST_DEFAULTS,
     ROBUST_SHARE,
     back_merge,
     merge_pieces,
-    oversegment_by_heading,
-    perturb_communities,
-    regions_from_communities,
     split_regions,
 )
 from topomap.temporal import temporal_split

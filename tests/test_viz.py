@@ -15,6 +15,8 @@ import pytest
 
 os.environ.setdefault("RERUN_TELEMETRY", "false")
 
+from childproc import rerun_home_without_analytics
+
 from topomap.errors import InputError
 from topomap.types import FeatureSet, Sequence, TopoMap
 from topomap.viz.common import STAGES, runs, stage_labels
@@ -84,17 +86,7 @@ def _features(topo: TopoMap, per_frame: int, seed: int = 0) -> FeatureSet:
 @pytest.fixture
 def analytics_off(tmp_path_factory: pytest.TempPathFactory, monkeypatch) -> dict[str, str]:
     """A rerun CLI home with analytics disabled, for tests that start the rerun server."""
-    import subprocess
-
-    home = tmp_path_factory.mktemp("rerun-home")
-    env = {"XDG_CONFIG_HOME": str(home / "config"), "XDG_DATA_HOME": str(home / "data")}
-    subprocess.run(
-        [viz.rerun_executable(), "analytics", "disable"],
-        env={**os.environ, **env},
-        capture_output=True,
-        timeout=30,
-        check=True,
-    )
+    env = rerun_home_without_analytics(tmp_path_factory.mktemp("rerun-home"))
     for key, value in env.items():
         monkeypatch.setenv(key, value)
     return env

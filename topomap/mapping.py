@@ -602,10 +602,8 @@ def build_map(
 
     Examples
     --------
-    >>> import tempfile
-    >>> from topomap.sim import simulate
-    >>> from topomap.io.sequences import read_sequence
-    >>> seq = read_sequence(simulate(Path(tempfile.mkdtemp()) / "w", frames=120, quiet=True))
+    >>> from topomap.sim import example_sequence
+    >>> seq = example_sequence(frames=120, width=320, height=240)
     >>> m = build_map(seq, MapConfig(levels=3), quiet=True)
     >>> len(m) == 120 and m.n_regions >= 1
     True

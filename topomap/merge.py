@@ -26,10 +26,10 @@ metres that are properties of a robot in a building, not of a data set: ``max_of
 and ``min_extent`` / ``visit_depth`` (0.5 m / 1 m: a turn in a doorway is no place). None
 counts frames, so the frame rate does not matter.
 
-The module also holds two helpers that *simulate* Louvain output from ground truth, used only to
-evaluate this stage on real trajectories without images (``tests/test_cold_trajectories.py``,
-``benchmarks/bench_cold_merge.py``, ``benchmarks/bench_merge_synthetic.py``):
-:func:`oversegment_by_heading` and :func:`perturb_communities`.
+Evaluating this stage on real trajectories without images (``tests/test_cold_trajectories.py``,
+``benchmarks/bench_cold_merge.py``, ``benchmarks/bench_merge_synthetic.py``) uses the
+simulated Louvain output and :func:`regions_from_communities` of
+:mod:`topomap.evaluation.simulated`.
 """
 
 from __future__ import annotations
@@ -44,20 +44,18 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, cKDTree
 from scipy.spatial.distance import pdist, squareform
 
+from topomap.communities import renumber
 from topomap.errors import InputError
-from topomap.temporal import temporal_split
 
 __all__ = [
+    "MERGE_METHODS",
     "ROBUST_CONTACT",
     "ROBUST_DEFAULTS",
     "ROBUST_SHARE",
     "MergeResult",
-    "RegionResult",
+    "as_labels",
     "back_merge",
     "merge_pieces",
-    "oversegment_by_heading",
-    "perturb_communities",
-    "regions_from_communities",
     "split_regions",
 ]
 
@@ -120,7 +118,7 @@ ROBUST_DEFAULTS: dict[str, float] = {
     "visit_depth": 1.0,
 }
 
-_METHODS = ("robust", "paper", "distance")
+MERGE_METHODS = ("robust", "paper", "distance")
 _LINKAGES = ("single", "complete", "average", "weighted", "centroid", "median", "ward")
 # Stand-in for "never link" in a dissimilarity handed to scipy, which wants finite values.
 _FAR = 1e9
@@ -174,7 +172,8 @@ class MergeResult:
 # --------------------------------------------------------------------------------------------
 
 
-def _as_labels(x: np.ndarray, what: str, n: int | None = None) -> np.ndarray:
+def as_labels(x: np.ndarray, what: str, n: int | None = None) -> np.ndarray:
+    """``x`` as (N,) int64 labels (InputError naming ``what`` otherwise)."""
     a = np.asarray(x)
     if a.ndim != 1:
         raise InputError(None, f"{what} must be a 1-D array, got shape {a.shape}")
@@ -186,7 +185,7 @@ def _as_labels(x: np.ndarray, what: str, n: int | None = None) -> np.ndarray:
 
 
 def _check_pieces(pieces: np.ndarray) -> tuple[np.ndarray, int]:
-    p = _as_labels(pieces, "pieces")
+    p = as_labels(pieces, "pieces")
     if p.size == 0:
         return p, 0
     if p.min() < 0:
@@ -209,16 +208,6 @@ def _check_positions(positions: np.ndarray | None, n: int) -> np.ndarray:
     if x.shape[1] == 2:  # planar odometry: z = 0, as the reference code does
         x = np.column_stack([x, np.zeros(n)])
     return x
-
-
-def _number_by_first(labels: np.ndarray) -> np.ndarray:
-    """Relabel to 0, 1, ... in order of first appearance."""
-    if labels.size == 0:
-        return np.zeros(0, dtype=np.int64)
-    _, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
-    rank = np.empty(first.size, dtype=np.int64)
-    rank[np.argsort(first)] = np.arange(first.size)
-    return rank[inverse.ravel()]
 
 
 def _members(pieces: np.ndarray, n_pieces: int) -> list[np.ndarray]:
@@ -418,8 +407,8 @@ def merge_pieces(
     >>> merge_pieces(pieces, positions, method="distance", distance=5.0).groups.tolist()
     [0, 0, 0]
     """
-    if method not in _METHODS:
-        raise InputError(None, f"method must be one of {_METHODS}, got {method!r}")
+    if method not in MERGE_METHODS:
+        raise InputError(None, f"method must be one of {MERGE_METHODS}, got {method!r}")
     if linkage not in _LINKAGES:
         raise InputError(None, f"linkage must be one of {_LINKAGES}, got {linkage!r}")
     if method == "robust" and linkage in ("centroid", "median", "ward"):
@@ -459,7 +448,7 @@ def merge_pieces(
         r = None
         labels = hierarchy.fcluster(z, t=distance, criterion="distance")
     return MergeResult(
-        groups=_number_by_first(labels),
+        groups=renumber(labels),
         method=method,
         linkage_matrix=z,
         centroids=centroids,
@@ -821,7 +810,7 @@ def _merge_robust(
     else:
         finite = np.where(np.isfinite(dissim), np.minimum(dissim, _FAR), _FAR)
         z = hierarchy.linkage(squareform(finite, checks=False), method=linkage)
-        groups = _number_by_first(hierarchy.fcluster(z, t=1.0, criterion="distance"))
+        groups = renumber(hierarchy.fcluster(z, t=1.0, criterion="distance"))
     return MergeResult(
         groups=groups,
         method="robust",
@@ -911,11 +900,11 @@ def back_merge(
     >>> back_merge(communities, pieces, groups, share=0.3).tolist()
     [0, 0, 0, 0, 1, 1, 1, 1]
     """
-    c = _as_labels(communities, "communities")
+    c = as_labels(communities, "communities")
     p, n_pieces = _check_pieces(pieces)
     if p.size != c.size:
         raise InputError(None, f"pieces has {p.size} entries for {c.size} communities")
-    g = _as_labels(groups, "groups", n_pieces)
+    g = as_labels(groups, "groups", n_pieces)
     if not (np.isfinite(share) and 0.0 <= share <= 1.0):
         raise InputError(None, f"share must be in [0, 1], got {share}")
     if n_pieces == 0:
@@ -954,7 +943,7 @@ def back_merge(
         cols = np.r_[n_pieces + gi, n_pieces + n_g + kc]
     graph = coo_matrix((np.ones(rows.size), (rows, cols)), shape=(size, size))
     _, component = connected_components(graph, directed=False)
-    return _number_by_first(component[:n_pieces][p])
+    return renumber(component[:n_pieces][p])
 
 
 def split_regions(
@@ -1019,11 +1008,11 @@ def split_regions(
     ... )
     True
     """
-    r = _as_labels(regions, "regions")
+    r = as_labels(regions, "regions")
     p, n_pieces = _check_pieces(pieces)
     if p.size != r.size:
         raise InputError(None, f"pieces has {p.size} entries for {r.size} regions")
-    g = _as_labels(groups, "groups", n_pieces)
+    g = as_labels(groups, "groups", n_pieces)
     x = _check_positions(positions, r.size)
     if not (np.isfinite(contact) and contact >= 0):
         raise InputError(None, f"contact must be a finite number >= 0 metres, got {contact}")
@@ -1038,7 +1027,7 @@ def split_regions(
         f = int(np.flatnonzero(region_of[fg] != r)[0])
         raise InputError(None, f"group of frame {f} spans regions {region_of[fg[f]]} and {r[f]}")
     if contact == 0:
-        return _number_by_first(r)
+        return renumber(r)
 
     # temporal adjacency: the sequence passes from one group to another of the same region
     step = np.flatnonzero(fg[1:] != fg[:-1])
@@ -1061,7 +1050,7 @@ def split_regions(
     u, v = np.concatenate(rows), np.concatenate(cols)
     graph = coo_matrix((np.ones(u.size), (u, v)), shape=(n_g, n_g))
     _, part = connected_components(graph, directed=False)
-    return _number_by_first(part[fg])
+    return renumber(part[fg])
 
 
 #: Back-merge share of :func:`regions_from_communities` with the robust merge (the paper's is
@@ -1075,262 +1064,3 @@ ROBUST_SHARE = 0.25
 #: merge's ``max_offset`` scale. Same training set: 0.864 / 0.875 / 0.880 at 0.5 / 1 / 1.5 m,
 #: but 1.5 m lowers the real Louvain dumps of training worlds 0-9 (0.454 -> 0.441).
 ROBUST_CONTACT = 1.0
-
-
-@dataclass(frozen=True)
-class RegionResult:
-    """Output of :func:`regions_from_communities`.
-
-    Attributes
-    ----------
-    pieces : (N,) int64
-        Temporal piece of each frame (``temporal_split``).
-    merge : MergeResult
-        The odometry merge of the pieces; ``merge.groups`` is the group of each piece.
-    regions : (N,) int64
-        Final region of each frame, numbered 0, 1, ... in order of first frame.
-    """
-
-    pieces: np.ndarray
-    merge: MergeResult
-    regions: np.ndarray
-
-    @property
-    def n_regions(self) -> int:
-        """Number of regions."""
-        return int(self.regions.max()) + 1 if self.regions.size else 0
-
-
-def regions_from_communities(
-    communities: np.ndarray,
-    positions: np.ndarray,
-    *,
-    method: str = "robust",
-    tolerance: int = 0,
-    share: float | None = None,
-    contact: float | None = None,
-    threshold: float = 0.78,
-    linkage: str = "single",
-    depth: int = 2,
-    distance: float | None = None,
-    **robust_params: float,
-) -> RegionResult:
-    """Regions from Louvain communities and odometry: temporal split, merge, back-merge, split.
-
-    The stages after Louvain (METHODS.md §5-§7) in one call:
-    :func:`topomap.temporal.temporal_split` (``tolerance``), :func:`merge_pieces`
-    (``method`` and its parameters), :func:`back_merge` (``share``) and, with the robust
-    merge, :func:`split_regions` (``contact``). Boundary refinement
-    (:func:`topomap.temporal.refine_boundaries`) comes before, on the communities.
-
-    Parameters
-    ----------
-    communities : (N,) int
-        Louvain community of each frame, in sequence order.
-    positions : (N, 2) or (N, 3) float
-        Odometry positions in metres.
-    method : {"robust", "paper", "distance"}
-        Merge method (:func:`merge_pieces`).
-    tolerance : int, default 0
-        ``temporal_split`` tolerance in frames (0 = paper).
-    share : float, optional
-        Back-merge share; default :data:`ROBUST_SHARE` with ``"robust"``, 0 (the paper's union)
-        otherwise.
-    contact : float, optional
-        :func:`split_regions` contact in metres; default :data:`ROBUST_CONTACT` with
-        ``"robust"``, 0 (no split, the paper) otherwise.
-    threshold, linkage, depth, distance, **robust_params
-        Passed to :func:`merge_pieces`.
-
-    Returns
-    -------
-    RegionResult
-        Pieces, merge result and regions.
-
-    Raises
-    ------
-    InputError
-        As the stages it calls.
-
-    Notes
-    -----
-    ``method="paper"`` with the defaults is exactly Balaska §3.1.3-§3.1.5 (union back-merge,
-    no split). The robust defaults were chosen on simulated Louvain output of random
-    buildings (world seeds 0-199, ``benchmarks/bench_merge_synthetic.py``); held out: world
-    seeds 1000-1099 and the five COLD trajectories (``benchmarks/bench_cold_merge.py``).
-
-    Examples
-    --------
-    Two passes along a corridor in opposite directions (communities 0 and 1, as Louvain splits
-    a corridor by viewing direction) with a room visit (community 2) between them:
-
-    >>> import numpy as np
-    >>> x = np.r_[np.linspace(0, 6, 31), np.full(21, 6.0), np.linspace(6, 0, 31)]
-    >>> y = np.r_[np.zeros(31), np.r_[np.linspace(0.2, 4, 11), np.linspace(4, 0.2, 10)],
-    ...           np.full(31, 0.3)]
-    >>> communities = np.repeat([0, 2, 1], [31, 21, 31])
-    >>> res = regions_from_communities(communities, np.column_stack([x, y]))
-    >>> res.n_regions, res.regions[0] == res.regions[-1]
-    (2, np.True_)
-    """
-    if method not in _METHODS:
-        raise InputError(None, f"method must be one of {_METHODS}, got {method!r}")
-    robust = method == "robust"
-    share = (ROBUST_SHARE if robust else 0.0) if share is None else share
-    contact = (ROBUST_CONTACT if robust else 0.0) if contact is None else contact
-    if not (np.isfinite(contact) and contact >= 0):
-        raise InputError(None, f"contact must be a finite number >= 0 metres, got {contact}")
-    c = _as_labels(communities, "communities")
-    pieces = temporal_split(c, tolerance=tolerance)
-    merged = merge_pieces(
-        pieces,
-        positions,
-        method=method,
-        threshold=threshold,
-        linkage=linkage,
-        depth=depth,
-        distance=distance,
-        similarity=None,
-        **robust_params,
-    )
-    regions = back_merge(c, pieces, merged.groups, share=share)
-    if contact > 0:
-        regions = split_regions(regions, pieces, merged.groups, positions, contact=contact)
-    return RegionResult(pieces=pieces, merge=merged, regions=regions)
-
-
-# --------------------------------------------------------------------------------------------
-# evaluation helpers: simulated Louvain output (never used to build a map)
-# --------------------------------------------------------------------------------------------
-
-
-def oversegment_by_heading(
-    labels: np.ndarray | list[str],
-    headings: np.ndarray,
-    *,
-    n_bins: int = 2,
-    offset: float = np.pi / 2,
-    hysteresis: float = 0.0,
-) -> np.ndarray:
-    """Simulated Louvain communities: each ground-truth room split by viewing direction.
-
-    For evaluation only (METHODS.md §7). Louvain on appearance splits a room seen from
-    opposite directions, but groups all visits of a room seen the same way; this helper does
-    the same from labels: community = (room, heading sector), over the whole sequence. The
-    temporal split then separates the visits and the direction changes, and a correct merge +
-    back-merge must rebuild the rooms.
-
-    Parameters
-    ----------
-    labels : (N,) str or int
-        Ground-truth place of each frame.
-    headings : (N,) float
-        Heading (yaw) of each frame, radians.
-    n_bins : int, default 2
-        Heading sectors of 2π / n_bins each.
-    offset : float, default π/2
-        Start of sector 0. With n_bins = 2 and offset = π/2 (the set-up of METHODS.md §7's
-        figures) sector 0 is "facing -x" ([π/2, 3π/2)) and sector 1 "facing +x".
-    hysteresis : float, default 0.0
-        Radians a heading must pass beyond its sector's edge before the frame changes sector
-        (0 = plain binning, which flickers while the heading hovers at an edge). Reset at every
-        change of room.
-
-    Returns
-    -------
-    communities : (N,) int64
-        Community ids 0, 1, ... in order of first frame.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> headings = np.array([0.0, 3.1, 0.1, 0.0, 3.0])
-    >>> oversegment_by_heading(["A", "A", "A", "B", "A"], headings).tolist()
-    [0, 1, 0, 2, 1]
-    """
-    lab = np.asarray(labels)
-    a = np.asarray(headings, dtype=np.float64)
-    if lab.ndim != 1 or a.shape != lab.shape:
-        raise InputError(None, f"labels {lab.shape} and headings {a.shape} must be (N,) each")
-    if not np.isfinite(a).all():
-        raise InputError(None, "headings must be finite")
-    if isinstance(n_bins, bool) or int(n_bins) != n_bins or n_bins < 1:
-        raise InputError(None, f"n_bins must be an integer >= 1, got {n_bins}")
-    if not (np.isfinite(hysteresis) and 0 <= hysteresis < np.pi / n_bins):
-        raise InputError(None, f"hysteresis must be in [0, pi / n_bins), got {hysteresis}")
-    if lab.size == 0:
-        return np.zeros(0, dtype=np.int64)
-    _, room = np.unique(lab, return_inverse=True)
-    width = 2 * np.pi / n_bins
-    u = np.mod(a - offset, 2 * np.pi) / width  # position in sector units, [0, n_bins)
-    sector = np.floor(u).astype(np.int64) % n_bins
-    if hysteresis > 0:
-        h = hysteresis / width
-        for i in range(1, lab.size):
-            if room[i] != room[i - 1]:
-                continue
-            prev = sector[i - 1]
-            # Offset, in sector units, of u[i] from the previous sector's centre (wrapped).
-            off_centre = np.mod(u[i] - prev - 0.5 + n_bins / 2, n_bins) - n_bins / 2
-            if abs(off_centre) < 0.5 + h:
-                sector[i] = prev
-    return _number_by_first(room.ravel() * n_bins + sector)
-
-
-def perturb_communities(
-    communities: np.ndarray,
-    *,
-    fraction: float = 0.05,
-    mode: str = "random",
-    run_length: tuple[int, int] = (5, 25),
-    seed: int = 0,
-) -> np.ndarray:
-    """Simulated Louvain mistakes: a copy of ``communities`` with some frames relabelled.
-
-    For evaluation only. ``"random"``: ``round(fraction * N)`` distinct frames, drawn
-    uniformly, each get a different community drawn uniformly from the others. ``"runs"``: runs
-    of consecutive frames (length uniform in ``run_length``, inclusive) at uniform starts, each
-    run given one community other than that of its first frame, until at least
-    ``fraction * N`` frames have been overwritten (runs may overlap).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> c = np.repeat([0, 1, 2], 100)
-    >>> noisy = perturb_communities(c, fraction=0.05, seed=1)
-    >>> int((noisy != c).sum()), int((c != np.repeat([0, 1, 2], 100)).sum())
-    (15, 0)
-    """
-    c = _as_labels(communities, "communities")
-    if not (0 <= fraction <= 1):
-        raise InputError(None, f"fraction must be in [0, 1], got {fraction}")
-    if mode not in ("random", "runs"):
-        raise InputError(None, f"mode must be 'random' or 'runs', got {mode!r}")
-    lo, hi = run_length
-    if not (1 <= lo <= hi):
-        raise InputError(None, f"run_length must be (lo, hi) with 1 <= lo <= hi, got {run_length}")
-    ids = np.unique(c)
-    out = c.copy()
-    if c.size == 0 or ids.size < 2 or fraction == 0:
-        return out
-    rng = np.random.default_rng(seed)
-
-    def other(k: np.ndarray) -> np.ndarray:
-        # A uniform draw among the ids other than k: draw among n - 1 and skip k's slot.
-        pos = np.searchsorted(ids, k)
-        r = rng.integers(0, ids.size - 1, size=np.shape(k))
-        return ids[r + (r >= pos)]
-
-    if mode == "random":
-        idx = rng.choice(c.size, size=round(fraction * c.size), replace=False)
-        out[idx] = other(c[idx])
-        return out
-    target = int(np.ceil(fraction * c.size))
-    changed = np.zeros(c.size, dtype=bool)
-    while changed.sum() < target:
-        length = int(rng.integers(lo, hi + 1))
-        start = int(rng.integers(0, max(c.size - length, 0) + 1))
-        stop = min(start + length, c.size)
-        out[start:stop] = other(np.asarray(c[start]))
-        changed[start:stop] = True
-    return out

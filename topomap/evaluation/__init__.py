@@ -2,6 +2,8 @@
 
 - :mod:`topomap.evaluation.clustering`: mis-clustered % per place, ARI, NMI of a map's regions.
 - :mod:`topomap.evaluation.localization`: % of query frames in a region of their place.
+- :mod:`topomap.evaluation.simulated`: simulated Louvain output from place labels, and the
+  post-Louvain stages in one call (benchmarks and tests of the merge on trajectories).
 """
 
 from topomap.evaluation.clustering import ClusteringReport, PlaceScore, clustering_report

@@ -73,11 +73,9 @@ class MapLocalizer:
 
     Examples
     --------
-    >>> import tempfile
     >>> from topomap.mapping import build_map, MapConfig
-    >>> from topomap.sim import simulate
-    >>> from topomap.io.sequences import read_sequence
-    >>> seq = read_sequence(simulate(Path(tempfile.mkdtemp()) / "w", frames=60, quiet=True))
+    >>> from topomap.sim import example_sequence
+    >>> seq = example_sequence(frames=60, width=320, height=240)
     >>> topo = build_map(seq, MapConfig(levels=2), quiet=True)
     >>> loc = MapLocalizer(topo, method="feature").localize_image(seq.image(10))
     >>> bool(loc.region == topo.regions[10])

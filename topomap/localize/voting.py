@@ -335,11 +335,10 @@ class FeatureVotingLocalizer(_VotingLocalizer):
 
         Parameters
         ----------
-        descriptors : (M, D) uint8 packed bits (binary) or float
-        regions : (M,) int
-            Region id of every descriptor (>= 0, need not be contiguous).
-        binary : bool
-            Hamming (True) or L2 (False) distances.
+        descriptors, regions, binary
+            The map's (M, D) descriptors, the region id (>= 0) of each, and whether they are
+            packed bits (Hamming distance) or float (L2), as for
+            :func:`~topomap.region_vocabularies.fit_region_vocabularies`.
 
         Returns
         -------

@@ -100,12 +100,8 @@ class TfidfBowSignature:
 
     Examples
     --------
-    >>> import tempfile
-    >>> from pathlib import Path
-    >>> from topomap.io.sequences import read_sequence
-    >>> from topomap.sim import simulate
-    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
-    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> from topomap.sim import example_sequence
+    >>> data = FrameData(example_sequence())  # six frames of the synthetic world
     >>> sig = TfidfBowSignature(n_features=100, levels=2).fit(data)
     >>> v = sig.transform(data)  # at most 10^2 words
     >>> v.shape, np.round(sp.linalg.norm(v, axis=1), 3).tolist()
@@ -306,12 +302,8 @@ class SemanticPrunedBowSignature(TfidfBowSignature):
 
     Examples
     --------
-    >>> import tempfile
-    >>> from pathlib import Path
-    >>> from topomap.io.sequences import read_sequence
-    >>> from topomap.sim import simulate
-    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
-    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> from topomap.sim import example_sequence
+    >>> data = FrameData(example_sequence())  # six frames of the synthetic world
     >>> sig = SemanticPrunedBowSignature(n_features=100, levels=2).fit(data)
     >>> [data.sequence.classes[c] for c in sig.kept_ids_]  # MAN_MADE_CLASSES in the table
     ['wall', 'door', 'window', 'poster', 'furniture']

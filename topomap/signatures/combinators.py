@@ -271,12 +271,8 @@ class HolisticSignature(FusionSignature):
 
     Examples
     --------
-    >>> import tempfile
-    >>> from pathlib import Path
-    >>> from topomap.io.sequences import read_sequence
-    >>> from topomap.sim import simulate
-    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
-    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> from topomap.sim import example_sequence
+    >>> data = FrameData(example_sequence())  # six frames of the synthetic world
     >>> sig = HolisticSignature().fit(data)
     >>> sig.first_.name, sig.second_.name, sorted(sig.needs)
     ('colour-thumbnail', 'hog', [])
@@ -391,12 +387,8 @@ class RerankSignature(_Pair):
 
     Examples
     --------
-    >>> import tempfile
-    >>> from pathlib import Path
-    >>> from topomap.io.sequences import read_sequence
-    >>> from topomap.sim import simulate
-    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
-    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> from topomap.sim import example_sequence
+    >>> data = FrameData(example_sequence())  # six frames of the synthetic world
     >>> sig = RerankSignature(base_params={"n_features": 100, "levels": 2, "scoring": "cosine"},
     ...                       semantic_params={"dim": 256}).fit(data)
     >>> sorted(sig.needs)  # tfidf-bow needs features, vsa-scene masks

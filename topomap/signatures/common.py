@@ -33,12 +33,8 @@ def frame_features(
 
     Examples
     --------
-    >>> import tempfile
-    >>> from pathlib import Path
-    >>> from topomap.io.sequences import read_sequence
-    >>> from topomap.sim import simulate
-    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
-    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> from topomap.sim import example_sequence
+    >>> data = FrameData(example_sequence())  # six frames of the synthetic world
     >>> fs = frame_features(data, "orb", 100, who="demo")
     >>> len(fs), fs.binary, fs.descriptors.shape[1]
     (6, True, 32)
@@ -85,12 +81,8 @@ def frame_masks(data: FrameData, *, who: str, quiet: bool = True) -> list[np.nda
 
     Examples
     --------
-    >>> import tempfile
-    >>> from pathlib import Path
-    >>> from topomap.io.sequences import read_sequence
-    >>> from topomap.sim import simulate
-    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
-    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> from topomap.sim import example_sequence
+    >>> data = FrameData(example_sequence())  # six frames of the synthetic world
     >>> masks = frame_masks(data, who="demo")
     >>> len(masks), masks[0].shape, masks[0].dtype
     (6, (120, 160), dtype('int32'))
@@ -109,12 +101,8 @@ def frame_depths(data: FrameData, *, who: str, quiet: bool = True) -> list[np.nd
 
     Examples
     --------
-    >>> import tempfile
-    >>> from pathlib import Path
-    >>> from topomap.io.sequences import read_sequence
-    >>> from topomap.sim import simulate
-    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
-    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> from topomap.sim import example_sequence
+    >>> data = FrameData(example_sequence())  # six frames of the synthetic world
     >>> depths = frame_depths(data, who="demo")
     >>> len(depths), depths[0].dtype, bool(depths[0].max() > 1.0)
     (6, dtype('float32'), True)

@@ -244,12 +244,8 @@ class HogSignature:
 
     Examples
     --------
-    >>> import tempfile
-    >>> from pathlib import Path
-    >>> from topomap.io.sequences import read_sequence
-    >>> from topomap.sim import simulate
-    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
-    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> from topomap.sim import example_sequence
+    >>> data = FrameData(example_sequence())  # six frames of the synthetic world
     >>> sig = HogSignature(width=64, height=48).fit(data)
     >>> v = sig.transform(data)
     >>> v.shape  # (6 - 1) x (8 - 1) blocks of 2 x 2 cells x 9 bins

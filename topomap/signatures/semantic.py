@@ -101,12 +101,8 @@ class BoswSignature(_SemanticFeatures):
 
     Examples
     --------
-    >>> import tempfile
-    >>> from pathlib import Path
-    >>> from topomap.io.sequences import read_sequence
-    >>> from topomap.sim import simulate
-    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
-    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> from topomap.sim import example_sequence
+    >>> data = FrameData(example_sequence())  # six frames of the synthetic world
     >>> sig = BoswSignature(n_features=100).fit(data)
     >>> [data.sequence.classes[c] for c in sig.classes_][:4], sig.width_  # ORB: 256 bits
     (['wall', 'floor', 'ceiling', 'door'], 256)
@@ -231,12 +227,8 @@ class BosvwSignature(_SemanticFeatures):
 
     Examples
     --------
-    >>> import tempfile
-    >>> from pathlib import Path
-    >>> from topomap.io.sequences import read_sequence
-    >>> from topomap.sim import simulate
-    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
-    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> from topomap.sim import example_sequence
+    >>> data = FrameData(example_sequence())  # six frames of the synthetic world
     >>> sig = BosvwSignature(k=4, n_features=100).fit(data)
     >>> np.diff(sig.word_offsets_).tolist()  # words per class (no keypoint on the ceiling)
     [4, 4, 0, 4, 4, 4, 4, 4]
@@ -380,12 +372,8 @@ class BosvwStarSignature(BosvwSignature):
     --------
     The same words as :class:`BosvwSignature` (same seed), other bins:
 
-    >>> import tempfile
-    >>> from pathlib import Path
-    >>> from topomap.io.sequences import read_sequence
-    >>> from topomap.sim import simulate
-    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
-    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> from topomap.sim import example_sequence
+    >>> data = FrameData(example_sequence())  # six frames of the synthetic world
     >>> star = BosvwStarSignature(k=4, n_features=100).fit(data)
     >>> plain = BosvwSignature(k=4, n_features=100).fit(data)
     >>> bool((star.words_ == plain.words_).all())

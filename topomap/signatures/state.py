@@ -27,12 +27,8 @@ def transform_database(signature: Signature, data: FrameData) -> Matrix:
     --------
     Semantic pruning drops database features only, so the two encodings differ:
 
-    >>> import tempfile
-    >>> from pathlib import Path
-    >>> from topomap.io.sequences import read_sequence
-    >>> from topomap.sim import simulate
-    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
-    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> from topomap.sim import example_sequence
+    >>> data = FrameData(example_sequence())  # six frames of the synthetic world
     >>> from topomap.signatures import create_signature
     >>> sig = create_signature("semantic-pruned-bow", n_features=100, levels=2).fit(data)
     >>> (transform_database(sig, data) != sig.transform(data)).nnz > 0

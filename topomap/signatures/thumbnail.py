@@ -193,12 +193,8 @@ class ThumbnailSignature:
 
     Examples
     --------
-    >>> import tempfile
-    >>> from pathlib import Path
-    >>> from topomap.io.sequences import read_sequence
-    >>> from topomap.sim import simulate
-    >>> out = simulate(Path(tempfile.mkdtemp()) / "w", frames=6, width=160, height=120, quiet=True)
-    >>> data = FrameData(read_sequence(out))  # six frames of the synthetic world
+    >>> from topomap.sim import example_sequence
+    >>> data = FrameData(example_sequence())  # six frames of the synthetic world
     >>> sig = ThumbnailSignature(width=32, height=16).fit(data)
     >>> v = sig.transform(data)
     >>> v.shape, sig.similarity(v, v).argmax(axis=1).tolist()

@@ -25,11 +25,15 @@ On disk: :func:`simulate` (CLI ``topomap simulate OUT_DIR``).
 
 from __future__ import annotations
 
+import atexit
+import functools
+import shutil
+import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from topomap.sim.conditions import CONDITIONS, Condition, get_condition
-from topomap.sim.export import write_sequence
+from topomap.sim.export import simulate
 from topomap.sim.plan import Box, Door, FloorPlan, Room, Segment, freiburg_plan
 from topomap.sim.render import Camera, Renderer, View
 from topomap.sim.textures import CLASSES
@@ -45,6 +49,8 @@ from topomap.sim.world import World, build_world
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
+
+    from topomap.types import Sequence
 
 __all__ = [
     "CLASSES",
@@ -65,6 +71,7 @@ __all__ = [
     "View",
     "World",
     "build_world",
+    "example_sequence",
     "freiburg_plan",
     "get_condition",
     "plot_world",
@@ -104,94 +111,28 @@ def trajectory(
     )
 
 
-def simulate(
-    out_dir: str | Path,
-    *,
-    frames: int = 1600,
-    condition: str = "cloudy",
-    traverse: int = 0,
-    seed: int = 0,
-    width: int = 320,
-    height: int = 240,
-    world_seed: int = 0,
-    building: str = "freiburg",
-    motion: Motion | None = None,
-    odometry: OdometryNoise | None = None,
-    overwrite: bool = False,
-    quiet: bool = False,
-) -> Path:
-    """Render one run of the synthetic world into a topomap sequence folder.
-
-    Parameters
-    ----------
-    out_dir : path
-        Folder to create (``images/``, ``masks/``, ``depth/``, ``poses.csv`` = odometry,
-        ``gt_poses.csv`` = true poses, ``labels.txt``, ``classes.json``, ``manifest.json``).
-        It is written to a temporary sibling and renamed into place when complete.
-    frames : int
-        Number of frames spread evenly in time over the whole route (1600: about 5 Hz).
-    condition : str
-        ``"cloudy"``, ``"sunny"`` or ``"night"``.
-    traverse : int
-        0 for the mapping run; 1, 2, ... for later runs of the same route (other timing, small
-        path deviations, timestamps one day later each).
-    seed : int
-        Seeds the run (path deviations, timing, odometry drift, sensor noise).
-    width, height : int
-        Image size in pixels.
-    world_seed : int
-        For ``building="freiburg"``: seeds the textures (0 is the default world); for
-        ``"random"``: seeds the whole building (floor plan, room styles, textures).
-    building : str
-        ``"freiburg"`` (the embedded scale model of COLD-Freiburg) or ``"random"`` (a
-        procedural office floor, :func:`topomap.sim.buildings.random_plan`; its plan is
-        recorded in ``manifest.json``).
-    motion, odometry : optional
-        Robot motion and odometry-noise models (defaults: :class:`Motion`,
-        :class:`OdometryNoise`); pass :data:`NO_ODOMETRY_NOISE` for perfect odometry.
-    overwrite : bool
-        Replace ``out_dir`` if it holds a previous topomap sequence (never another folder).
-    quiet : bool
-        No progress bar.
-
-    Returns
-    -------
-    Path
-        ``out_dir``.
-
-    Raises
-    ------
-    InputError
-        Bad arguments, or ``out_dir`` exists and may not be replaced.
-
-    Examples
-    --------
-    >>> import tempfile, pathlib
-    >>> out = simulate(pathlib.Path(tempfile.mkdtemp()) / "seq", frames=4, width=64, height=48,
-    ...                quiet=True)
-    >>> sorted(p.name for p in out.iterdir())  # doctest: +NORMALIZE_WHITESPACE
-    ['classes.json', 'depth', 'gt_poses.csv', 'images', 'labels.txt', 'manifest.json',
-     'masks', 'poses.csv']
-    """
-    return write_sequence(
-        out_dir,
-        frames=frames,
-        condition=condition,
-        traverse=traverse,
-        seed=seed,
-        world_seed=world_seed,
-        building=building,
-        width=width,
-        height=height,
-        motion=motion,
-        odometry=odometry,
-        overwrite=overwrite,
-        quiet=quiet,
-    )
-
-
 def plot_world(*args: Any, **kwargs: Any) -> Figure:
     """See :func:`topomap.sim.plot.plot_world` (imported lazily: matplotlib is slow to load)."""
     from topomap.sim.plot import plot_world as _plot_world
 
     return _plot_world(*args, **kwargs)
+
+
+@functools.cache
+def example_sequence(frames: int = 6, width: int = 160, height: int = 120) -> Sequence:
+    """A few frames of the default world, for examples: rendered once per process.
+
+    The frames go to a temporary folder removed when the process exits.
+
+    Examples
+    --------
+    >>> seq = example_sequence()
+    >>> len(seq), seq.image(0).shape, seq.mask(0).dtype.name
+    (6, (120, 160, 3), 'int32')
+    """
+    from topomap.io.sequences import read_sequence
+
+    folder = Path(tempfile.mkdtemp(prefix="topomap-example-"))
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    out = simulate(folder / "w", frames=frames, width=width, height=height, quiet=True)
+    return read_sequence(out)

@@ -72,7 +72,7 @@ def _check_target(out: Path, overwrite: bool) -> bool:
     return True
 
 
-def write_sequence(
+def simulate(
     out_dir: str | Path,
     *,
     frames: int = 1600,
@@ -88,10 +88,58 @@ def write_sequence(
     overwrite: bool = False,
     quiet: bool = False,
 ) -> Path:
-    """Render run (``seed``, ``traverse``) of building ``building`` with world seed
-    ``world_seed`` under ``condition`` to disk.
+    """Render one run of the synthetic world into a topomap sequence folder.
 
-    See :func:`topomap.sim.simulate` (the public entry point) for the parameters.
+    Parameters
+    ----------
+    out_dir : path
+        Folder to create (``images/``, ``masks/``, ``depth/``, ``poses.csv`` = odometry,
+        ``gt_poses.csv`` = true poses, ``labels.txt``, ``classes.json``, ``manifest.json``).
+        It is written to a temporary sibling and renamed into place when complete.
+    frames : int
+        Number of frames spread evenly in time over the whole route (1600: about 5 Hz).
+    condition : str
+        ``"cloudy"``, ``"sunny"`` or ``"night"``.
+    traverse : int
+        0 for the mapping run; 1, 2, ... for later runs of the same route (other timing, small
+        path deviations, timestamps one day later each).
+    seed : int
+        Seeds the run (path deviations, timing, odometry drift, sensor noise).
+    width, height : int
+        Image size in pixels.
+    world_seed : int
+        For ``building="freiburg"``: seeds the textures (0 is the default world); for
+        ``"random"``: seeds the whole building (floor plan, room styles, textures).
+    building : str
+        ``"freiburg"`` (the embedded scale model of COLD-Freiburg) or ``"random"`` (a
+        procedural office floor, :func:`topomap.sim.buildings.random_plan`; its plan is
+        recorded in ``manifest.json``).
+    motion, odometry : optional
+        Robot motion and odometry-noise models (defaults: :class:`Motion`,
+        :class:`OdometryNoise`); pass :data:`NO_ODOMETRY_NOISE` for perfect odometry.
+    overwrite : bool
+        Replace ``out_dir`` if it holds a previous topomap sequence (never another folder).
+    quiet : bool
+        No progress bar.
+
+    Returns
+    -------
+    Path
+        ``out_dir``.
+
+    Raises
+    ------
+    InputError
+        Bad arguments, or ``out_dir`` exists and may not be replaced.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> out = simulate(pathlib.Path(tempfile.mkdtemp()) / "seq", frames=4, width=64, height=48,
+    ...                quiet=True)
+    >>> sorted(p.name for p in out.iterdir())  # doctest: +NORMALIZE_WHITESPACE
+    ['classes.json', 'depth', 'gt_poses.csv', 'images', 'labels.txt', 'manifest.json',
+     'masks', 'poses.csv']
     """
     if frames < 2:
         raise InputError(None, f"--frames must be at least 2, got {frames}")

@@ -7,7 +7,11 @@ Lloyd step are a few whole-array operations instead of thousands of small k-mean
 half of the members have it) is shared with the vocabulary tree's training.
 
 Seeding is k-means++ with probability D^2 (squared Hamming or squared L2 distance to the
-nearest seed so far).
+nearest seed so far). The vocabulary tree seeds binary nodes with D instead (DBoW2's rule);
+the same rule here was measured worse for the per-region vocabularies (1600-frame synthetic
+map, 134 sunny / night queries, three seeds: query descriptors voting as their exact nearest
+map descriptor 78.3 / 74.3 % with D against 78.8 / 74.6 % with D^2, mean distance to the
+nearest own-region word 24.05 against 23.48 bits), so each keeps its own.
 
 Examples
 --------

@@ -25,15 +25,15 @@ from typing import Any
 
 from topomap.datasets import shared_data_dir
 from topomap.errors import InputError
-from topomap.io.retrieval_files import read_frame_ground_truth
-from topomap.io.sequences import read_sequence
-from topomap.retrieval import (
+from topomap.evaluation.retrieval import (
     RetrievalReport,
     evaluate_retrieval,
     plot_distance_distributions,
     plot_pr_curves,
-    retrieve,
 )
+from topomap.io.retrieval_files import read_frame_ground_truth
+from topomap.io.sequences import read_sequence
+from topomap.retrieval import retrieve
 from topomap.signatures import FrameData, create_signature
 
 # (label, signature, params): everything that runs on plain images

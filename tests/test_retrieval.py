@@ -9,22 +9,20 @@ import numpy as np
 import pytest
 
 from topomap.errors import InputError
-from topomap.io.retrieval_files import (
-    read_frame_ground_truth,
-    read_matches,
-    write_matches,
-)
-from topomap.retrieval import (
-    Matches,
+from topomap.evaluation.retrieval import (
     evaluate_retrieval,
     judge_by_distance,
     plot_distance_distributions,
     plot_pr_curves,
     precision_recall,
     recall_at_full_precision,
-    retrieve,
-    top_k,
 )
+from topomap.io.retrieval_files import (
+    read_frame_ground_truth,
+    read_matches,
+    write_matches,
+)
+from topomap.retrieval import Matches, retrieve, top_k
 from topomap.types import Sequence
 
 

@@ -378,8 +378,12 @@ def cmd_retrieve(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate_retrieval(args: argparse.Namespace) -> int:
+    from topomap.evaluation.retrieval import (
+        evaluate_retrieval,
+        plot_distance_distributions,
+        plot_pr_curves,
+    )
     from topomap.io.retrieval_files import read_frame_ground_truth, read_matches
-    from topomap.retrieval import evaluate_retrieval, plot_distance_distributions, plot_pr_curves
 
     _check_outputs([args.plot_pr, args.plot_distances], [args.matches, args.gt])
     m = read_matches(args.matches)

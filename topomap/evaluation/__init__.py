@@ -2,6 +2,8 @@
 
 - :mod:`topomap.evaluation.clustering`: mis-clustered % per place, ARI, NMI of a map's regions.
 - :mod:`topomap.evaluation.localization`: % of query frames in a region of their place.
+- :mod:`topomap.evaluation.retrieval`: Recall@K, precision-recall, AR@1 within d metres.
+- :mod:`topomap.evaluation.transitions`: transition detection per frame, place confusion.
 - :mod:`topomap.evaluation.simulated`: simulated Louvain output from place labels, and the
   post-Louvain stages in one call (benchmarks and tests of the merge on trajectories).
 """

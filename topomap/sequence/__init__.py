@@ -21,6 +21,12 @@ Examples
 [5, 6, 7, 8, 9, 10, 11, 12, 13, 14]
 """
 
+from topomap.evaluation.transitions import (
+    ConfusionMatrix,
+    DetectionTable,
+    confusion_matrix,
+    detection_table,
+)
 from topomap.sequence.distances import (
     histogram_intersection,
     intersection_difference,
@@ -29,17 +35,13 @@ from topomap.sequence.distances import (
 )
 from topomap.sequence.search import SequenceMatches, enhance_contrast, seqslam, sequence_retrieve
 from topomap.sequence.transitions import (
-    ConfusionMatrix,
     Detection,
-    DetectionTable,
     PruningComparison,
     TransitionCurve,
     TransitionTemplate,
     compare_pruning,
-    confusion_matrix,
     detect_transitions,
     detected_mask,
-    detection_table,
     label_changes,
     nearest_neighbour_labels,
     relative_threshold,

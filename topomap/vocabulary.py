@@ -33,23 +33,23 @@ from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, TypeVar, overload
+from typing import TYPE_CHECKING, Any, Literal, TypeVar, overload
 
 import numpy as np
 import scipy.sparse as sp
 
 from topomap.errors import InputError, MapFileError
-from topomap.io.bundle import BundleLimits, load_bundle, save_bundle
 from topomap.io.checks import Shaped, check_finite, check_range, check_shape, meta_int
 from topomap.kernels.kmeans import cluster_centres
 from topomap.kernels.nn import hamming_rows, popsum, sqdist_rows
 from topomap.progress import progress
 
+if TYPE_CHECKING:
+    from topomap.io.bundle import BundleLimits
+
 __all__ = ["VocabularyTree", "flat_words"]
 
 _T = TypeVar("_T")
-_KIND = "vocabulary"
-_VERSION = 1
 _META_KEYS = frozenset(
     (
         "branching",
@@ -900,12 +900,13 @@ class VocabularyTree:
     # -- files --------------------------------------------------------------------------------
 
     def save(self, path: str | Path) -> None:
-        """Write the vocabulary as a checksummed array bundle (JSON + ``.npy``, no pickle).
+        """Write the vocabulary to a file (:func:`topomap.io.mapfile.save_vocabulary`).
 
         The same fitted tree always gives the same bytes.
         """
-        meta, arrays = self.to_arrays()
-        save_bundle(path, kind=_KIND, version=_VERSION, meta=meta, arrays=arrays)
+        from topomap.io.mapfile import save_vocabulary
+
+        save_vocabulary(self, path)
 
     def to_arrays(self) -> tuple[dict, dict[str, np.ndarray]]:
         """The fitted tree as JSON-able ``meta`` and plain arrays (for embedding in maps)."""
@@ -932,7 +933,8 @@ class VocabularyTree:
     def load(cls, path: str | Path, *, limits: BundleLimits | None = None) -> VocabularyTree:
         """Read a vocabulary written by :meth:`save`, checking everything first.
 
-        ``limits`` bounds the file's sizes (:class:`~topomap.io.bundle.BundleLimits`).
+        :func:`topomap.io.mapfile.load_vocabulary`; ``limits`` bounds the file's sizes
+        (:class:`~topomap.io.bundle.BundleLimits`).
 
         Raises
         ------
@@ -951,15 +953,9 @@ class VocabularyTree:
         >>> bool((back.words(x) == voc.words(x)).all())
         True
         """
+        from topomap.io.mapfile import load_vocabulary
 
-        def layout(meta: dict[str, Any], headers: Mapping[str, Shaped]) -> None:
-            try:
-                cls.check_layout(meta, headers)
-            except InputError as exc:
-                raise MapFileError(path, f"inconsistent vocabulary: {exc.problem}") from None
-
-        meta, arrays = load_bundle(path, kind=_KIND, version=_VERSION, limits=limits, check=layout)
-        return cls.from_arrays(meta, arrays, path=path)
+        return load_vocabulary(path, limits=limits)
 
     @staticmethod
     def check_layout(meta: dict[str, Any], arrays: Mapping[str, Shaped]) -> None:

@@ -471,6 +471,41 @@ def _check_signature_state(meta: dict[str, Any], arrays: dict[str, np.ndarray]) 
         raise InputError(None, "signature state: arrays differ from what the signature stores")
 
 
+# the vocabulary file: one VocabularyTree as an array bundle of its own
+VOCABULARY_KIND = "vocabulary"
+VOCABULARY_VERSION = 1
+
+
+def save_vocabulary(vocabulary: VocabularyTree, path: str | Path) -> None:
+    """Write ``vocabulary`` as a checksummed array bundle (JSON + ``.npy``, no pickle).
+
+    The same fitted tree always gives the same bytes (:meth:`VocabularyTree.to_arrays`).
+    """
+    meta, arrays = vocabulary.to_arrays()
+    save_bundle(path, kind=VOCABULARY_KIND, version=VOCABULARY_VERSION, meta=meta, arrays=arrays)
+
+
+def load_vocabulary(path: str | Path, *, limits: BundleLimits | None = None) -> VocabularyTree:
+    """Read a vocabulary written by :func:`save_vocabulary`, checking everything first.
+
+    Raises
+    ------
+    MapFileError
+        Missing, truncated, altered or inconsistent file.
+    """
+
+    def layout(meta: dict[str, Any], headers: Mapping[str, Shaped]) -> None:
+        try:
+            VocabularyTree.check_layout(meta, headers)
+        except InputError as exc:
+            raise MapFileError(path, f"inconsistent vocabulary: {exc.problem}") from None
+
+    meta, arrays = load_bundle(
+        path, kind=VOCABULARY_KIND, version=VOCABULARY_VERSION, limits=limits, check=layout
+    )
+    return VocabularyTree.from_arrays(meta, arrays, path=path)
+
+
 def export_map(topo: TopoMap, path: str | Path, fmt: str = "graphml") -> Path:
     """Export the region graph (``graphml``) or the whole labelling (``json``).
 

@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from topomap.errors import InputError, TopomapWarning
-from topomap.io.bundle import load_bundle, save_bundle
+from topomap.io.featurecache import load_feature_chunk, save_feature_chunk
 from topomap.io.frames import frame_source
 from topomap.progress import progress
 from topomap.registry import Registry
@@ -41,7 +41,7 @@ MAX_FEATURES = 1 << 20
 #: Smallest image side features are extracted from (OpenCV's pyramids fail below it).
 MIN_IMAGE_SIDE = 16
 #: Bump when extraction changes in a way that invalidates cached features.
-_CACHE_VERSION = 3
+CACHE_VERSION = 3
 #: Hue, saturation and value bins of the colour histogram computed with the features.
 COLOUR_BINS = (12, 4, 4)
 _CHUNK = 128
@@ -360,7 +360,7 @@ def _chunk_key(seq: Sequence, config: FeatureConfig, start: int, stop: int) -> s
     part of the key.
     """
     h = hashlib.sha256()
-    h.update(json.dumps([_CACHE_VERSION, cv2.__version__, asdict(config), stop - start]).encode())
+    h.update(json.dumps([CACHE_VERSION, cv2.__version__, asdict(config), stop - start]).encode())
     files = [seq.video_path] if seq.video_path is not None else seq.image_paths[start:stop]
     for p in files:
         try:
@@ -503,7 +503,14 @@ class _Cache:
             self._off(exc)
             return None
         try:
-            fs = _load_chunk(path, key, n_frames, self.detector)
+            fs = load_feature_chunk(
+                path,
+                key,
+                n_frames,
+                self.detector.binary,
+                self.detector.descriptor_width,
+                CACHE_VERSION,
+            )
         except (InputError, OSError, ValueError, KeyError, TypeError, MemoryError) as exc:
             # a damaged, stale or misplaced entry is recomputed (and rewritten), never trusted
             reason = exc.problem if isinstance(exc, InputError) else exc
@@ -519,7 +526,7 @@ class _Cache:
         if not self.enabled:
             return
         try:
-            _save_chunk(self.folder / f"{key}.bundle", fs, key)
+            save_feature_chunk(self.folder / f"{key}.bundle", fs, key, CACHE_VERSION)
         except (InputError, OSError) as exc:
             self._off(exc)
 
@@ -538,64 +545,3 @@ def _run_slotted(
         for j, r in fut.result():
             out[j] = r
     return out
-
-
-def _save_chunk(path: Path, fs: FeatureSet, key: str) -> None:
-    sizes = fs.image_sizes if fs.image_sizes is not None else np.zeros((len(fs), 2), np.int64)
-    save_bundle(
-        path,
-        kind="topomap-features",
-        version=_CACHE_VERSION,
-        meta={"binary": fs.binary, "key": key, "frames": len(fs)},
-        arrays={
-            "keypoints": fs.keypoints,
-            "responses": fs.responses,
-            "descriptors": fs.descriptors,
-            "offsets": fs.offsets,
-            "sizes": fs.sizes if fs.sizes is not None else np.zeros(len(fs.responses), np.float32),
-            "histograms": fs.histograms
-            if fs.histograms is not None
-            else np.zeros((len(fs), 0), np.float32),
-            "image_sizes": np.asarray(sizes, np.int64),
-        },
-        private=True,
-    )
-
-
-def _load_chunk(path: Path, key: str, n_frames: int, detector: Detector) -> FeatureSet:
-    """A cached chunk, checked to be the one asked for and consistent (else InputError)."""
-    meta, a = load_bundle(path, kind="topomap-features", version=_CACHE_VERSION)
-    if meta.get("key") != key:
-        raise InputError(path, "it was saved under another key")
-    if meta.get("frames") != n_frames:
-        raise InputError(path, f"it holds {meta.get('frames')!r} frames, expected {n_frames}")
-    if meta.get("binary") is not detector.binary:
-        raise InputError(path, "its descriptor kind is not the detector's")
-    off, desc = a["offsets"], a["descriptors"]
-    m = len(desc)
-    dtype = np.uint8 if detector.binary else np.float32
-    checks = [
-        (off.shape == (n_frames + 1,) and off.dtype == np.int64, "offsets"),
-        (bool(off.size) and off[0] == 0 and off[-1] == m and bool(np.all(np.diff(off) >= 0)),
-         "offset values"),
-        (desc.ndim == 2 and desc.shape[1] == detector.descriptor_width and desc.dtype == dtype,
-         "descriptors"),
-        (a["keypoints"].shape == (m, 2) and a["keypoints"].dtype == np.float32, "keypoints"),
-        (a["responses"].shape == (m,) and a["sizes"].shape == (m,), "responses or sizes"),
-        (a["histograms"].ndim == 2 and len(a["histograms"]) == n_frames, "histograms"),
-        (a["image_sizes"].shape == (n_frames, 2) and bool(np.all(a["image_sizes"] > 0)),
-         "image sizes"),
-    ]  # fmt: skip
-    for ok, what in checks:
-        if not ok:
-            raise InputError(path, f"its {what} do not fit {n_frames} frames")
-    return FeatureSet(
-        keypoints=a["keypoints"],
-        responses=a["responses"].astype(np.float32, copy=False),
-        descriptors=desc,
-        offsets=off,
-        binary=bool(meta["binary"]),
-        sizes=a["sizes"].astype(np.float32, copy=False),
-        histograms=a["histograms"] if a["histograms"].shape[1] else None,
-        image_sizes=a["image_sizes"],
-    )

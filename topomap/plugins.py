@@ -3,8 +3,9 @@
 :func:`register_builtins` runs once, on the first lookup of any registry
 (:class:`topomap.registry.Registry`). A new built-in is one new module plus one line here:
 
-- a sequence reader: ``topomap/io/sequences.py`` (or its own module under ``topomap/io/``),
-  an entry of :data:`topomap.io.sequences.READERS`;
+- a sequence reader: a module under ``topomap/io/formats/`` defining a
+  :class:`~topomap.io.formats.common.SequenceReader`, an entry of
+  :data:`topomap.io.sequences.READERS`;
 - a feature detector: a factory ``(n_features=...) -> Detector`` in :data:`DETECTORS`;
 - a signature: a class following :class:`topomap.signatures.Signature` in :data:`SIGNATURES`;
 - a community backend: a function ``(graph, *, resolution, seed) -> levels`` in
@@ -30,7 +31,8 @@ __all__ = ["register_builtins"]
 def register_builtins() -> None:
     """Register the built-in readers, detectors, signatures and community backends."""
     from topomap import communities, features
-    from topomap.io import sequences
+    from topomap.io.formats import cold, csv_poses, folder, kitti, topomap_folder, tum, video
+    from topomap.io.sequences import READERS
     from topomap.signatures import (
         bow,
         colour,
@@ -43,8 +45,14 @@ def register_builtins() -> None:
     )
     from topomap.signatures.base import SIGNATURES
 
-    for name, reader in sequences.BUILTIN_READERS.items():
-        sequences.READERS.add(name, reader)
+    READERS.add("topomap", topomap_folder.READER)
+    READERS.add("folder", folder.READER)
+    READERS.add("cold", cold.READER)
+    READERS.add("cold-list", cold.LIST_READER)
+    READERS.add("tum", tum.READER)
+    READERS.add("kitti", kitti.READER)
+    READERS.add("csv", csv_poses.READER)
+    READERS.add("video", video.READER)
 
     detectors = features.DETECTORS
     detectors.add("orb", features.orb)

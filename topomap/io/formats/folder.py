@@ -1,0 +1,62 @@
+"""Plain image folders: frames in natural name order, no poses (``fmt="folder"``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from topomap.io.formats.common import (
+    SequenceReader,
+    assemble,
+    list_images,
+    locate_images,
+)
+from topomap.types import Sequence
+
+
+def read_image_folder(
+    path: Path,
+    *,
+    labels: Path | None = None,
+    masks: Path | None = None,
+    depth: Path | None = None,
+    validate: bool = False,
+) -> Sequence:
+    """A folder of images, in natural name order, without poses.
+
+    ``path`` holds the images, or one image sub-folder (``images/``, ``image_l/``, …).
+    Timestamps are the frame index. Sidecars (``masks/``, ``depth/``, ``labels.txt``,
+    ``classes.json``) in the sequence folder are attached.
+
+    Examples
+    --------
+    >>> import tempfile, cv2, numpy as np
+    >>> d = Path(tempfile.mkdtemp())
+    >>> for n in ("b", "a"):
+    ...     _ = cv2.imwrite(str(d / f"{n}.png"), np.zeros((4, 4), np.uint8))
+    >>> s = read_image_folder(d)
+    >>> s.names, s.timestamps.tolist(), s.positions
+    (('a', 'b'), [0.0, 1.0], None)
+    """
+    root, image_dir = locate_images(path)
+    paths = list_images(image_dir)
+    return assemble(
+        root=root,
+        source=Path(path),
+        image_paths=paths,
+        timestamps=np.arange(len(paths), dtype=np.float64),
+        labels=labels,
+        masks=masks,
+        depth=depth,
+        validate=validate,
+    )
+
+
+#: ``fmt="folder"`` of :func:`topomap.io.sequences.read_sequence`
+READER = SequenceReader(
+    lambda p, o: read_image_folder(p, validate=o.validate, **o.sidecars()),
+    "folder",
+    takes_poses=False,
+    description="a folder of images, in natural name order, no poses",
+)

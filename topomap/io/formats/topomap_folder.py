@@ -1,0 +1,118 @@
+"""The topomap sequence folder of ``docs/FORMATS.md`` (what ``topomap simulate`` writes)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from topomap.errors import InputError
+from topomap.io.formats.common import (
+    SequenceReader,
+    assemble,
+    list_images,
+    scan_images,
+)
+from topomap.io.formats.csv_poses import (
+    poses_by_name,
+    read_pose_csv,
+)
+from topomap.types import Sequence
+
+
+def _read_manifest(path: Path) -> dict:
+    if not path.is_file():
+        return {}
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(path, f"not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise InputError(path, "must be a JSON object")
+    if meta.get("format", "topomap-sequence") != "topomap-sequence":
+        raise InputError(path, f"format is {meta['format']!r}, expected 'topomap-sequence'")
+    version = meta.get("version", 1)
+    if version != 1:
+        raise InputError(path, f"sequence folder version {version!r}; this topomap reads 1")
+    scale = meta.get("depth_scale", 1000.0)
+    if (
+        isinstance(scale, bool)
+        or not isinstance(scale, int | float)
+        or not math.isfinite(scale)
+        or scale <= 0
+    ):
+        raise InputError(path, f"depth_scale must be a positive number, got {scale!r}")
+    return meta
+
+
+def topomap_root(path: Path) -> Path:
+    return path.parent if path.name == "images" and scan_images(path) else path
+
+
+def read_topomap_folder(
+    path: Path,
+    *,
+    poses: Path | None = None,
+    labels: Path | None = None,
+    masks: Path | None = None,
+    depth: Path | None = None,
+    validate: bool = False,
+) -> Sequence:
+    """The topomap sequence folder of ``docs/FORMATS.md`` (what ``topomap simulate`` writes).
+
+    ``images/`` is required; ``poses.csv`` (or ``poses=``, e.g. ``gt_poses.csv``), ``masks/``,
+    ``depth/``, ``labels.txt``, ``classes.json`` and ``manifest.json`` (``depth_scale``) are
+    optional. Poses match images by name; without a ``timestamp`` column, or without poses,
+    timestamps are the frame index.
+
+    Examples
+    --------
+    >>> import tempfile, cv2, numpy as np
+    >>> d = Path(tempfile.mkdtemp())
+    >>> (d / "images").mkdir()
+    >>> for n in ("f0", "f1"):
+    ...     _ = cv2.imwrite(str(d / "images" / f"{n}.png"), np.zeros((4, 4), np.uint8))
+    >>> _ = (d / "poses.csv").write_text("name,timestamp,x,y,heading\\nf1,1,2,0,0\\nf0,0,0,0,0\\n")
+    >>> s = read_topomap_folder(d)
+    >>> s.names, s.positions[:, 0].tolist(), s.timestamps.tolist()
+    (('f0', 'f1'), [0.0, 2.0], [0.0, 1.0])
+    """
+    root = Path(path)
+    if not root.is_dir():
+        raise InputError(root, "sequence folder does not exist")
+    meta = _read_manifest(root / "manifest.json")
+    image_dir = root / "images"
+    if not image_dir.is_dir():
+        raise InputError(root, "a topomap sequence folder needs an images/ folder")
+    paths = list_images(image_dir)
+    pose_file = Path(poses) if poses is not None else root / "poses.csv"
+    timestamps = np.arange(len(paths), dtype=np.float64)
+    positions = headings = None
+    if poses is not None or pose_file.is_file():
+        timestamps, positions, headings = poses_by_name(read_pose_csv(pose_file), paths)
+    return assemble(
+        root=root,
+        source=root,
+        image_paths=paths,
+        timestamps=timestamps,
+        positions=positions,
+        headings=headings,
+        labels=labels,
+        masks=masks,
+        depth=depth,
+        depth_scale=meta.get("depth_scale", 1000.0),
+        validate=validate,
+    )
+
+
+#: ``fmt="topomap"`` of :func:`topomap.io.sequences.read_sequence`
+READER = SequenceReader(
+    lambda p, o: read_topomap_folder(
+        topomap_root(p), poses=o.poses, validate=o.validate, **o.sidecars()
+    ),
+    "folder",
+    takes_poses=True,
+    description="topomap sequence folder (what topomap simulate writes)",
+)

@@ -1,0 +1,211 @@
+"""TUM RGB-D: a trajectory file and images associated by time (``rgb.txt``)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from topomap.errors import InputError
+from topomap.io.formats.common import (
+    SequenceReader,
+    assemble,
+    check_increasing,
+    data_lines,
+    first_row_width,
+    list_images,
+    locate_images,
+    numeric_rows,
+    parse_number,
+)
+from topomap.io.labels import frame_name
+from topomap.io.poses import (
+    associate,
+    heading_from_rotation,
+    quaternion_to_rotation,
+)
+from topomap.types import Sequence
+
+
+def read_tum_trajectory(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Timestamps (N,), positions (N, 3) and quaternions (N, 4, ``qx qy qz qw``) of a TUM file.
+
+    Lines ``timestamp tx ty tz qx qy qz qw`` (spaces or commas), ``#`` comments. Timestamps
+    must be strictly increasing; quaternions are normalised.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> p = Path(tempfile.mkdtemp()) / "groundtruth.txt"
+    >>> _ = p.write_text("# t tx ty tz qx qy qz qw\\n1.0 1 2 3 0 0 0 2\\n")
+    >>> t, xyz, q = read_tum_trajectory(p)
+    >>> t.tolist(), xyz.tolist(), q.tolist()
+    ([1.0], [[1.0, 2.0, 3.0]], [[0.0, 0.0, 0.0, 1.0]])
+    """
+    path = Path(path)
+    values, lines = numeric_rows(path, 8, "a TUM pose 'timestamp tx ty tz qx qy qz qw'")
+    norm = np.linalg.norm(values[:, 4:], axis=1)
+    bad = np.flatnonzero(norm < 1e-9)
+    if bad.size:
+        raise InputError(path, f"line {lines[bad[0]]}: the quaternion is zero")
+    times = values[:, 0].copy()
+    check_increasing(times, path, lambda i: f"line {lines[i]}")
+    return times, values[:, 1:4].copy(), values[:, 4:] / norm[:, None]
+
+
+def tum_candidates(folder: Path) -> list[Path]:
+    return [
+        p
+        for p in sorted(folder.glob("*.txt"))
+        if p.name not in ("calib.txt", "poses.txt") and first_row_width(p) == 8
+    ]
+
+
+def _find_tum_trajectory(root: Path) -> Path:
+    gt = root / "groundtruth.txt"
+    if gt.is_file():
+        return gt
+    found = tum_candidates(root)
+    if len(found) == 1:
+        return found[0]
+    if not found:
+        raise InputError(root, "no TUM trajectory (groundtruth.txt, 8 numbers per line)")
+    names = ", ".join(p.name for p in found)
+    raise InputError(root, f"several TUM trajectories ({names}): pass the one to use")
+
+
+def _read_rgb_txt(path: Path) -> tuple[np.ndarray, list[Path], Callable[[int], str]]:
+    rows = data_lines(path)
+    if not rows:
+        raise InputError(path, "no 'timestamp filename' lines")
+    times = np.empty(len(rows), dtype=np.float64)
+    paths: list[Path] = []
+    for r, (fields, ln) in enumerate(rows):
+        if len(fields) != 2:
+            raise InputError(path, f"line {ln}: expected 'timestamp filename'")
+        times[r] = parse_number(fields[0], path, f"line {ln}: timestamp")
+        p = path.parent / fields[1]
+        if not p.is_file():
+            raise InputError(path, f"line {ln}: image {fields[1]} does not exist")
+        paths.append(p)
+    return times, paths, lambda i: f"line {rows[i][1]}"
+
+
+def _timestamp_named_images(folder: Path) -> tuple[np.ndarray, list[Path], Callable[[int], str]]:
+    paths = list_images(folder)
+    times = np.empty(len(paths), dtype=np.float64)
+    for i, p in enumerate(paths):
+        try:
+            times[i] = float(frame_name(p.name))
+        except ValueError:
+            raise InputError(
+                p, "no rgb.txt beside the images and this name is not a timestamp"
+            ) from None
+    order = np.argsort(times, kind="stable")
+    paths = [paths[i] for i in order]
+    return times[order], paths, lambda i: f"file {paths[i].name}"
+
+
+def read_tum(
+    path: Path,
+    trajectory: Path | None = None,
+    *,
+    max_time_diff: float = 0.02,
+    unmatched: str = "error",
+    forward_axis: str = "x",
+    labels: Path | None = None,
+    masks: Path | None = None,
+    depth: Path | None = None,
+    depth_scale: float = 5000.0,
+    validate: bool = False,
+) -> Sequence:
+    """A TUM trajectory (``timestamp tx ty tz qx qy qz qw``) and images associated by time.
+
+    Image times come from ``rgb.txt`` (``timestamp filename``, relative to its folder) in the
+    sequence folder when present, else from image names that are times (``1305031102.17.png``).
+    Each image takes the trajectory pose nearest in time, at most ``max_time_diff`` seconds
+    away (0.02 s, TUM ``associate.py``). ``trajectory`` defaults to ``groundtruth.txt``, else
+    the one ``*.txt`` of the folder with 8 numbers per line.
+
+    Parameters
+    ----------
+    unmatched : {"error", "drop"}
+        An image with no pose close enough is an error (default), or is left out.
+    forward_axis : {"x", "z"}
+        Body axis whose direction is the heading: "x" for robot body frames (yaw), "z" for
+        camera optical frames (TUM RGB-D ground truth is the colour camera's optical frame).
+    depth, depth_scale
+        A folder of depth maps named like the images, in ``depth_scale`` units per metre
+        (TUM RGB-D: 5000). TUM's own ``depth/`` folder is not attached automatically: its
+        maps have their own timestamps, so they do not share the images' names.
+
+    Examples
+    --------
+    >>> import tempfile, cv2, numpy as np
+    >>> d = Path(tempfile.mkdtemp())
+    >>> for n in ("1.00", "2.00"):
+    ...     _ = cv2.imwrite(str(d / f"{n}.png"), np.zeros((4, 4), np.uint8))
+    >>> _ = (d / "groundtruth.txt").write_text("0.99 1 2 0 0 0 0 1\\n2.01 3 4 0 0 0 1 0\\n")
+    >>> s = read_tum(d)
+    >>> s.timestamps.tolist(), s.positions[:, :2].tolist(), np.round(s.headings, 6).tolist()
+    ([1.0, 2.0], [[1.0, 2.0], [3.0, 4.0]], [0.0, 3.141593])
+    """
+    if unmatched not in ("error", "drop"):
+        raise InputError(None, f"unmatched must be 'error' or 'drop', got {unmatched!r}")
+    root, image_dir = locate_images(path)
+    traj_file = Path(trajectory) if trajectory is not None else _find_tum_trajectory(root)
+    ref_t, xyz, quats = read_tum_trajectory(traj_file)
+    rotations = quaternion_to_rotation(quats)
+    rgb_txt = root / "rgb.txt"
+    if rgb_txt.is_file():
+        img_t, paths, where = _read_rgb_txt(rgb_txt)
+        source_of_times = rgb_txt
+    else:
+        img_t, paths, where = _timestamp_named_images(image_dir)
+        source_of_times = image_dir
+    check_increasing(img_t, source_of_times, where)
+    index, dt = associate(img_t, ref_t, max_time_diff)
+    lost = np.flatnonzero(index < 0)
+    if lost.size and unmatched == "error":
+        i = lost[0]
+        raise InputError(
+            traj_file,
+            f"no pose within {max_time_diff} s of image {paths[i].name} (t = {img_t[i]!r}, "
+            f"nearest pose {dt[i]:.6g} s away); {lost.size} of {len(paths)} images unmatched "
+            "(raise max_time_diff, or unmatched='drop' to leave them out)",
+        )
+    keep = np.flatnonzero(index >= 0)
+    if keep.size == 0:
+        raise InputError(traj_file, f"no image is within {max_time_diff} s of a pose")
+    index = index[keep]
+    return assemble(
+        root=root,
+        source=Path(path),
+        image_paths=[paths[i] for i in keep],
+        timestamps=img_t[keep],
+        positions=xyz[index],
+        headings=heading_from_rotation(rotations[index], forward_axis),
+        labels=labels,
+        masks=masks,
+        depth=depth,
+        auto_depth=False,
+        depth_scale=depth_scale,
+        validate=validate,
+    )
+
+
+#: ``fmt="tum"`` of :func:`topomap.io.sequences.read_sequence`
+READER = SequenceReader(
+    lambda p, o: read_tum(
+        p,
+        o.poses,
+        max_time_diff=o.max_time_diff,
+        unmatched=o.unmatched,
+        validate=o.validate,
+        **o.sidecars(),
+    ),
+    "folder",
+    takes_poses=True,
+    description="TUM RGB-D layout (rgb.txt / groundtruth.txt, time association)",
+)

@@ -17,6 +17,7 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.io.outputs import write_output
+from topomap.io.tables import read_csv_rows
 
 COLUMNS = (
     "name",
@@ -76,20 +77,12 @@ def write_localization_csv(
 def read_localization_csv(path: str | Path) -> LocalizationTable:
     """Read a file written by :func:`write_localization_csv`, checking every row."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "no such results file")
-    try:
-        # names from non-UTF-8 file names were written as their bytes: read them back so
-        with path.open(newline="", encoding="utf-8", errors="surrogateescape") as fh:
-            rows = list(csv.reader(fh))
-    except (OSError, csv.Error) as exc:
-        raise InputError(path, f"cannot read the results ({exc})") from None
-    if not rows or tuple(rows[0][: len(COLUMNS)]) != COLUMNS:
+    # names from non-UTF-8 file names were written as their bytes: read them back so
+    rows = read_csv_rows(path, what="results file", surrogates=True)
+    if not rows or tuple(rows[0][0][: len(COLUMNS)]) != COLUMNS:
         raise InputError(path, f"not a localization results file (header must be {COLUMNS})")
     names, region, conf, runner, unknown, place = [], [], [], [], [], []
-    for k, row in enumerate(rows[1:], start=2):
-        if not row:
-            continue
+    for row, k in rows[1:]:
         if len(row) < len(COLUMNS):
             raise InputError(path, f"line {k}: {len(row)} columns, expected {len(COLUMNS)}")
         try:

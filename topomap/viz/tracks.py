@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -11,6 +10,7 @@ from typing import Protocol
 import numpy as np
 
 from topomap.errors import InputError
+from topomap.io.tables import read_csv_rows
 
 # Accepted header names per column, so the viewer reads what the localizer writes today and
 # what a user types by hand (first match wins).
@@ -130,16 +130,12 @@ def read_localization_csv(path: str | Path) -> LocalizationTrack:
     ([1, 2], [1, -1], 1.0)
     """
     path = Path(path)
-    try:
-        # names from non-UTF-8 file names are stored as their bytes: read them back so
-        text = path.read_text(encoding="utf-8", errors="surrogateescape")
-        rows = [r for r in csv.reader(line for line in text.splitlines() if line.strip())]
-    except OSError as exc:
-        raise InputError(path, f"cannot read: {exc.strerror or exc}") from None
-    except csv.Error as exc:
-        raise InputError(path, f"not a CSV table ({exc})") from None
-    if not rows:
+    # names from non-UTF-8 file names are stored as their bytes: read them back so
+    numbered = read_csv_rows(path, what="localization table", surrogates=True)
+    if not numbered:
         raise InputError(path, "empty localization table")
+    rows = [r for r, _ in numbered]
+    lines = [k for _, k in numbered]
     header = [h.strip().lower() for h in rows[0]]
     where = {}
     for key, aliases in _COLUMNS.items():
@@ -155,7 +151,7 @@ def read_localization_csv(path: str | Path) -> LocalizationTrack:
             )
     body = rows[1:]
 
-    def column(key: str, kind: type, line_of: int = 2) -> list:
+    def column(key: str, kind: type) -> list:
         out: list[str | int | float] = []
         for k, row in enumerate(body):
             cell = row[where[key]].strip() if where[key] < len(row) else ""
@@ -169,7 +165,7 @@ def read_localization_csv(path: str | Path) -> LocalizationTrack:
                 out.append(kind(float(cell)) if kind is int else float(cell))
             except (ValueError, OverflowError):
                 raise InputError(
-                    path, f"line {k + line_of}: {key} {cell!r} is not a number"
+                    path, f"line {lines[k + 1]}: {key} {cell!r} is not a number"
                 ) from None
         return out
 

@@ -7,7 +7,6 @@ format found (image paths, times, poses), with the sidecars of the sequence fold
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -15,7 +14,7 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO, TypedDict, overload
+from typing import TypedDict, overload
 
 import cv2
 import numpy as np
@@ -370,18 +369,6 @@ def parse_number(text: str, path: Path, what: str) -> float:
 
 def planar(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.stack([x, y, np.zeros_like(x)], axis=1)
-
-
-def csv_rows(fh: TextIO) -> list[tuple[list[str], int]]:
-    """Non-blank, non-comment CSV rows with the line number each starts on."""
-    reader = csv.reader(fh)
-    out = []
-    start = 1
-    for row in reader:
-        if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#"):
-            out.append((row, start))
-        start = reader.line_num + 1
-    return out
 
 
 def data_lines(path: Path) -> list[tuple[list[str], int]]:

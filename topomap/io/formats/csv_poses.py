@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -13,12 +12,12 @@ from topomap.io.formats.common import (
     SequenceReader,
     assemble,
     check_increasing,
-    csv_rows,
     list_images,
     locate_images,
     parse_number,
 )
 from topomap.io.labels import frame_name
+from topomap.io.tables import read_csv_rows
 from topomap.types import Sequence
 
 _CSV_COLUMNS = ("name", "timestamp", "x", "y", "z", "heading")
@@ -70,13 +69,7 @@ def read_pose_csv(path: Path, *, require_name: bool = True) -> PoseTable:
     (('a', 'b'), [[1.0, 2.0, 0.0], [3.0, 4.0, 0.0]], [0.5, -0.1], None)
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "pose file does not exist")
-    try:
-        with path.open(newline="", encoding="utf-8-sig") as fh:
-            rows = csv_rows(fh)
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise InputError(path, f"cannot read CSV ({exc})") from None
+    rows = read_csv_rows(path, what="pose file", comments=True)
     if not rows:
         raise InputError(path, "empty pose file (expected a header such as 'name,x,y,heading')")
     header, header_line = rows[0]

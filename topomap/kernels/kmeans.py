@@ -36,6 +36,7 @@ from scipy import sparse
 from topomap.kernels.nn import Rows, assign, distances, prep_queries, to_words
 
 __all__ = [
+    "BINARY_SEED_POWER",
     "GROUP_BATCH",
     "SEED_BATCH",
     "centre_update",
@@ -51,6 +52,9 @@ __all__ = [
     "size_batches",
 ]
 
+#: Exponent p of the seeding weights D^p of binary rows (module docstring; 1 is DBoW2's rule,
+#: ``benchmarks/bench_region_vocabularies.py`` compares the two).
+BINARY_SEED_POWER = 2
 # Elements of one padded (groups x rows x centres) distance array in grouped k-means.
 GROUP_BATCH = 1 << 18
 # Padded (groups x rows) elements seeded together by k-means++: its steps touch one distance
@@ -128,7 +132,7 @@ def plusplus_seeds(data: np.ndarray, k: int, binary: bool, rng: np.random.Genera
     def weights(index: np.ndarray | slice) -> np.ndarray:
         d = distances(q[index], rows).astype(np.float64)
         if binary:
-            return d * d
+            return d * d if BINARY_SEED_POWER == 2 else d**BINARY_SEED_POWER
         return np.maximum(d + rows.sq[index, None], 0.0)  # squared L2 already is D^2
 
     w_all = weights(slice(None)) if table else None
@@ -347,7 +351,7 @@ def grouped_plusplus(
             break
         d = group_distances(x, x[gid, i][:, None], binary)[:, :, 0].astype(np.float64)
         if binary:
-            d *= d
+            d = d * d if BINARY_SEED_POWER == 2 else d**BINARY_SEED_POWER
         else:  # true squared L2: add back |x|^2
             d = np.maximum(d + np.einsum("lnd,lnd->ln", x, x), 0.0)
         # groups that already have all their seeds keep drawing: harmless, never recorded

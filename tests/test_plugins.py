@@ -97,6 +97,11 @@ def _sample(fmt: str, root: Path) -> Path:
             writer.write(_textured(i))
         writer.release()
         return path
+    if fmt == "rosbag":
+        from topomap.io.formats.rosbag import write_test_bag
+
+        root.mkdir(parents=True, exist_ok=True)
+        return write_test_bag(root / "run.bag", frames=N_FRAMES)
     raise AssertionError(f"no sample for reader {fmt!r}: add one here")
 
 
@@ -105,7 +110,7 @@ def _sample(fmt: str, root: Path) -> Path:
 
 def _check_reader(name: str, reader: SequenceReader, tmp_path: Path) -> None:
     assert isinstance(reader, SequenceReader)
-    assert reader.source in ("file", "folder") and reader.description
+    assert reader.source in ("file", "folder", "any") and reader.description
     if name not in FORMATS:  # a third-party reader: the contract without a sample
         return
     path = _sample(name, tmp_path / name)
@@ -165,7 +170,8 @@ CONTRACTS = {
 
 
 @pytest.mark.parametrize(("family", "name"), ENTRIES, ids=[f"{f}:{n}" for f, n in ENTRIES])
-def test_every_registered_plugin_meets_its_contract(family, name, tmp_path):
+def test_every_registered_plugin_meets_its_contract(family, name, tmp_path, monkeypatch):
+    monkeypatch.setenv("TOPOMAP_CACHE", str(tmp_path / "cache"))  # readers that decode to a cache
     registry = REGISTRIES[family]
     assert registry.family == family and name in registry
     CONTRACTS[family](name, registry.get(name), tmp_path)

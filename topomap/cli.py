@@ -112,7 +112,21 @@ def _read_sequence(path: Path, args: argparse.Namespace):
         fmt=getattr(args, "format", "auto"),
         poses=getattr(args, "poses", None),
         labels=getattr(args, "labels_file", None),
+        image_topic=getattr(args, "image_topic", None),
+        pose_topic=getattr(args, "pose_topic", None),
     )
+
+
+def _add_topic_options(sp: argparse.ArgumentParser) -> None:
+    sp.add_argument("--image-topic", help="ROS bags: the image topic (needed when several)")
+    sp.add_argument("--pose-topic", help="ROS bags: odometry / pose topic (default: the only one)")
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    from topomap.io.formats.rosbag import inspect_bag
+
+    print(inspect_bag(args.bag).table())
+    return 0
 
 
 def _check_outputs(outputs: list, inputs: list, sequences: list | tuple = ()) -> None:
@@ -458,7 +472,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--labels-file", type=Path, help="ground-truth labels to keep in the map")
     b.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
     b.add_argument("--no-cache", action="store_true", help="do not cache features")
+    _add_topic_options(b)
     _add_config_options(b)
+
+    ins = add("inspect", cmd_inspect, "list the topics of a ROS bag: types, counts, rates")
+    ins.add_argument("bag", type=Path, help="ROS 1 .bag file or ROS 2 bag folder")
 
     e = add("evaluate", cmd_evaluate, "score a map's regions against ground-truth places")
     e.add_argument("map", type=Path)
@@ -491,6 +509,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--min-confidence", type=float, default=0.0, help="vote share below which: unknown"
     )
     lo.add_argument("--format", default="auto", help="query sequence format")
+    _add_topic_options(lo)
     lo.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
     lo.add_argument("--no-cache", action="store_true", help="do not cache features")
 

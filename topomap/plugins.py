@@ -31,7 +31,16 @@ __all__ = ["register_builtins"]
 def register_builtins() -> None:
     """Register the built-in readers, detectors, signatures and community backends."""
     from topomap import communities, features
-    from topomap.io.formats import cold, csv_poses, folder, kitti, topomap_folder, tum, video
+    from topomap.io.formats import (
+        cold,
+        csv_poses,
+        folder,
+        kitti,
+        rosbag,
+        topomap_folder,
+        tum,
+        video,
+    )
     from topomap.io.sequences import READERS
     from topomap.signatures import (
         bow,
@@ -53,6 +62,7 @@ def register_builtins() -> None:
     READERS.add("kitti", kitti.READER)
     READERS.add("csv", csv_poses.READER)
     READERS.add("video", video.READER)
+    READERS.add("rosbag", rosbag.READER)
 
     detectors = features.DETECTORS
     detectors.add("orb", features.orb)

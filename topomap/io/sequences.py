@@ -10,6 +10,7 @@ Formats (``fmt=`` of :func:`read_sequence`; one module each under :mod:`topomap.
 ``kitti``      KITTI ``poses.txt`` (3×4 per line) plus images (:func:`read_kitti`)
 ``csv``        a ``name,x,y,heading`` CSV plus images matched by name (:func:`read_csv_sequence`)
 ``video``      a video file plus an optional pose CSV (:func:`read_video`)
+``rosbag``     a ROS 1 ``.bag`` or ROS 2 bag folder: an image topic, odometry (:func:`read_rosbag`)
 
 Conventions
 -----------
@@ -56,6 +57,7 @@ from topomap.io.formats.common import (
 from topomap.io.formats.csv_poses import PoseTable, read_csv_sequence, read_pose_csv
 from topomap.io.formats.folder import read_image_folder
 from topomap.io.formats.kitti import read_kitti, read_kitti_poses
+from topomap.io.formats.rosbag import is_bag, read_rosbag
 from topomap.io.formats.topomap_folder import read_topomap_folder
 from topomap.io.formats.tum import read_tum, read_tum_trajectory, tum_candidates
 from topomap.io.formats.video import VIDEO_SUFFIXES, read_video
@@ -92,6 +94,7 @@ __all__ = [
     "read_kitti",
     "read_kitti_poses",
     "read_pose_csv",
+    "read_rosbag",
     "read_sequence",
     "read_topomap_folder",
     "read_tum",
@@ -99,7 +102,7 @@ __all__ = [
     "read_video",
 ]
 
-FORMATS = ("topomap", "folder", "cold", "cold-list", "tum", "kitti", "csv", "video")
+FORMATS = ("topomap", "folder", "cold", "cold-list", "tum", "kitti", "csv", "video", "rosbag")
 POSE_FORMATS = ("auto", "csv", "kitti", "tum")
 
 # name -> SequenceReader; the built-ins (the READER of each topomap.io.formats module) are
@@ -113,6 +116,7 @@ READERS: Registry[SequenceReader] = Registry("readers")
 def detect_format(path: Path, *, poses: Path | None = None, pose_format: str = "auto") -> str:
     """The ``fmt`` that :func:`read_sequence` would use for ``path``; rules in this order.
 
+    0. a ROS 1 ``.bag`` file or a ROS 2 bag folder (``metadata.yaml``) -> ``rosbag``.
     A file:
       1. a video suffix (``.mp4``, ``.avi``, …) -> ``video``;
       2. ``.lst``, or lines ``<COLD file name> <label>`` -> ``cold-list``.
@@ -142,6 +146,8 @@ def detect_format(path: Path, *, poses: Path | None = None, pose_format: str = "
         raise InputError(path, "does not exist")
     if pose_format not in POSE_FORMATS:
         raise InputError(None, f"pose_format must be one of {POSE_FORMATS}, got {pose_format!r}")
+    if is_bag(path):
+        return "rosbag"
     if path.is_file():
         if path.suffix.lower() in VIDEO_SUFFIXES:
             return "video"
@@ -184,6 +190,8 @@ def read_sequence(
     max_time_diff: float = 0.02,
     unmatched: str = "error",
     validate: bool = False,
+    image_topic: str | None = None,
+    pose_topic: str | None = None,
 ) -> Sequence:
     """Read any supported sequence; ``fmt="auto"`` picks the reader by :func:`detect_format`.
 
@@ -201,10 +209,12 @@ def read_sequence(
     pose_format : str
         ``"auto"`` (sniff the file) or ``"csv"``, ``"kitti"``, ``"tum"``.
     max_time_diff, unmatched
-        TUM image-to-pose association, see :func:`read_tum`.
+        Image-to-pose association by time (TUM, ROS bags), see :func:`read_tum`.
     validate : bool
         Check every image, mask and depth file up front (existence and a decodable header)
         instead of when it is first read.
+    image_topic, pose_topic : str or None
+        ROS bags: the topics to read (:func:`~topomap.io.formats.rosbag.read_rosbag`).
 
     Examples
     --------
@@ -236,6 +246,8 @@ def read_sequence(
         max_time_diff=max_time_diff,
         unmatched=unmatched,
         validate=validate,
+        image_topic=image_topic,
+        pose_topic=pose_topic,
     )
     if poses is not None and not reader.takes_poses:
         raise InputError(poses, f"fmt {fmt!r} takes no pose file (use fmt='csv', 'kitti' or 'tum')")

@@ -141,6 +141,8 @@ class ReadOptions:
     max_time_diff: float = 0.02
     unmatched: str = "error"
     validate: bool = False
+    image_topic: str | None = None
+    pose_topic: str | None = None
 
     def sidecars(self) -> Sidecars:
         """``labels``, ``masks`` and ``depth`` as keyword arguments."""
@@ -154,7 +156,7 @@ class SequenceReader:
     Attributes
     ----------
     read : callable (path, ReadOptions) -> Sequence
-    source : {"file", "folder"}
+    source : {"file", "folder", "any"}
         What ``path`` must be (checked before ``read`` is called).
     takes_poses : bool
         Whether an explicit pose file (``ReadOptions.poses``) may be given.

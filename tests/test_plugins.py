@@ -97,6 +97,14 @@ def _sample(fmt: str, root: Path) -> Path:
             writer.write(_textured(i))
         writer.release()
         return path
+    if fmt == "euroc":
+        cam = root / "mav0" / "cam0"
+        _images(cam / "data", [str(10**18 + i * 10**8) for i in range(N_FRAMES)])
+        (cam / "data.csv").write_text(
+            "#timestamp [ns],filename\n"
+            + "".join(f"{10**18 + i * 10**8},{10**18 + i * 10**8}.png\n" for i in range(N_FRAMES))
+        )
+        return root
     if fmt == "rosbag":
         from topomap.io.formats.rosbag import write_test_bag
 

@@ -114,10 +114,33 @@ def _read_sequence(path: Path, args: argparse.Namespace):
         labels=getattr(args, "labels_file", None),
         image_topic=getattr(args, "image_topic", None),
         pose_topic=getattr(args, "pose_topic", None),
+        pose_format=getattr(args, "pose_format", "auto"),
+        max_time_diff=getattr(args, "max_time_diff", 0.02),
+        unmatched=getattr(args, "unmatched", "error"),
     )
 
 
-def _add_topic_options(sp: argparse.ArgumentParser) -> None:
+def _add_reader_options(sp: argparse.ArgumentParser) -> None:
+    from topomap.io.sequences import POSE_FORMATS
+
+    sp.add_argument(
+        "--pose-format",
+        choices=POSE_FORMATS,
+        default="auto",
+        help="format of --poses (default auto)",
+    )
+    sp.add_argument(
+        "--max-time-diff",
+        type=float,
+        default=0.02,
+        help="seconds between a frame and its pose, at most (TUM, EuRoC, ROS bags; default 0.02)",
+    )
+    sp.add_argument(
+        "--unmatched",
+        choices=["error", "drop"],
+        default="error",
+        help="frames without a pose that close: an error, or left out (default error)",
+    )
     sp.add_argument("--image-topic", help="ROS bags: the image topic (needed when several)")
     sp.add_argument("--pose-topic", help="ROS bags: odometry / pose topic (default: the only one)")
 
@@ -472,7 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--labels-file", type=Path, help="ground-truth labels to keep in the map")
     b.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
     b.add_argument("--no-cache", action="store_true", help="do not cache features")
-    _add_topic_options(b)
+    _add_reader_options(b)
     _add_config_options(b)
 
     ins = add("inspect", cmd_inspect, "list the topics of a ROS bag: types, counts, rates")
@@ -509,7 +532,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--min-confidence", type=float, default=0.0, help="vote share below which: unknown"
     )
     lo.add_argument("--format", default="auto", help="query sequence format")
-    _add_topic_options(lo)
+    _add_reader_options(lo)
     lo.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
     lo.add_argument("--no-cache", action="store_true", help="do not cache features")
 

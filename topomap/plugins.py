@@ -34,6 +34,7 @@ def register_builtins() -> None:
     from topomap.io.formats import (
         cold,
         csv_poses,
+        euroc,
         folder,
         kitti,
         rosbag,
@@ -63,6 +64,7 @@ def register_builtins() -> None:
     READERS.add("csv", csv_poses.READER)
     READERS.add("video", video.READER)
     READERS.add("rosbag", rosbag.READER)
+    READERS.add("euroc", euroc.READER)
 
     detectors = features.DETECTORS
     detectors.add("orb", features.orb)

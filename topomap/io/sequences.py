@@ -10,6 +10,7 @@ Formats (``fmt=`` of :func:`read_sequence`; one module each under :mod:`topomap.
 ``kitti``      KITTI ``poses.txt`` (3×4 per line) plus images (:func:`read_kitti`)
 ``csv``        a ``name,x,y,heading`` CSV plus images matched by name (:func:`read_csv_sequence`)
 ``video``      a video file plus an optional pose CSV (:func:`read_video`)
+``euroc``      a EuRoC / ASL folder: ``mav0/cam0/data.csv``, ground truth (:func:`read_euroc`)
 ``rosbag``     a ROS 1 ``.bag`` or ROS 2 bag folder: an image topic, odometry (:func:`read_rosbag`)
 
 Conventions
@@ -55,6 +56,7 @@ from topomap.io.formats.common import (
     natural_key,
 )
 from topomap.io.formats.csv_poses import PoseTable, read_csv_sequence, read_pose_csv
+from topomap.io.formats.euroc import is_euroc, read_euroc
 from topomap.io.formats.folder import read_image_folder
 from topomap.io.formats.kitti import read_kitti, read_kitti_poses
 from topomap.io.formats.rosbag import is_bag, read_rosbag
@@ -90,6 +92,7 @@ __all__ = [
     "read_cold_folder",
     "read_cold_list",
     "read_csv_sequence",
+    "read_euroc",
     "read_image_folder",
     "read_kitti",
     "read_kitti_poses",
@@ -102,7 +105,18 @@ __all__ = [
     "read_video",
 ]
 
-FORMATS = ("topomap", "folder", "cold", "cold-list", "tum", "kitti", "csv", "video", "rosbag")
+FORMATS = (
+    "topomap",
+    "folder",
+    "cold",
+    "cold-list",
+    "tum",
+    "kitti",
+    "csv",
+    "video",
+    "rosbag",
+    "euroc",
+)
 POSE_FORMATS = ("auto", "csv", "kitti", "tum")
 
 # name -> SequenceReader; the built-ins (the READER of each topomap.io.formats module) are
@@ -121,14 +135,15 @@ def detect_format(path: Path, *, poses: Path | None = None, pose_format: str = "
       1. a video suffix (``.mp4``, ``.avi``, …) -> ``video``;
       2. ``.lst``, or lines ``<COLD file name> <label>`` -> ``cold-list``.
     A folder:
-      3. ``manifest.json``, or ``poses.csv`` with an ``images/`` folder -> ``topomap``;
-      4. an explicit ``poses`` file -> its format (``pose_format``, or sniffed: a CSV header,
+      3. ``mav0/cam0/data.csv`` (EuRoC / ASL layout) -> ``euroc``;
+      4. ``manifest.json``, or ``poses.csv`` with an ``images/`` folder -> ``topomap``;
+      5. an explicit ``poses`` file -> its format (``pose_format``, or sniffed: a CSV header,
          12 numbers per line = KITTI, 8 = TUM);
-      5. ``poses.txt`` of 12 numbers per line -> ``kitti``;
-      6. ``groundtruth.txt``, or the one ``*.txt`` of 8 numbers per line -> ``tum``;
-      7. ``poses.csv`` beside the images -> ``csv``;
-      8. every image named ``t<time>_x<x>_y<y>_a<heading>.<ext>`` -> ``cold``;
-      9. images (directly or in one image sub-folder) -> ``folder``.
+      6. ``poses.txt`` of 12 numbers per line -> ``kitti``;
+      7. ``groundtruth.txt``, or the one ``*.txt`` of 8 numbers per line -> ``tum``;
+      8. ``poses.csv`` beside the images -> ``csv``;
+      9. every image named ``t<time>_x<x>_y<y>_a<heading>.<ext>`` -> ``cold``;
+      10. images (directly or in one image sub-folder) -> ``folder``.
 
     Examples
     --------
@@ -158,6 +173,8 @@ def detect_format(path: Path, *, poses: Path | None = None, pose_format: str = "
             "cannot tell the format of this file (a video, or a COLD .lst label list, is read "
             "directly; for a pose file pass the image folder and poses=this file)",
         )
+    if is_euroc(path):
+        return "euroc"
     root, image_dir = locate_images(path)
     if (root / "manifest.json").is_file() or (
         (root / "poses.csv").is_file() and (root / "images").is_dir()

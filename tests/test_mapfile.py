@@ -7,6 +7,7 @@ import json
 import subprocess
 import sys
 import zipfile
+from pathlib import Path
 
 import networkx as nx
 import numpy as np
@@ -94,6 +95,43 @@ def test_export(small_map, tmp_path):
     assert {f["region"] for f in doc["frames"]} == set(range(small_map.n_regions))
     with pytest.raises(MapFileError, match="unknown export format"):
         export_map(small_map, tmp_path / "m.x", "xml")
+
+
+def test_export_carries_places_poses_and_follows_its_schema(small_map, tmp_path):
+    import jsonschema
+
+    from topomap.evaluation import regions_to_places
+    from topomap.io.mapfile import regions_path
+
+    assert small_map.labels is not None and small_map.positions is not None
+    places = regions_to_places(small_map.regions, small_map.labels)
+    schema = json.loads((Path(__file__).parents[1] / "docs/map-export.schema.json").read_text())
+    doc = json.loads(export_map(small_map, tmp_path / "m.json", "json").read_text())
+    jsonschema.validate(doc, schema)  # raises on any departure from the documented layout
+    bad = {**doc, "frames": [{**doc["frames"][0], "region": -1}]}
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(bad, schema)
+    f = doc["frames"][7]
+    assert f["label"] == small_map.labels[7] and f["time"] == small_map.timestamps[7]
+    assert [f["x"], f["y"], f["z"]] == small_map.positions[7].tolist()
+    assert [r["place"] for r in doc["regions"]] == [places[r] for r in range(small_map.n_regions)]
+    assert doc["regions"][0]["name"] == f"R0 {places[0]}"
+
+    g = nx.read_graphml(export_map(small_map, tmp_path / "m.graphml", "graphml"))
+    assert {g.nodes[str(r)]["place"] for r in range(small_map.n_regions)} == set(places.values())
+
+    traj = export_map(small_map, tmp_path / "t.txt", "tum")
+    rows = np.loadtxt(traj)
+    assert rows.shape == (len(small_map), 8)
+    np.testing.assert_allclose(rows[:, 1:4], small_map.positions, atol=1e-6)
+    # the quaternion is the heading's rotation about z
+    np.testing.assert_allclose(
+        np.arctan2(rows[:, 6], rows[:, 7]) * 2, small_map.headings, atol=1e-6
+    )
+    side = regions_path(traj).read_text().splitlines()[1:]
+    assert [int(s.split()[1]) for s in side] == small_map.regions.tolist()
+    with pytest.raises(MapFileError, match="writes two files"):
+        export_map(small_map, "-", "tum")
 
 
 # ----------------------------------------------------------------------------- hostile files

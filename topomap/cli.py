@@ -241,12 +241,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from topomap.io.mapfile import export_map, load_map
+    from topomap.io.mapfile import export_map, load_map, regions_path
 
-    out = args.output or args.map.with_suffix("." + args.format)
-    _check_outputs([out], [args.map])
+    suffix = {"graphml": ".graphml", "json": ".json", "tum": ".tum.txt"}[args.format]
+    out = args.output or args.map.with_suffix(suffix)
+    outputs = [out, regions_path(out)] if args.format == "tum" and str(out) != "-" else [out]
+    _check_outputs(outputs, [args.map])
     export_map(load_map(args.map), out, args.format)
-    _say(f"wrote {out}", out)
+    _say(f"wrote {' and '.join(str(o) for o in outputs)}", out)
     return 0
 
 
@@ -506,9 +508,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--labels", type=Path, help="labels file (`name label` lines)")
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
-    x = add("export", cmd_export, "export the region graph (graphml) or the labelling (json)")
+    x = add("export", cmd_export, "export the region graph, the labelling or the trajectory")
     x.add_argument("map", type=Path)
-    x.add_argument("--format", choices=["graphml", "json"], default="graphml")
+    x.add_argument(
+        "--format",
+        choices=["graphml", "json", "tum"],
+        default="graphml",
+        help="graphml: region graph; json: the whole labelling; tum: trajectory + regions file",
+    )
     x.add_argument("-o", "--output", type=Path)
 
     d = add("demo", cmd_demo, "simulate the demo world, build its map, evaluate it")

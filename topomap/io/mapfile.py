@@ -506,41 +506,90 @@ def load_vocabulary(path: str | Path, *, limits: BundleLimits | None = None) -> 
     return VocabularyTree.from_arrays(meta, arrays, path=path)
 
 
-def export_map(topo: TopoMap, path: str | Path, fmt: str = "graphml") -> Path:
-    """Export the region graph (``graphml``) or the whole labelling (``json``).
+EXPORT_FORMATS = ("graphml", "json", "tum")
+#: version of the JSON export (its schema: ``docs/map-export.schema.json``)
+EXPORT_VERSION = 2
 
-    JSON holds per-frame names and the four stage labels, the regions (frames, mean pose,
-    keyframe) and the transitions; GraphML holds the region graph for graph tools. The file
-    is written by :func:`topomap.io.outputs.write_output` (``-`` is standard output).
+
+def _region_places(topo: TopoMap) -> dict[int, str]:
+    """Place label of each region (majority of its frames), when the map carries labels."""
+    if topo.labels is None:
+        return {}
+    from topomap.evaluation.localization import regions_to_places
+
+    return regions_to_places(topo.regions, topo.labels)
+
+
+def _region_name(r: int, places: dict[int, str]) -> str:
+    return f"R{r} {places[r]}" if r in places else f"R{r}"
+
+
+def regions_path(path: Path) -> Path:
+    """The side file of a TUM export: the region of every frame (``traj.txt`` ->
+    ``traj_regions.txt``)."""
+    return path.with_name(f"{path.stem}_regions.txt")
+
+
+def export_map(topo: TopoMap, path: str | Path, fmt: str = "graphml") -> Path:
+    """Export the region graph (``graphml``), the whole labelling (``json``) or the trajectory
+    (``tum``).
+
+    - ``graphml``: the region graph for graph tools; nodes carry ``n_frames``, ``keyframe``,
+      ``keyframe_name``, the mean position ``x``, ``y``, ``z`` (with poses), ``name`` and
+      ``place`` (the majority label of the region's frames; empty without labels); edges
+      ``weight`` = direct transitions.
+    - ``json``: per frame its name, time, pose, label and the four stage labels; per region
+      its frames, keyframe, mean pose, place and name; the transitions; the build config
+      (schema: ``docs/map-export.schema.json``).
+    - ``tum``: ``timestamp tx ty tz qx qy qz qw`` per frame (the heading as a rotation about
+      z), and a side file :func:`regions_path` with ``timestamp region place`` per frame.
+
+    Files are written by :func:`topomap.io.outputs.write_output` (``-`` is standard output;
+    not for ``tum``, which writes two files).
 
     Examples
     --------
     >>> import tempfile
     >>> from topomap.viz.demo import demo_map
     >>> p = export_map(demo_map(40), Path(tempfile.mkdtemp()) / "m.json", "json")
-    >>> json.loads(p.read_text())["format"]
-    'topomap-map-export'
+    >>> doc = json.loads(p.read_text())
+    >>> doc["format"], doc["version"], sorted(doc["regions"][0])
+    ('topomap-map-export', 2, ['id', 'keyframe', 'mean_position', 'n_frames', 'name', 'place'])
     """
     import networkx as nx
 
+    places = _region_places(topo)
     if fmt == "graphml":
         import io
 
         g = topo.region_graph()
-        for _, attrs in g.nodes(data=True):
+        for r, attrs in g.nodes(data=True):
             # XML holds no lone surrogates: a name from a non-UTF-8 file name shows its bytes
             attrs["keyframe_name"] = _printable(attrs["keyframe_name"])
+            attrs["place"] = _printable(places.get(r, ""))
+            attrs["name"] = _printable(_region_name(r, places))
         buf = io.BytesIO()
         nx.write_graphml(g, buf)
         write_output(path, buf.getvalue())
     elif fmt == "json":
         pos = topo.region_positions()
+
+        def pose(i: int) -> dict[str, float | None]:
+            if topo.positions is None:
+                return {"x": None, "y": None, "z": None, "heading": None}
+            x, y, z = (float(v) for v in topo.positions[i])
+            h = None if topo.headings is None else float(topo.headings[i])
+            return {"x": x, "y": y, "z": z, "heading": h}
+
         doc = {
             "format": "topomap-map-export",
-            "version": 1,
+            "version": EXPORT_VERSION,
             "frames": [
                 {
                     "name": name,
+                    "time": float(topo.timestamps[i]),
+                    **pose(i),
+                    "label": None if topo.labels is None else topo.labels[i],
                     "community": int(topo.communities[i]),
                     "piece": int(topo.pieces[i]),
                     "group": int(topo.groups[i]),
@@ -554,6 +603,8 @@ def export_map(topo: TopoMap, path: str | Path, fmt: str = "graphml") -> Path:
                     "n_frames": int((topo.regions == r).sum()),
                     "keyframe": topo.names[int(topo.keyframes[r])],
                     "mean_position": None if pos is None else pos[r].tolist(),
+                    "place": places.get(r),
+                    "name": _region_name(r, places),
                 }
                 for r in range(topo.n_regions)
             ],
@@ -564,8 +615,30 @@ def export_map(topo: TopoMap, path: str | Path, fmt: str = "graphml") -> Path:
             "versions": topo.versions,
         }
         write_output(path, json.dumps(doc, indent=1, sort_keys=True))
+    elif fmt == "tum":
+        if str(path) == "-":
+            raise MapFileError(
+                None, "--format tum writes two files (trajectory, regions): give -o FILE"
+            )
+        if topo.positions is None:
+            raise MapFileError(
+                topo.source or None, "the map has no poses: nothing to export as TUM"
+            )
+        half = 0.5 * (np.zeros(len(topo)) if topo.headings is None else topo.headings)
+        lines = ["# timestamp tx ty tz qx qy qz qw (topomap map export; yaw about z)"]
+        side = ["# timestamp region place"]
+        for i in range(len(topo)):
+            x, y, z = topo.positions[i]
+            t = float(topo.timestamps[i])
+            lines.append(
+                f"{t:.9f} {x:.6f} {y:.6f} {z:.6f} 0 0 {np.sin(half[i]):.9f} {np.cos(half[i]):.9f}"
+            )
+            r = int(topo.regions[i])
+            side.append(f"{t:.9f} {r} {places.get(r, '-')}")
+        write_output(path, "\n".join(lines) + "\n")
+        write_output(regions_path(Path(path)), "\n".join(side) + "\n")
     else:
-        raise MapFileError(path, f"unknown export format {fmt!r} (graphml or json)")
+        raise MapFileError(path, f"unknown export format {fmt!r} (graphml, json or tum)")
     return Path(path)
 
 

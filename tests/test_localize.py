@@ -717,6 +717,7 @@ def test_default_searches_and_lazy_index():
     assert RegionBowLocalizer().search == "approx"  # measured >= 5x faster than feature exact
     args = build_parser().parse_args(["localize", "m", "q", "-o", "out.csv"])
     assert args.search is None  # MapLocalizer: each method's own default
+    assert args.method == "bow"  # the command line's default: the fast method
     x, regions = two_region_binary_map()
     bow = RegionBowLocalizer().fit(x, regions, True)
     assert not bow.index_built  # a map build stores vocabularies and never pays for an index

@@ -609,3 +609,22 @@ def test_cli_view_save_and_plot(topo: TopoMap, track, tmp_path: Path) -> None:
     assert (tmp_path / "p.png").stat().st_size > 0 and (tmp_path / "s.png").stat().st_size > 0
     with pytest.raises(SystemExit):
         parser.parse_args(["view", str(mp)])  # one of --save/--spawn/--serve is required
+
+
+def test_rerun_switched_off_by_the_environment_is_a_clear_error(tmp_path, monkeypatch) -> None:
+    """With RERUN=off rerun drops every call: saving must fail, not claim success."""
+    import subprocess
+
+    from childproc import child_env
+
+    from topomap.io.mapfile import save_map
+
+    m = save_map(demo_map(30), tmp_path / "m.topomap")
+    out = tmp_path / "v.rrd"
+    env = {**child_env(), "RERUN": "off"}
+    run = subprocess.run(
+        [sys.executable, "-m", "topomap.cli", "view", str(m), "--save", str(out)],
+        capture_output=True, text=True, env=env,
+    )  # fmt: skip
+    assert run.returncode == 1 and not out.exists()
+    assert "rerun is disabled by RERUN='off'" in run.stderr and "Traceback" not in run.stderr

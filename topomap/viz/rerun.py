@@ -79,9 +79,16 @@ def new_recording(
     >>> rec.is_enabled()
     True
     """
-    return rr.RecordingStream(
+    rec = rr.RecordingStream(
         application_id, recording_id=recording_id or str(uuid.uuid4()), default_enabled=True
     )
+    if not rec.is_enabled():  # the RERUN environment variable switches every stream off
+        raise InputError(
+            None,
+            f"rerun is disabled by RERUN={os.environ.get('RERUN', '')!r} in the environment: "
+            "unset it to log or save a recording",
+        )
+    return rec
 
 
 def map_blueprint(

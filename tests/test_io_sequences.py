@@ -342,6 +342,9 @@ def test_tum_with_rgb_txt_nearest_time_and_yaw(tmp_path):
     # Tighter than the 0.01 s gaps: the first unmatched image is named.
     with raises("no pose within 0.005 s of image 100.10.png", tmp_path / "groundtruth.txt"):
         read_sequence(tmp_path, max_time_diff=0.005)
+    with pytest.raises(InputError, match=r"\(t = 100\.1, nearest pose") as err:
+        read_sequence(tmp_path, max_time_diff=0.005)
+    assert "np.float64" not in str(err.value)  # plain numbers in messages, not reprs
     kept = read_sequence(tmp_path, max_time_diff=0.005, unmatched="drop")
     assert kept.names == ("100.00",)
 

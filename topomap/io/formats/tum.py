@@ -171,7 +171,7 @@ def read_tum(
         i = lost[0]
         raise InputError(
             traj_file,
-            f"no pose within {max_time_diff} s of image {paths[i].name} (t = {img_t[i]!r}, "
+            f"no pose within {max_time_diff} s of image {paths[i].name} (t = {float(img_t[i])!r}, "
             f"nearest pose {dt[i]:.6g} s away); {lost.size} of {len(paths)} images unmatched "
             "(raise max_time_diff, or unmatched='drop' to leave them out)",
         )

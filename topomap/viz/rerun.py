@@ -82,7 +82,7 @@ def new_recording(
     rec = rr.RecordingStream(
         application_id, recording_id=recording_id or str(uuid.uuid4()), default_enabled=True
     )
-    if not rec.is_enabled():  # the RERUN environment variable switches every stream off
+    if not rr.is_enabled(recording=rec):  # the RERUN environment variable switches all off
         raise InputError(
             None,
             f"rerun is disabled by RERUN={os.environ.get('RERUN', '')!r} in the environment: "

@@ -141,3 +141,54 @@ def test_cli_inspect_and_build(tmp_path):
     )  # fmt: skip
     assert bad.returncode == 1 and "not a ROS bag" in bad.stderr
     assert "Traceback" not in bad.stderr
+
+
+def _tf_bag(path, frames=4):
+    """Images plus /tf with map -> odom (fixed) and odom -> base_link moving along y (ROS 2)."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    src = write_test_bag(path.with_name("src"), frames=frames, ros2=True)
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    T = store.types
+
+    def transform(parent, child, sec, nsec, y):
+        stamp = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
+        return T["geometry_msgs/msg/TransformStamped"](
+            header=T["std_msgs/msg/Header"](stamp=stamp, frame_id=parent),
+            child_frame_id=child,
+            transform=T["geometry_msgs/msg/Transform"](
+                translation=T["geometry_msgs/msg/Vector3"](x=0.0, y=y, z=0.0),
+                rotation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            ),
+        )
+
+    with AnyReader([src]) as r, Writer(path, version=9) as w:
+        cam = next(c for c in r.connections if c.topic == "/camera/image_raw")
+        out = w.add_connection(cam.topic, cam.msgtype, typestore=store)
+        tf = w.add_connection("/tf", "tf2_msgs/msg/TFMessage", typestore=store)
+        for i, (_, t, raw) in enumerate(r.messages(connections=[cam])):
+            w.write(out, t, raw)
+            sec, nsec = divmod(t, 1_000_000_000)
+            msg = T["tf2_msgs/msg/TFMessage"](
+                transforms=[
+                    transform("map", "odom", sec, nsec, 100.0),
+                    transform("/odom", "base_link", sec, nsec, 0.25 * i),
+                ]
+            )
+            w.write(tf, t, store.serialize_cdr(msg, "tf2_msgs/msg/TFMessage"))
+    return path
+
+
+def test_poses_from_tf(tmp_path):
+    bag = _tf_bag(tmp_path / "tf")
+    seq = read_rosbag(bag, frames_dir=tmp_path / "f")  # no pose topic: /tf odom -> base_link
+    np.testing.assert_allclose(seq.positions[:, 1], 0.25 * np.arange(4))
+    mapped = read_rosbag(bag, pose_frame="map", base_frame="odom", frames_dir=tmp_path / "f")
+    np.testing.assert_allclose(mapped.positions[:, 1], 100.0)
+    with pytest.raises(InputError, match=r"no odom -> camera transform on /tf \(transforms: "):
+        read_rosbag(bag, base_frame="camera", frames_dir=tmp_path / "f")
+    plain = write_test_bag(tmp_path / "plain.bag", frames=2)
+    with pytest.raises(InputError, match="need a tf2_msgs/msg/TFMessage topic"):
+        read_rosbag(plain, pose_frame="odom", frames_dir=tmp_path / "g")

@@ -114,6 +114,8 @@ def _read_sequence(path: Path, args: argparse.Namespace):
         labels=getattr(args, "labels_file", None),
         image_topic=getattr(args, "image_topic", None),
         pose_topic=getattr(args, "pose_topic", None),
+        pose_frame=getattr(args, "pose_frame", None),
+        base_frame=getattr(args, "base_frame", None),
         pose_format=getattr(args, "pose_format", "auto"),
         max_time_diff=getattr(args, "max_time_diff", 0.02),
         unmatched=getattr(args, "unmatched", "error"),
@@ -143,6 +145,8 @@ def _add_reader_options(sp: argparse.ArgumentParser) -> None:
     )
     sp.add_argument("--image-topic", help="ROS bags: the image topic (needed when several)")
     sp.add_argument("--pose-topic", help="ROS bags: odometry / pose topic (default: the only one)")
+    sp.add_argument("--pose-frame", help="ROS bags: parent frame of the /tf poses (default odom)")
+    sp.add_argument("--base-frame", help="ROS bags: the robot's frame in /tf (default base_link)")
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:

@@ -209,6 +209,8 @@ def read_sequence(
     validate: bool = False,
     image_topic: str | None = None,
     pose_topic: str | None = None,
+    pose_frame: str | None = None,
+    base_frame: str | None = None,
 ) -> Sequence:
     """Read any supported sequence; ``fmt="auto"`` picks the reader by :func:`detect_format`.
 
@@ -230,8 +232,9 @@ def read_sequence(
     validate : bool
         Check every image, mask and depth file up front (existence and a decodable header)
         instead of when it is first read.
-    image_topic, pose_topic : str or None
-        ROS bags: the topics to read (:func:`~topomap.io.formats.rosbag.read_rosbag`).
+    image_topic, pose_topic, pose_frame, base_frame : str or None
+        ROS bags: the topics (and ``/tf`` frames) to read
+        (:func:`~topomap.io.formats.rosbag.read_rosbag`).
 
     Examples
     --------
@@ -265,6 +268,8 @@ def read_sequence(
         validate=validate,
         image_topic=image_topic,
         pose_topic=pose_topic,
+        pose_frame=pose_frame,
+        base_frame=base_frame,
     )
     if poses is not None and not reader.takes_poses:
         raise InputError(poses, f"fmt {fmt!r} takes no pose file (use fmt='csv', 'kitti' or 'tum')")

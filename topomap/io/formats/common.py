@@ -143,6 +143,8 @@ class ReadOptions:
     validate: bool = False
     image_topic: str | None = None
     pose_topic: str | None = None
+    pose_frame: str | None = None
+    base_frame: str | None = None
 
     def sidecars(self) -> Sidecars:
         """``labels``, ``masks`` and ``depth`` as keyword arguments."""

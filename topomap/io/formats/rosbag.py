@@ -9,7 +9,9 @@ No ROS install is needed: `rosbags <https://gitlab.com/ternaris/rosbags>`_ is pu
   stamp is zero); frames are named ``000000``, ``000001``, ... in bag order.
 - **Poses**: ``nav_msgs/Odometry``, ``geometry_msgs/PoseStamped`` or
   ``geometry_msgs/PoseWithCovarianceStamped`` (``pose_topic``; taken automatically when the
-  bag has exactly one such topic). Each frame gets the pose nearest in time, at most
+  bag has exactly one such topic), or the ``pose_frame`` -> ``base_frame`` transforms of
+  ``/tf`` (``tf2_msgs/TFMessage``; default ``odom`` -> ``base_link``, used when the bag has no
+  pose topic; direct transforms only, not chains). Each frame gets the pose nearest in time, at most
   ``max_time_diff`` seconds away; heading = yaw of the pose's x axis.
 - The decoded frames are written once as PNG files to a cache folder
   (``frames_dir``, default ``$TOPOMAP_CACHE/bags/<key>`` keyed by the bag's path, size,
@@ -52,6 +54,7 @@ __all__ = [
     "IMAGE_TYPES",
     "POSE_TYPES",
     "READER",
+    "TF_TYPE",
     "BagInfo",
     "TopicInfo",
     "inspect_bag",
@@ -66,6 +69,7 @@ POSE_TYPES = (
     "geometry_msgs/msg/PoseStamped",
     "geometry_msgs/msg/PoseWithCovarianceStamped",
 )
+TF_TYPE = "tf2_msgs/msg/TFMessage"
 # channels of the raw image encodings read, and whether they are RGB-ordered
 _ENCODINGS = {
     "rgb8": (3, True),
@@ -257,6 +261,8 @@ def read_rosbag(
     *,
     image_topic: str | None = None,
     pose_topic: str | None = None,
+    pose_frame: str | None = None,
+    base_frame: str | None = None,
     max_time_diff: float = 0.05,
     unmatched: str = "error",
     frames_dir: Path | None = None,
@@ -271,6 +277,10 @@ def read_rosbag(
         A ``.bag`` file or a ROS 2 bag folder.
     image_topic, pose_topic : str or None
         Topics to read; None: the bag's only image / pose topic (no poses when it has none).
+        ``pose_topic`` may name a ``tf2_msgs/TFMessage`` topic (``/tf``).
+    pose_frame, base_frame : str or None
+        The transform read from ``/tf`` (parent and child frame; default ``odom`` and
+        ``base_link``). Given, they must be found.
     max_time_diff : float
         Seconds between a frame and the pose given to it, at most.
     unmatched : {"error", "drop"}
@@ -293,7 +303,14 @@ def read_rosbag(
             raise InputError(
                 path, f"no image topic (sensor_msgs/Image or CompressedImage; topics: {have})"
             )
-        pose_con = _pick(reader, path, pose_topic, POSE_TYPES, "pose")
+        tf_cons = [c for c in reader.connections if c.msgtype == TF_TYPE]
+        wanted_tf = pose_topic is not None and any(c.topic == pose_topic for c in tf_cons)
+        pose_con = None if wanted_tf else _pick(reader, path, pose_topic, POSE_TYPES, "pose")
+        use_tf = wanted_tf or (pose_con is None and bool(tf_cons))
+        if wanted_tf:
+            tf_cons = [c for c in tf_cons if c.topic == pose_topic]
+        if (pose_frame is not None or base_frame is not None) and not tf_cons:
+            raise InputError(path, f"--pose-frame / --base-frame need a {TF_TYPE} topic (/tf)")
         stamps: list[int] = []
         recorded: list[int] = []
 
@@ -322,8 +339,12 @@ def read_rosbag(
         check_increasing(times, path, lambda i: f"image message {i}")
         positions = headings = None
         keep = np.arange(len(times))
+        pt: list[int] = []
+        xyz: list[list[float]] = []
+        quat: list[list[float]] = []
+        pose_name = ""
         if pose_con is not None:
-            pt, xyz, quat = [], [], []
+            pose_name = pose_con.topic
             for con, _, raw in reader.messages(connections=[pose_con]):
                 msg = reader.deserialize(raw, con.msgtype)
                 pose = msg.pose.pose if hasattr(msg.pose, "pose") else msg.pose
@@ -333,6 +354,29 @@ def read_rosbag(
                 quat.append([o.x, o.y, o.z, o.w])
             if not pt:
                 raise InputError(path, f"pose topic {pose_con.topic!r} has no messages")
+        elif use_tf:
+            parent = (pose_frame or "odom").strip("/")
+            child = (base_frame or "base_link").strip("/")
+            pose_name = f"{tf_cons[0].topic} ({parent} -> {child})"
+            seen: set[tuple[str, str]] = set()
+            for con, _, raw in reader.messages(connections=tf_cons):
+                for tr in reader.deserialize(raw, con.msgtype).transforms:
+                    pair = (tr.header.frame_id.strip("/"), tr.child_frame_id.strip("/"))
+                    seen.add(pair)
+                    if pair == (parent, child):
+                        pt.append(_stamp(tr))
+                        v, q = tr.transform.translation, tr.transform.rotation
+                        xyz.append([v.x, v.y, v.z])
+                        quat.append([q.x, q.y, q.z, q.w])
+            explicit = wanted_tf or pose_frame is not None or base_frame is not None
+            if not pt and explicit:
+                pairs = ", ".join(f"{a} -> {b}" for a, b in sorted(seen)) or "none"
+                raise InputError(
+                    path,
+                    f"no {parent} -> {child} transform on {tf_cons[0].topic} (transforms: "
+                    f"{pairs}; choose with --pose-frame / --base-frame)",
+                )
+        if pt:
             order = np.argsort(pt, kind="stable")
             ref = np.asarray(pt, dtype=np.float64)[order] / 1e9
             index, dt = associate(times, ref, max_time_diff)
@@ -341,7 +385,7 @@ def read_rosbag(
                 raise InputError(
                     path,
                     f"frame {lost[0]:06d}: no pose within {max_time_diff} s on "
-                    f"{pose_con.topic} (nearest {dt[lost[0]]:.3f} s; unmatched='drop' leaves "
+                    f"{pose_name} (nearest {dt[lost[0]]:.3f} s; unmatched='drop' leaves "
                     f"such frames out)",
                 )
             keep = np.flatnonzero(index >= 0)
@@ -351,7 +395,7 @@ def read_rosbag(
             positions = np.asarray(xyz, dtype=np.float64)[sel]
             q = np.asarray(quat, dtype=np.float64)[sel]
             if (np.linalg.norm(q, axis=1) < 1e-9).any():
-                raise InputError(path, f"a pose on {pose_con.topic} has a zero quaternion")
+                raise InputError(path, f"a pose on {pose_name} has a zero quaternion")
             headings = heading_from_rotation(quaternion_to_rotation(q), "x")
     finally:
         reader.close()
@@ -448,6 +492,8 @@ def _read(path: Path, o: ReadOptions) -> Sequence:
         path,
         image_topic=o.image_topic,
         pose_topic=o.pose_topic,
+        pose_frame=o.pose_frame,
+        base_frame=o.base_frame,
         max_time_diff=o.max_time_diff,
         unmatched=o.unmatched,
         labels=o.labels,

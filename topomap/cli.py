@@ -63,7 +63,11 @@ _CONFIG_HELP = {
 
 
 def _add_config_options(p: argparse.ArgumentParser) -> None:
-    from topomap.mapping import PRESETS, MapConfig
+    from topomap.mapping import MERGE_METHODS, PRESETS, MapConfig
+    from topomap.merge import LINKAGES
+
+    # enumerated options (registries' names are checked when used: their error lists them)
+    choices = {"graph": ("knn", "dense"), "merge": MERGE_METHODS, "linkage": LINKAGES}
 
     p.add_argument(
         "--preset", choices=sorted(PRESETS), default="default", help="start from a named preset"
@@ -84,6 +88,13 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
                 action=argparse.BooleanOptionalAction,
                 default=None,
                 help=_CONFIG_HELP.get(f.name, f.name),
+            )
+        elif f.name in choices:
+            p.add_argument(
+                flag,
+                choices=choices[f.name],
+                default=None,
+                help=f"{_CONFIG_HELP.get(f.name, f.name)} (default {default})",
             )
         else:
             p.add_argument(
@@ -120,6 +131,12 @@ def _read_sequence(path: Path, args: argparse.Namespace):
         max_time_diff=getattr(args, "max_time_diff", 0.02),
         unmatched=getattr(args, "unmatched", "error"),
     )
+
+
+def _sequence_formats() -> list[str]:
+    from topomap.io.sequences import READERS
+
+    return ["auto", *READERS.names()]
 
 
 def _add_reader_options(sp: argparse.ArgumentParser) -> None:
@@ -496,7 +513,12 @@ def build_parser() -> argparse.ArgumentParser:
     b = add("build", cmd_build, "build a topological map from an image sequence")
     b.add_argument("sequence", type=Path, help="sequence folder, video or image folder")
     b.add_argument("-o", "--output", type=Path, required=True, help="map file to write")
-    b.add_argument("--format", default="auto", help="sequence format (auto, folder, cold, ...)")
+    b.add_argument(
+        "--format",
+        choices=_sequence_formats(),
+        default="auto",
+        help="sequence format (default auto)",
+    )
     b.add_argument("--poses", type=Path, help="poses file (CSV, TUM, KITTI) beside the images")
     b.add_argument("--labels-file", type=Path, help="ground-truth labels to keep in the map")
     b.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
@@ -548,7 +570,9 @@ def build_parser() -> argparse.ArgumentParser:
     lo.add_argument(
         "--min-confidence", type=float, default=0.0, help="vote share below which: unknown"
     )
-    lo.add_argument("--format", default="auto", help="query sequence format")
+    lo.add_argument(
+        "--format", choices=_sequence_formats(), default="auto", help="query format (default auto)"
+    )
     _add_reader_options(lo)
     lo.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
     lo.add_argument("--no-cache", action="store_true", help="do not cache features")

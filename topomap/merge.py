@@ -48,6 +48,7 @@ from topomap.communities import renumber
 from topomap.errors import InputError
 
 __all__ = [
+    "LINKAGES",
     "MERGE_METHODS",
     "ROBUST_CONTACT",
     "ROBUST_DEFAULTS",
@@ -119,7 +120,7 @@ ROBUST_DEFAULTS: dict[str, float] = {
 }
 
 MERGE_METHODS = ("robust", "paper", "distance")
-_LINKAGES = ("single", "complete", "average", "weighted", "centroid", "median", "ward")
+LINKAGES = ("single", "complete", "average", "weighted", "centroid", "median", "ward")
 # Stand-in for "never link" in a dissimilarity handed to scipy, which wants finite values.
 _FAR = 1e9
 
@@ -409,8 +410,8 @@ def merge_pieces(
     """
     if method not in MERGE_METHODS:
         raise InputError(None, f"method must be one of {MERGE_METHODS}, got {method!r}")
-    if linkage not in _LINKAGES:
-        raise InputError(None, f"linkage must be one of {_LINKAGES}, got {linkage!r}")
+    if linkage not in LINKAGES:
+        raise InputError(None, f"linkage must be one of {LINKAGES}, got {linkage!r}")
     if method == "robust" and linkage in ("centroid", "median", "ward"):
         raise InputError(None, f"linkage {linkage!r} needs Euclidean distances; robust is not")
     p, n_pieces = _check_pieces(pieces)

@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 
 from topomap.errors import InputError, TopomapWarning
+from topomap.io.featurecache import default_cache_dir as default_cache_dir  # re-exported
 from topomap.io.featurecache import load_feature_chunk, save_feature_chunk
 from topomap.io.frames import frame_source
 from topomap.progress import progress
@@ -342,14 +343,6 @@ def concatenate(parts: list[FeatureSet]) -> FeatureSet:
             else None
         ),
     )
-
-
-def default_cache_dir() -> Path:
-    """``$TOPOMAP_CACHE`` or ``$XDG_CACHE_HOME/topomap`` (``~/.cache/topomap``)."""
-    if os.environ.get("TOPOMAP_CACHE"):
-        return Path(os.environ["TOPOMAP_CACHE"])
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "topomap"
 
 
 def _chunk_key(seq: Sequence, config: FeatureConfig, start: int, stop: int) -> str:

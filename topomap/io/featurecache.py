@@ -7,6 +7,7 @@ features are computed again.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,16 @@ from topomap.errors import InputError
 from topomap.io.bundle import load_bundle, save_bundle
 from topomap.types import FeatureSet
 
-__all__ = ["load_feature_chunk", "save_feature_chunk"]
+__all__ = ["default_cache_dir", "load_feature_chunk", "save_feature_chunk"]
+
+
+def default_cache_dir() -> Path:
+    """``$TOPOMAP_CACHE`` or ``$XDG_CACHE_HOME/topomap`` (``~/.cache/topomap``): the cache of
+    features and of frames decoded from ROS bags."""
+    if os.environ.get("TOPOMAP_CACHE"):
+        return Path(os.environ["TOPOMAP_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "topomap"
 
 
 def save_feature_chunk(path: Path, fs: FeatureSet, key: str, version: int) -> None:

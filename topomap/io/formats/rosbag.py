@@ -45,6 +45,7 @@ import cv2
 import numpy as np
 
 from topomap.errors import InputError
+from topomap.io.featurecache import default_cache_dir
 from topomap.io.formats.common import ReadOptions, SequenceReader, assemble, check_increasing
 from topomap.io.images import imdecode
 from topomap.io.poses import associate, heading_from_rotation, quaternion_to_rotation
@@ -219,13 +220,6 @@ def _decode(msg: Any, msgtype: str, path: Path, i: int) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_RGB2BGR) if rgb else img
 
 
-def _cache_root() -> Path:
-    if os.environ.get("TOPOMAP_CACHE"):
-        return Path(os.environ["TOPOMAP_CACHE"])
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "topomap"
-
-
 def _bag_key(path: Path, topic: str) -> str:
     h = hashlib.sha256(f"{_FRAMES_VERSION}|{topic}".encode())
     files = sorted(path.rglob("*")) if path.is_dir() else [path]
@@ -324,7 +318,7 @@ def read_rosbag(
         folder = (
             Path(frames_dir)
             if frames_dir is not None
-            else (_cache_root() / "bags" / _bag_key(path, img_con.topic))
+            else (default_cache_dir() / "bags" / _bag_key(path, img_con.topic))
         )
         done = (folder / "done").is_file()
         paths = _write_frames(frames(), folder)

@@ -29,6 +29,7 @@ STAGES = [
     "topomap.region_vocabularies",
     "topomap.mapping",
     "topomap.localize",
+    "topomap.sessions",
 ]
 
 

@@ -209,6 +209,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         world_seed=args.world_seed,
         building=args.building,
         overwrite=args.overwrite,
+        skip=tuple(args.skip),
         quiet=args.quiet,
     )
     _say(f"wrote {out}")
@@ -220,10 +221,17 @@ def cmd_build(args: argparse.Namespace) -> int:
     from topomap.mapping import build_map_timed
 
     config = _config_from_args(args)
-    _check_outputs([args.output], [args.sequence, args.poses, args.labels_file])
+    _check_outputs([args.output], [args.sequence, args.poses, args.labels_file, args.vocabulary])
     seq = _read_sequence(args.sequence, args)
     _check_outputs([args.output], [], [seq])
-    res = build_map_timed(seq, config, cache_dir=_cache_dir(args), quiet=args.quiet)
+    vocabulary = None
+    if args.vocabulary is not None:
+        from topomap.io.mapfile import read_vocabulary
+
+        vocabulary = read_vocabulary(args.vocabulary)
+    res = build_map_timed(
+        seq, config, cache_dir=_cache_dir(args), vocabulary=vocabulary, quiet=args.quiet
+    )
     save_map(res.map, args.output)
     if not args.quiet:
         stages = "  ".join(f"{k} {v:.1f}s" for k, v in res.timings.items())
@@ -234,6 +242,71 @@ def cmd_build(args: argparse.Namespace) -> int:
             args.output,
         )
         _say(f"stages: {stages}", args.output)
+    _say(f"wrote {args.output}", args.output)
+    return 0
+
+
+def cmd_extend(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from topomap.io.mapfile import load_map, save_map
+    from topomap.sessions import ExtendConfig, extend_map
+
+    _check_outputs([args.output], [args.map, args.sequence, args.poses, args.labels_file])
+    topo = load_map(args.map)
+    seq = _read_sequence(args.sequence, args)
+    _check_outputs([args.output], [], [seq])
+    config = ExtendConfig(
+        min_confidence=args.min_confidence,
+        max_distance=args.max_distance,
+        min_new=args.min_new,
+        seed=args.seed,
+    )
+    res = extend_map(topo, seq, config, cache_dir=_cache_dir(args), quiet=args.quiet)
+    save_map(res.map, args.output)
+    a = res.alignment
+    joined = len(seq) - int(np.isin(res.map.regions[len(topo) :], res.new_regions).sum())
+    _say(
+        f"session {len(res.map.sessions)}: {len(seq)} frames, {joined} joined existing regions, "
+        f"{len(res.new_regions)} new regions; alignment {np.degrees(a.theta):.1f} deg, "
+        f"({a.translation[0]:.2f}, {a.translation[1]:.2f}) m, {a.inliers}/{a.matches} inliers, "
+        f"residual {a.rms:.2f} m",
+        args.output,
+    )
+    _say(f"wrote {args.output}", args.output)
+    return 0
+
+
+def cmd_vocabulary_train(args: argparse.Namespace) -> int:
+    from topomap.features import FeatureConfig, concatenate, extract_features
+    from topomap.io.mapfile import save_vocabulary
+    from topomap.vocabulary import VocabularyTree
+
+    _check_outputs([args.output], list(args.sequences))
+    seqs = [_read_sequence(p, args) for p in args.sequences]
+    _check_outputs([args.output], [], seqs)
+    fcfg = FeatureConfig(detector=args.detector, n_features=args.n_features)
+    feats = concatenate(
+        [extract_features(s, fcfg, cache_dir=_cache_dir(args), quiet=args.quiet) for s in seqs]
+    )
+    tree = VocabularyTree(
+        args.branching,
+        args.levels,
+        seed=args.seed,
+        max_descriptors=args.vocabulary_descriptors,
+        quiet=args.quiet,
+    ).fit(feats.descriptors, feats.offsets)
+    save_vocabulary(tree, args.output)
+    _say(f"{tree.n_words_} words from {len(feats)} frames", args.output)
+    _say(f"wrote {args.output}", args.output)
+    return 0
+
+
+def cmd_vocabulary_export(args: argparse.Namespace) -> int:
+    from topomap.io.mapfile import read_vocabulary, save_vocabulary
+
+    _check_outputs([args.output], [args.map])
+    save_vocabulary(read_vocabulary(args.map), args.output)
     _say(f"wrote {args.output}", args.output)
     return 0
 
@@ -492,6 +565,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--frames", type=int, default=1600)
     s.add_argument("--condition", default="cloudy", help="cloudy, sunny or night")
     s.add_argument("--traverse", type=int, default=0, help="0 = mapping run, 1.. = later runs")
+    s.add_argument(
+        "--skip",
+        action="append",
+        default=[],
+        metavar="ROOM",
+        help="a room of the freiburg route the run does not enter (repeatable), e.g. KT",
+    )
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--width", type=int, default=320)
     s.add_argument("--height", type=int, default=240)
@@ -523,8 +603,74 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--labels-file", type=Path, help="ground-truth labels to keep in the map")
     b.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
     b.add_argument("--no-cache", action="store_true", help="do not cache features")
+    b.add_argument(
+        "--vocabulary",
+        type=Path,
+        metavar="FILE",
+        help="use this trained vocabulary tree (a vocabulary file or a map) instead of "
+        "training one: the same words and IDF",
+    )
     _add_reader_options(b)
     _add_config_options(b)
+
+    ex = add("extend", cmd_extend, "add a later traverse to a saved map as a new session")
+    ex.add_argument("map", type=Path, help="the map to extend (never written to)")
+    ex.add_argument("sequence", type=Path, help="the new traverse (with its odometry)")
+    ex.add_argument("-o", "--output", type=Path, required=True, help="extended map to write")
+    ex.add_argument("--format", choices=_sequence_formats(), default="auto", help="sequence format")
+    ex.add_argument("--poses", type=Path, help="poses file of the new traverse")
+    ex.add_argument("--labels-file", type=Path, help="ground-truth labels of the new traverse")
+    ex.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
+    ex.add_argument("--no-cache", action="store_true", help="do not cache features")
+    from topomap.sessions import ExtendConfig
+
+    ec = ExtendConfig()
+    ex.add_argument(
+        "--min-confidence",
+        type=float,
+        default=ec.min_confidence,
+        help=f"vote share for a frame to count as recognised (default {ec.min_confidence})",
+    )
+    ex.add_argument(
+        "--max-distance",
+        type=float,
+        default=ec.max_distance,
+        help="metres from the voted region's frames, after alignment, for a recognised frame "
+        f"to join it (default {ec.max_distance})",
+    )
+    ex.add_argument(
+        "--min-new",
+        type=float,
+        default=ec.min_new,
+        help=f"seconds: shorter unrecognised runs are not new places (default {ec.min_new})",
+    )
+    ex.add_argument("--seed", type=int, default=0, help="seed of the alignment (default 0)")
+    _add_reader_options(ex)
+
+    vo = add("vocabulary", cmd_vocabulary_train, "train a vocabulary tree, or export a map's")
+    vsub = vo.add_subparsers(dest="vocabulary_command", required=True)
+    vt = vsub.add_parser("train", help="train a vocabulary tree on sequences")
+    vt.set_defaults(func=cmd_vocabulary_train)
+    vt.add_argument("sequences", type=Path, nargs="+", help="sequences to train on")
+    vt.add_argument("-o", "--output", type=Path, required=True, help="vocabulary file to write")
+    from topomap.mapping import MapConfig
+
+    mc = MapConfig()
+    vt.add_argument("--detector", default=mc.detector, help=f"(default {mc.detector})")
+    vt.add_argument("--n-features", type=int, default=mc.n_features)
+    vt.add_argument("--branching", type=int, default=mc.branching)
+    vt.add_argument("--levels", type=int, default=mc.levels)
+    vt.add_argument("--vocabulary-descriptors", type=int, default=mc.vocabulary_descriptors)
+    vt.add_argument("--seed", type=int, default=mc.seed)
+    vt.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
+    vt.add_argument("--no-cache", action="store_true", help="do not cache features")
+    vt.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    _add_reader_options(vt)
+    ve = vsub.add_parser("export", help="write a map's vocabulary tree to a vocabulary file")
+    ve.set_defaults(func=cmd_vocabulary_export)
+    ve.add_argument("map", type=Path)
+    ve.add_argument("-o", "--output", type=Path, required=True, help="vocabulary file to write")
+    ve.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
 
     ins = add("inspect", cmd_inspect, "list the topics of a ROS bag: types, counts, rates")
     ins.add_argument("bag", type=Path, help="ROS 1 .bag file or ROS 2 bag folder")

@@ -33,6 +33,7 @@ from topomap.similarity import (
 )
 from topomap.temporal import refine_boundaries, temporal_split
 from topomap.types import FeatureSet, Sequence, TopoMap
+from topomap.vocabulary import VocabularyTree
 
 MERGE_METHODS = ("robust", "paper", "distance", "none")
 
@@ -432,16 +433,46 @@ def _check_sequence(seq: Sequence, config: MapConfig) -> None:
         raise InputError(seq.source or None, f"frame {seq.names[bad]}: pose is NaN or infinite")
 
 
+def _with_vocabulary(config: MapConfig, vocabulary: VocabularyTree) -> MapConfig:
+    """The config a build with the given tree runs: its shape recorded, tfidf-bow required."""
+    scoring = dict(config.signature_params).get("scoring", "balaska")
+    if config.signature != "tfidf-bow" or scoring != "balaska":
+        raise InputError(
+            None,
+            "a given vocabulary is the tfidf-bow node descriptor's; this build uses "
+            f"signature {config.signature!r}" + (f" (scoring {scoring!r})" if scoring else ""),
+        )
+    if not hasattr(vocabulary, "idf_"):
+        raise InputError(None, "the given vocabulary is not fitted")
+    return replace(config, branching=int(vocabulary.branching), levels=int(vocabulary.levels))
+
+
+def _check_vocabulary_fits(vocabulary: VocabularyTree, features: FeatureSet, seq: Sequence) -> None:
+    width = features.descriptors.shape[1]
+    if vocabulary.binary_ != features.binary or vocabulary.n_features_in_ != width:
+        kind = {True: "binary", False: "float"}
+        raise InputError(
+            seq.source or None,
+            f"the vocabulary was trained on {kind[vocabulary.binary_]} descriptors of width "
+            f"{vocabulary.n_features_in_}, this build's detector gives "
+            f"{kind[features.binary]} descriptors of width {width}: use the detector the "
+            "vocabulary was trained with (--detector)",
+        )
+
+
 def build_map_timed(
     seq: Sequence,
     config: MapConfig = MapConfig(),
     *,
     features: FeatureSet | None = None,
     cache_dir: Path | None = None,
+    vocabulary: VocabularyTree | None = None,
     quiet: bool = False,
 ) -> BuildResult:
     """:func:`build_map` that also reports the seconds spent in each stage."""
     _check_sequence(seq, config)
+    if vocabulary is not None:
+        config = _with_vocabulary(config, vocabulary)
     if config.merge == "none" and config.community_signature == "colour-histogram":
         warnings.warn(
             "colour-histogram communities are coarse by design and need the odometry merge to "
@@ -472,8 +503,12 @@ def build_map_timed(
     own_graph = config.community_signature in ("", config.signature)
     bow = _bow_signature(config, quiet) if config.signature == "tfidf-bow" else None
     if bow is not None and bow.scoring == "balaska":
-        # one descent of the tree serves the IDF and the vectors
-        signatures, words = bow.fit_transform_words(FrameData(seq, features))
+        if vocabulary is not None:  # a given tree: its words and IDF, nothing trained
+            _check_vocabulary_fits(vocabulary, features, seq)
+            bow.vocabulary_ = vocabulary
+            signatures, words = bow.transform_words(FrameData(seq, features))
+        else:  # one descent of the tree serves the IDF and the vectors
+            signatures, words = bow.fit_transform_words(FrameData(seq, features))
         vocab = bow.vocabulary_
         lap("vocabulary+bow")
         if own_graph and config.graph == "dense":
@@ -581,6 +616,7 @@ def build_map(
     *,
     features: FeatureSet | None = None,
     cache_dir: Path | None = None,
+    vocabulary: VocabularyTree | None = None,
     quiet: bool = False,
 ) -> TopoMap:
     """Build the topological map of ``seq``.
@@ -593,6 +629,12 @@ def build_map(
     features : FeatureSet or None
         Precomputed features (else extracted, cached in ``cache_dir`` when given).
     cache_dir : Path or None
+    vocabulary : VocabularyTree or None
+        A trained tree to use as it is (its words and IDF; e.g. another map's
+        ``vocabulary``, or :func:`topomap.io.mapfile.load_vocabulary`) instead of training
+        one: maps sharing a vocabulary have comparable signatures. The stored config records
+        the tree's ``branching`` and ``levels``. Needs the tfidf-bow node descriptor and the
+        detector the tree was trained with.
     quiet : bool
         No progress bars.
 
@@ -608,7 +650,9 @@ def build_map(
     >>> len(m) == 120 and m.n_regions >= 1
     True
     """
-    return build_map_timed(seq, config, features=features, cache_dir=cache_dir, quiet=quiet).map
+    return build_map_timed(
+        seq, config, features=features, cache_dir=cache_dir, vocabulary=vocabulary, quiet=quiet
+    ).map
 
 
 def with_overrides(config: MapConfig, **overrides: Any) -> MapConfig:

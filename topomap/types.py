@@ -195,6 +195,35 @@ class FeatureSet:
         """(M,) int64 frame index of every descriptor row."""
         return np.repeat(np.arange(len(self), dtype=np.int64), self.counts())
 
+    def subset(self, index: np.ndarray) -> FeatureSet:
+        """The features of frames ``index`` ((K,) int, in that order).
+
+        Examples
+        --------
+        >>> z = np.zeros((3, 2), np.float32)
+        >>> fs = FeatureSet(z, z[:, 0], np.arange(3, dtype=np.uint8)[:, None], np.array([0, 1, 3]),
+        ...                 True)
+        >>> sub = fs.subset(np.array([1]))
+        >>> sub.offsets.tolist(), sub.descriptors[:, 0].tolist()
+        ([0, 2], [1, 2])
+        """
+        idx = np.asarray(index, dtype=np.int64).reshape(-1)
+        counts = self.counts()[idx]
+        offsets = np.zeros(len(idx) + 1, np.int64)
+        np.cumsum(counts, out=offsets[1:])
+        # the rows of every picked frame, in the order of idx
+        rows = np.repeat(self.offsets[idx] - offsets[:-1], counts) + np.arange(offsets[-1])
+        return FeatureSet(
+            keypoints=self.keypoints[rows],
+            responses=self.responses[rows],
+            descriptors=self.descriptors[rows],
+            offsets=offsets,
+            binary=self.binary,
+            sizes=None if self.sizes is None else self.sizes[rows],
+            histograms=None if self.histograms is None else self.histograms[idx],
+            image_sizes=None if self.image_sizes is None else self.image_sizes[idx],
+        )
+
 
 @dataclass(frozen=True)
 class TopoMap:
@@ -248,6 +277,10 @@ class TopoMap:
     image_size : (int, int) or None
         Width and height in pixels of the mapping frames (None: unknown or mixed); queries
         of another size match the map's features poorly.
+    sessions : tuple of dict
+        The traverses of a map extended session by session (``topomap.sessions``): source,
+        first frame, frame count, time span and the alignment of each session's odometry to
+        the map's frame; empty for a map built in one batch (one session).
     """
 
     names: tuple[str, ...]
@@ -271,6 +304,7 @@ class TopoMap:
     source: str = ""
     signature_state: tuple[dict, dict] | None = None
     image_size: tuple[int, int] | None = None
+    sessions: tuple[dict, ...] = ()
 
     def __repr__(self) -> str:
         # a summary: the default dataclass repr would print every array (~100 kB)

@@ -879,6 +879,26 @@ class VocabularyTree:
         off = _as_offsets(offsets, len(x))
         return self._tfidf(_word_counts(self._descend(x), off, self.n_words_))
 
+    def transform_words(
+        self, descriptors: np.ndarray, offsets: np.ndarray
+    ) -> tuple[sp.csr_matrix, np.ndarray]:
+        """:meth:`transform` and every descriptor's word ((M,) int64, = :meth:`words`), in one
+        descent of the tree.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> x = np.array([[0.0], [0.1], [5.0], [5.1], [9.0], [9.1]], np.float32)
+        >>> voc = VocabularyTree(branching=3, levels=1).fit(x, [0, 2, 4, 6])
+        >>> v, w = voc.transform_words(x, [0, 3, 6])
+        >>> bool((v != voc.transform(x, [0, 3, 6])).nnz == 0), w.tolist() == voc.words(x).tolist()
+        (True, True)
+        """
+        x = self._check_query(descriptors)
+        off = _as_offsets(offsets, len(x))
+        words = self._descend(x)
+        return self._tfidf(_word_counts(words, off, self.n_words_)), words
+
     def _tfidf(self, wc: _WordCounts) -> sp.csr_matrix:
         """:meth:`transform` from the images' word counts."""
         n_images = len(wc.sizes)

@@ -52,6 +52,7 @@ _META_KEYS = _REQUIRED_META | {
     "vocabulary",
     "signature_state",
     "image_size",
+    "sessions",
 }
 # the arrays: fixed names, then groups by prefix (a fitted object's own arrays)
 _REQUIRED_ARRAYS = (
@@ -140,6 +141,8 @@ def save_map(topo: TopoMap, path: str | Path) -> Path:
     }
     if topo.image_size is not None:
         meta["image_size"] = [int(v) for v in topo.image_size]
+    if topo.sessions:  # a map built in one batch stores none (the bytes of such maps stay)
+        meta["sessions"] = [dict(x) for x in topo.sessions]
     save_bundle(path, kind=MAP_KIND, version=MAP_VERSION, meta=meta, arrays=arrays)
     return path
 
@@ -254,7 +257,46 @@ def _check_meta(meta: dict[str, Any]) -> int:
             raise InputError(None, "image_size must be null or [width, height]")
         for key, v in zip(("width", "height"), size, strict=True):
             meta_int({key: v}, key, 1, _MAX_IMAGE_SIDE, what="image_size")
+    if meta.get("sessions") is not None:
+        _check_sessions(meta["sessions"], n)
     return n
+
+
+_SESSION_KEYS = frozenset(("source", "start", "frames", "t0", "t1", "alignment"))
+_ALIGNMENT_KEYS = frozenset(("theta", "translation", "matches", "inliers", "rms"))
+
+
+def _number(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and bool(np.isfinite(v))
+
+
+def _check_sessions(sessions: object, n: int) -> None:
+    """Sessions: a list of objects covering the frames in order, each with its alignment."""
+    if not isinstance(sessions, list) or not sessions:
+        raise InputError(None, "sessions must be a non-empty list")
+    start = 0
+    for i, x in enumerate(sessions):
+        if not isinstance(x, dict) or set(x) != _SESSION_KEYS:
+            raise InputError(None, f"session {i} must be an object of {sorted(_SESSION_KEYS)}")
+        if not isinstance(x["source"], str):
+            raise InputError(None, f"session {i}: source must be a string")
+        meta_int(x, "start", start, start, what=f"session {i}")
+        meta_int(x, "frames", 1, n - start, what=f"session {i}")
+        if not (_number(x["t0"]) and _number(x["t1"])):
+            raise InputError(None, f"session {i}: t0 and t1 must be finite numbers")
+        a = x["alignment"]
+        if not isinstance(a, dict) or set(a) != _ALIGNMENT_KEYS:
+            raise InputError(None, f"session {i}: alignment must have {sorted(_ALIGNMENT_KEYS)}")
+        t = a["translation"]
+        if not (isinstance(t, list) and len(t) == 2 and all(_number(v) for v in t)):
+            raise InputError(None, f"session {i}: alignment translation must be [x, y]")
+        if not (_number(a["theta"]) and _number(a["rms"])):
+            raise InputError(None, f"session {i}: alignment theta and rms must be numbers")
+        meta_int(a, "matches", 0, n, what=f"session {i} alignment")
+        meta_int(a, "inliers", 0, n, what=f"session {i} alignment")
+        start += int(x["frames"])
+    if start != n:
+        raise InputError(None, f"the sessions cover {start} frames of {n}")
 
 
 def _groups(names: Iterable[str]) -> dict[str, dict[str, str]]:
@@ -441,6 +483,7 @@ def _assemble(path: Path, meta: dict[str, Any], a: dict[str, np.ndarray]) -> Top
         source=str(meta.get("source", "")),
         signature_state=signature_state,
         image_size=None if size is None else (int(size[0]), int(size[1])),
+        sessions=tuple(dict(x) for x in meta.get("sessions") or ()),
     )
 
 
@@ -504,6 +547,30 @@ def load_vocabulary(path: str | Path, *, limits: BundleLimits | None = None) -> 
         path, kind=VOCABULARY_KIND, version=VOCABULARY_VERSION, limits=limits, check=layout
     )
     return VocabularyTree.from_arrays(meta, arrays, path=path)
+
+
+def read_vocabulary(path: str | Path, *, limits: BundleLimits | None = None) -> VocabularyTree:
+    """The vocabulary tree of a vocabulary file or of a map file (the map's own tree).
+
+    Raises
+    ------
+    MapFileError
+        Neither file kind, a damaged file, or a map without a vocabulary tree (a map whose
+        node descriptor is not tfidf-bow).
+    """
+    path = Path(path)
+    try:
+        return load_vocabulary(path, limits=limits)
+    except MapFileError as exc:
+        text = str(exc)
+        if f"not a topomap {VOCABULARY_KIND} file" not in text or repr(MAP_KIND) not in text:
+            raise
+    topo = load_map(path, limits=limits)
+    if topo.vocabulary is None:
+        raise MapFileError(
+            path, "this map has no vocabulary tree (its node descriptor is not tfidf-bow)"
+        )
+    return topo.vocabulary
 
 
 EXPORT_FORMATS = ("graphml", "json", "tum")

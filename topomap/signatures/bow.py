@@ -183,6 +183,12 @@ class TfidfBowSignature:
         self.vocabulary_ = tree
         return vectors, words
 
+    def transform_words(self, data: FrameData) -> tuple[sp.csr_matrix, np.ndarray]:
+        """:meth:`transform` and every descriptor's word ((M,) int64), one descent of the tree
+        (what a map build with a given vocabulary uses)."""
+        fs = self._features(data)
+        return self._vocabulary().transform_words(fs.descriptors, fs.offsets)
+
     def transform(self, data: FrameData) -> sp.csr_matrix:
         """(N, n_words) CSR float32, L2-normalised TF-IDF rows (zero rows: no features)."""
         fs = self._features(data)

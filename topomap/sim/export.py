@@ -86,6 +86,7 @@ def simulate(
     motion: Motion | None = None,
     odometry: OdometryNoise | None = None,
     overwrite: bool = False,
+    skip: tuple[str, ...] = (),
     quiet: bool = False,
 ) -> Path:
     """Render one run of the synthetic world into a topomap sequence folder.
@@ -119,6 +120,9 @@ def simulate(
         :class:`OdometryNoise`); pass :data:`NO_ODOMETRY_NOISE` for perfect odometry.
     overwrite : bool
         Replace ``out_dir`` if it holds a previous topomap sequence (never another folder).
+    skip : tuple of str
+        Rooms of the embedded building's route the run does not enter (e.g. ``("KT",)``: a
+        mapping run that misses the kitchen, which a later run then visits).
     quiet : bool
         No progress bar.
 
@@ -168,15 +172,19 @@ def simulate(
     world = build_world(world_seed, building)
     camera = Camera(width=width, height=height)
     renderer = Renderer(world, camera)
-    traj: Trajectory = plan_trajectory(
-        world.plan,
-        frames,
-        seed=seed,
-        traverse=traverse,
-        motion=motion,
-        odometry=odometry,
-        clearance_fn=world.clearance,
-    )
+    try:
+        traj: Trajectory = plan_trajectory(
+            world.plan,
+            frames,
+            seed=seed,
+            traverse=traverse,
+            motion=motion,
+            odometry=odometry,
+            clearance_fn=world.clearance,
+            skip=tuple(skip),
+        )
+    except ValueError as exc:
+        raise InputError(None, str(exc)) from None
     digits = max(6, len(str(frames - 1)))
     names = [f"{i:0{digits}d}" for i in range(frames)]
 

@@ -313,6 +313,7 @@ def plan_trajectory(
     route: tuple[str, ...] = ROUTE,
     clearance: float = 0.3,
     clearance_fn: Callable[[float, float], float] | None = None,
+    skip: tuple[str, ...] = (),
 ) -> Trajectory:
     """Sample ``frames`` frames, evenly in time, from run ``(seed, traverse)`` of the route.
 
@@ -325,7 +326,8 @@ def plan_trajectory(
     The embedded building (``plan.name == "freiburg"``) follows ``route``; any other plan
     gets a route of its own for each run (:func:`topomap.sim.routes.plan_route`: every
     corridor driven both ways, every room visited, some twice), drawn from
-    ``(seed, traverse)``.
+    ``(seed, traverse)``. ``skip`` leaves rooms of the embedded building's route out (a run
+    that never enters them, e.g. a mapping run that misses a room a later run visits).
 
     Examples
     --------
@@ -340,6 +342,16 @@ def plan_trajectory(
     odometry = odometry or OdometryNoise()
     rng = np.random.default_rng([seed, traverse, 1])
     jitter = motion.path_jitter
+    if skip:
+        if plan.name != "freiburg":
+            raise ValueError("skip is only supported on the embedded building's route")
+        rooms = {v.lstrip("-") for v in route}
+        unknown = sorted(set(skip) - rooms)
+        if unknown:
+            raise ValueError(f"cannot skip {unknown}: the route visits {sorted(rooms)}")
+        route = tuple(v for v in route if v.lstrip("-") not in set(skip))
+        if not route:
+            raise ValueError("skip leaves no room on the route")
     visits = tuple(route)
     for _ in range(6):
         if plan.name == "freiburg":

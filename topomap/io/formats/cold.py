@@ -9,13 +9,13 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.io.formats.common import (
+    Frames,
     SequenceReader,
     assemble,
     check_finite,
     check_increasing,
-    list_images,
-    locate_images,
     planar,
+    read_located,
 )
 from topomap.io.labels import frame_name, read_label_lines
 from topomap.types import Sequence
@@ -79,36 +79,27 @@ def read_cold_folder(
     >>> s.timestamps.tolist(), s.positions.tolist(), s.headings.tolist()
     ([2.5, 10.0], [[1.0, -2.0, 0.0], [3.0, 4.0, 0.0]], [0.5, -0.1])
     """
-    root, image_dir = locate_images(path)
-    paths = list_images(image_dir)
-    parsed = []
-    for p in paths:
-        pose = parse_cold_name(p.name)
-        if pose is None:
-            raise InputError(
-                p,
-                "not a COLD file name t<time>_x<x>_y<y>_a<heading>.<ext> (fmt='folder' reads "
-                "the folder without poses)",
-            )
-        parsed.append(pose)
-    values = np.array(parsed, dtype=np.float64)
-    order = np.argsort(values[:, 0], kind="stable")
-    paths = [paths[i] for i in order]
-    values = values[order]
-    check_finite(values, image_dir, lambda i: f"file {paths[i].name}")
-    check_increasing(values[:, 0], image_dir, lambda i: f"file {paths[i].name}")
-    return assemble(
-        root=root,
-        source=Path(path),
-        image_paths=paths,
-        timestamps=values[:, 0],
-        positions=planar(values[:, 1], values[:, 2]),
-        headings=values[:, 3],
-        labels=labels,
-        masks=masks,
-        depth=depth,
-        validate=validate,
-    )
+
+    def frames_of(root: Path, image_dir: Path, paths: list[Path]) -> Frames:
+        parsed = []
+        for p in paths:
+            pose = parse_cold_name(p.name)
+            if pose is None:
+                raise InputError(
+                    p,
+                    "not a COLD file name t<time>_x<x>_y<y>_a<heading>.<ext> (fmt='folder' "
+                    "reads the folder without poses)",
+                )
+            parsed.append(pose)
+        values = np.array(parsed, dtype=np.float64)
+        order = np.argsort(values[:, 0], kind="stable")
+        paths = [paths[i] for i in order]
+        values = values[order]
+        check_finite(values, image_dir, lambda i: f"file {paths[i].name}")
+        check_increasing(values[:, 0], image_dir, lambda i: f"file {paths[i].name}")
+        return Frames(paths, values[:, 0], planar(values[:, 1], values[:, 2]), values[:, 3])
+
+    return read_located(path, frames_of, labels=labels, masks=masks, depth=depth, validate=validate)
 
 
 def read_cold_list(path: Path, *, images: Path | None = None) -> Sequence:

@@ -14,7 +14,7 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TypedDict, overload
+from typing import NamedTuple, TypedDict, overload
 
 import cv2
 import numpy as np
@@ -22,6 +22,7 @@ import numpy as np
 from topomap.errors import InputError
 from topomap.io.images import cv_path, imdecode
 from topomap.io.labels import IMAGE_SUFFIXES, frame_name, labels_for
+from topomap.io.poses import associate
 from topomap.types import Sequence
 
 # Sub-folders that hold the frames in common layouts, in order of preference: topomap, KITTI
@@ -173,6 +174,110 @@ class SequenceReader:
     takes_poses: bool
     no_sidecars: str = ""
     description: str = ""
+
+
+class Frames(NamedTuple):
+    """The frames a format found: image paths in order, their times and poses (or None)."""
+
+    image_paths: list[Path]
+    timestamps: np.ndarray
+    positions: np.ndarray | None = None
+    headings: np.ndarray | None = None
+
+
+def read_located(
+    path: Path,
+    frames_of: Callable[[Path, Path, list[Path]], Frames],
+    *,
+    labels: Path | None = None,
+    masks: Path | None = None,
+    depth: Path | None = None,
+    validate: bool = False,
+) -> Sequence:
+    """The sequence of the images :func:`locate_images` finds for ``path``.
+
+    ``frames_of(root, image_dir, paths)`` orders the image paths (natural name order) and
+    gives their times and poses; the sidecars of ``root`` are attached (:func:`assemble`).
+
+    Examples
+    --------
+    >>> import tempfile, cv2, numpy as np
+    >>> d = Path(tempfile.mkdtemp())
+    >>> for n in ("b", "a"):
+    ...     _ = cv2.imwrite(str(d / f"{n}.png"), np.zeros((4, 4), np.uint8))
+    >>> s = read_located(d, lambda root, image_dir, paths: Frames(paths, np.array([5.0, 7.0])))
+    >>> s.names, s.timestamps.tolist()
+    (('a', 'b'), [5.0, 7.0])
+    """
+    root, image_dir = locate_images(path)
+    frames = frames_of(root, image_dir, list_images(image_dir))
+    return assemble(
+        root=root,
+        source=Path(path),
+        image_paths=frames.image_paths,
+        timestamps=frames.timestamps,
+        positions=frames.positions,
+        headings=frames.headings,
+        labels=labels,
+        masks=masks,
+        depth=depth,
+        validate=validate,
+    )
+
+
+def check_unmatched(unmatched: str) -> None:
+    """Refuse an ``unmatched`` policy (frames without a pose) other than "error" or "drop".
+
+    Examples
+    --------
+    >>> check_unmatched("drop")
+    >>> check_unmatched("keep")
+    Traceback (most recent call last):
+    ...
+    topomap.errors.InputError: unmatched must be 'error' or 'drop', got 'keep'
+    """
+    if unmatched not in ("error", "drop"):
+        raise InputError(None, f"unmatched must be 'error' or 'drop', got {unmatched!r}")
+
+
+def match_times(
+    times: np.ndarray,
+    reference: np.ndarray,
+    max_time_diff: float,
+    unmatched: str,
+    path: Path,
+    lost: Callable[[int, float, int], str],
+    empty: str,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(kept frames, their ``reference`` rows): the pose nearest in time of every frame.
+
+    A frame with no ``reference`` time within ``max_time_diff`` is an error when
+    ``unmatched == "error"``, ``lost(frame, gap in seconds, frames unmatched)`` its message
+    (about ``path``); with "drop" it is left out, and ``empty`` is the message when no frame is
+    left.
+
+    Examples
+    --------
+    >>> keep, rows = match_times(
+    ...     np.array([0.0, 5.0, 1.01]), np.array([0.0, 1.0]), 0.05, "drop", Path("poses.txt"),
+    ...     lambda i, dt, n: f"frame {i} is {dt} s away", "no frame has a pose")
+    >>> keep.tolist(), rows.tolist()
+    ([0, 2], [0, 1])
+    >>> _ = match_times(np.array([5.0]), np.array([0.0]), 0.05, "error", Path("poses.txt"),
+    ...     lambda i, dt, n: f"frame {i} is {dt} s away", "no frame has a pose")
+    Traceback (most recent call last):
+    ...
+    topomap.errors.InputError: poses.txt: frame 0 is 5.0 s away
+    """
+    index, dt = associate(times, reference, max_time_diff)
+    missing = np.flatnonzero(index < 0)
+    if missing.size and unmatched == "error":
+        i = int(missing[0])
+        raise InputError(path, lost(i, float(dt[i]), int(missing.size)))
+    keep = np.flatnonzero(index >= 0)
+    if keep.size == 0:
+        raise InputError(path, empty)
+    return keep, index[keep]
 
 
 def assemble(

@@ -9,12 +9,11 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.io.formats.common import (
+    Frames,
     SequenceReader,
-    assemble,
     check_increasing,
-    list_images,
-    locate_images,
     parse_number,
+    read_located,
 )
 from topomap.io.labels import frame_name
 from topomap.io.tables import read_csv_rows
@@ -188,22 +187,12 @@ def read_csv_sequence(
     >>> read_csv_sequence(d).positions[:, 0].tolist()
     [0.0, 1.0]
     """
-    root, image_dir = locate_images(path)
-    paths = list_images(image_dir)
-    pose_file = Path(poses) if poses is not None else root / "poses.csv"
-    timestamps, positions, headings = poses_by_name(read_pose_csv(pose_file), paths)
-    return assemble(
-        root=root,
-        source=Path(path),
-        image_paths=paths,
-        timestamps=timestamps,
-        positions=positions,
-        headings=headings,
-        labels=labels,
-        masks=masks,
-        depth=depth,
-        validate=validate,
-    )
+
+    def frames_of(root: Path, image_dir: Path, paths: list[Path]) -> Frames:
+        pose_file = Path(poses) if poses is not None else root / "poses.csv"
+        return Frames(paths, *poses_by_name(read_pose_csv(pose_file), paths))
+
+    return read_located(path, frames_of, labels=labels, masks=masks, depth=depth, validate=validate)
 
 
 #: ``fmt="csv"`` of :func:`topomap.io.sequences.read_sequence`

@@ -38,8 +38,15 @@ from pathlib import Path
 import numpy as np
 
 from topomap.errors import InputError
-from topomap.io.formats.common import ReadOptions, SequenceReader, assemble, check_increasing
-from topomap.io.poses import associate, heading_from_rotation, quaternion_to_rotation
+from topomap.io.formats.common import (
+    ReadOptions,
+    SequenceReader,
+    assemble,
+    check_increasing,
+    check_unmatched,
+    match_times,
+)
+from topomap.io.poses import heading_from_rotation, quaternion_to_rotation
 from topomap.io.tables import read_csv_rows
 from topomap.types import Sequence
 
@@ -116,8 +123,7 @@ def read_euroc(
         Check every image up front.
     """
     path = Path(path)
-    if unmatched not in ("error", "drop"):
-        raise InputError(None, f"unmatched must be 'error' or 'drop', got {unmatched!r}")
+    check_unmatched(unmatched)
     mav = find_euroc_root(path)
     if mav is None or not (mav / camera / "data.csv").is_file():
         raise InputError(path, f"not a EuRoC / ASL folder (no mav0/{camera}/data.csv)")
@@ -153,20 +159,20 @@ def read_euroc(
         order = np.argsort(pt, kind="stable")
         ref = np.asarray(pt, dtype=np.float64)[order] / 1e9
         arr = np.asarray(values, dtype=np.float64)[order]
-        index, dt = associate(times, ref, max_time_diff)
-        lost = np.flatnonzero(index < 0)
-        if lost.size and unmatched == "error":
-            i = int(lost[0])
-            raise InputError(
-                pose_file,
-                f"no pose within {max_time_diff} s of frame {stamps[i]} (nearest {dt[i]:.6g} s "
-                f"away); {lost.size} of {len(times)} frames unmatched (unmatched='drop' leaves "
-                "them out)",
-            )
-        keep = np.flatnonzero(index >= 0)
-        if keep.size == 0:
-            raise InputError(pose_file, f"no frame is within {max_time_diff} s of a pose")
-        picked = arr[index[keep]]
+        keep, index = match_times(
+            times,
+            ref,
+            max_time_diff,
+            unmatched,
+            pose_file,
+            lambda i, dt, lost: (
+                f"no pose within {max_time_diff} s of frame {stamps[i]} (nearest {dt:.6g} s "
+                f"away); {lost} of {len(times)} frames unmatched (unmatched='drop' leaves "
+                "them out)"
+            ),
+            f"no frame is within {max_time_diff} s of a pose",
+        )
+        picked = arr[index]
         positions = picked[:, :3]
         if has_q:
             wxyz = picked[:, 3:7]

@@ -6,12 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from topomap.io.formats.common import (
-    SequenceReader,
-    assemble,
-    list_images,
-    locate_images,
-)
+from topomap.io.formats.common import Frames, SequenceReader, read_located
 from topomap.types import Sequence
 
 
@@ -39,13 +34,9 @@ def read_image_folder(
     >>> s.names, s.timestamps.tolist(), s.positions
     (('a', 'b'), [0.0, 1.0], None)
     """
-    root, image_dir = locate_images(path)
-    paths = list_images(image_dir)
-    return assemble(
-        root=root,
-        source=Path(path),
-        image_paths=paths,
-        timestamps=np.arange(len(paths), dtype=np.float64),
+    return read_located(
+        path,
+        lambda root, image_dir, paths: Frames(paths, np.arange(len(paths), dtype=np.float64)),
         labels=labels,
         masks=masks,
         depth=depth,

@@ -8,12 +8,11 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.io.formats.common import (
+    Frames,
     SequenceReader,
-    assemble,
     check_increasing,
-    list_images,
-    locate_images,
     numeric_rows,
+    read_located,
 )
 from topomap.io.poses import (
     kitti_to_topomap,
@@ -74,39 +73,30 @@ def read_kitti(
     >>> read_kitti(d).positions.tolist()
     [[0.0, 0.0, 0.0], [0.0, 5.0, 0.0]]
     """
-    root, image_dir = locate_images(path)
-    paths = list_images(image_dir)
-    pose_file = Path(poses) if poses is not None else root / "poses.txt"
-    if not pose_file.is_file():
-        raise InputError(pose_file, "KITTI pose file does not exist")
-    transforms = read_kitti_poses(pose_file)
-    if len(transforms) != len(paths):
-        raise InputError(
-            pose_file,
-            f"{len(transforms)} poses for {len(paths)} images in {image_dir} (KITTI needs one "
-            "pose per image, in name order)",
-        )
-    positions, headings = kitti_to_topomap(transforms)
-    time_file = Path(times) if times is not None else root / "times.txt"
-    timestamps = np.arange(len(paths), dtype=np.float64)
-    if times is not None or time_file.is_file():
-        values, lines = numeric_rows(time_file, 1, "a time in seconds")
-        if len(values) != len(paths):
-            raise InputError(time_file, f"{len(values)} times for {len(paths)} images")
-        timestamps = values[:, 0].copy()
-        check_increasing(timestamps, time_file, lambda i: f"line {lines[i]}")
-    return assemble(
-        root=root,
-        source=Path(path),
-        image_paths=paths,
-        timestamps=timestamps,
-        positions=positions,
-        headings=headings,
-        labels=labels,
-        masks=masks,
-        depth=depth,
-        validate=validate,
-    )
+
+    def frames_of(root: Path, image_dir: Path, paths: list[Path]) -> Frames:
+        pose_file = Path(poses) if poses is not None else root / "poses.txt"
+        if not pose_file.is_file():
+            raise InputError(pose_file, "KITTI pose file does not exist")
+        transforms = read_kitti_poses(pose_file)
+        if len(transforms) != len(paths):
+            raise InputError(
+                pose_file,
+                f"{len(transforms)} poses for {len(paths)} images in {image_dir} (KITTI needs "
+                "one pose per image, in name order)",
+            )
+        positions, headings = kitti_to_topomap(transforms)
+        time_file = Path(times) if times is not None else root / "times.txt"
+        timestamps = np.arange(len(paths), dtype=np.float64)
+        if times is not None or time_file.is_file():
+            values, lines = numeric_rows(time_file, 1, "a time in seconds")
+            if len(values) != len(paths):
+                raise InputError(time_file, f"{len(values)} times for {len(paths)} images")
+            timestamps = values[:, 0].copy()
+            check_increasing(timestamps, time_file, lambda i: f"line {lines[i]}")
+        return Frames(paths, timestamps, positions, headings)
+
+    return read_located(path, frames_of, labels=labels, masks=masks, depth=depth, validate=validate)
 
 
 #: ``fmt="kitti"`` of :func:`topomap.io.sequences.read_sequence`

@@ -46,9 +46,16 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.io.featurecache import default_cache_dir
-from topomap.io.formats.common import ReadOptions, SequenceReader, assemble, check_increasing
+from topomap.io.formats.common import (
+    ReadOptions,
+    SequenceReader,
+    assemble,
+    check_increasing,
+    check_unmatched,
+    match_times,
+)
 from topomap.io.images import imdecode
-from topomap.io.poses import associate, heading_from_rotation, quaternion_to_rotation
+from topomap.io.poses import heading_from_rotation, quaternion_to_rotation
 from topomap.types import Sequence
 
 __all__ = [
@@ -287,8 +294,7 @@ def read_rosbag(
         Check every decoded frame file up front.
     """
     path = Path(path)
-    if unmatched not in ("error", "drop"):
-        raise InputError(None, f"unmatched must be 'error' or 'drop', got {unmatched!r}")
+    check_unmatched(unmatched)
     reader = _reader(path)
     try:
         img_con = _pick(reader, path, image_topic, IMAGE_TYPES, "image")
@@ -373,19 +379,20 @@ def read_rosbag(
         if pt:
             order = np.argsort(pt, kind="stable")
             ref = np.asarray(pt, dtype=np.float64)[order] / 1e9
-            index, dt = associate(times, ref, max_time_diff)
-            lost = np.flatnonzero(index < 0)
-            if lost.size and unmatched == "error":
-                raise InputError(
-                    path,
-                    f"frame {lost[0]:06d}: no pose within {max_time_diff} s on "
-                    f"{pose_name} (nearest {dt[lost[0]]:.3f} s; unmatched='drop' leaves "
-                    f"such frames out)",
-                )
-            keep = np.flatnonzero(index >= 0)
-            if keep.size == 0:
-                raise InputError(path, f"no frame has a pose within {max_time_diff} s")
-            sel = order[index[keep]]
+            keep, index = match_times(
+                times,
+                ref,
+                max_time_diff,
+                unmatched,
+                path,
+                lambda i, dt, lost: (
+                    f"frame {i:06d}: no pose within {max_time_diff} s on "
+                    f"{pose_name} (nearest {dt:.3f} s; unmatched='drop' leaves "
+                    f"such frames out)"
+                ),
+                f"no frame has a pose within {max_time_diff} s",
+            )
+            sel = order[index]
             positions = np.asarray(xyz, dtype=np.float64)[sel]
             q = np.asarray(quat, dtype=np.float64)[sel]
             if (np.linalg.norm(q, axis=1) < 1e-9).any():

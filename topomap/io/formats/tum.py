@@ -12,16 +12,17 @@ from topomap.io.formats.common import (
     SequenceReader,
     assemble,
     check_increasing,
+    check_unmatched,
     data_lines,
     first_row_width,
     list_images,
     locate_images,
+    match_times,
     numeric_rows,
     parse_number,
 )
 from topomap.io.labels import frame_name
 from topomap.io.poses import (
-    associate,
     heading_from_rotation,
     quaternion_to_rotation,
 )
@@ -151,8 +152,7 @@ def read_tum(
     >>> s.timestamps.tolist(), s.positions[:, :2].tolist(), np.round(s.headings, 6).tolist()
     ([1.0, 2.0], [[1.0, 2.0], [3.0, 4.0]], [0.0, 3.141593])
     """
-    if unmatched not in ("error", "drop"):
-        raise InputError(None, f"unmatched must be 'error' or 'drop', got {unmatched!r}")
+    check_unmatched(unmatched)
     root, image_dir = locate_images(path)
     traj_file = Path(trajectory) if trajectory is not None else _find_tum_trajectory(root)
     ref_t, xyz, quats = read_tum_trajectory(traj_file)
@@ -165,20 +165,19 @@ def read_tum(
         img_t, paths, where = _timestamp_named_images(image_dir)
         source_of_times = image_dir
     check_increasing(img_t, source_of_times, where)
-    index, dt = associate(img_t, ref_t, max_time_diff)
-    lost = np.flatnonzero(index < 0)
-    if lost.size and unmatched == "error":
-        i = lost[0]
-        raise InputError(
-            traj_file,
+    keep, index = match_times(
+        img_t,
+        ref_t,
+        max_time_diff,
+        unmatched,
+        traj_file,
+        lambda i, dt, lost: (
             f"no pose within {max_time_diff} s of image {paths[i].name} (t = {float(img_t[i])!r}, "
-            f"nearest pose {dt[i]:.6g} s away); {lost.size} of {len(paths)} images unmatched "
-            "(raise max_time_diff, or unmatched='drop' to leave them out)",
-        )
-    keep = np.flatnonzero(index >= 0)
-    if keep.size == 0:
-        raise InputError(traj_file, f"no image is within {max_time_diff} s of a pose")
-    index = index[keep]
+            f"nearest pose {dt:.6g} s away); {lost} of {len(paths)} images unmatched "
+            "(raise max_time_diff, or unmatched='drop' to leave them out)"
+        ),
+        f"no image is within {max_time_diff} s of a pose",
+    )
     return assemble(
         root=root,
         source=Path(path),

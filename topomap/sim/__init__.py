@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from topomap.sim.conditions import CONDITIONS, Condition, get_condition
-from topomap.sim.export import simulate
+from topomap.sim.export import simulate, trajectory
 from topomap.sim.plan import Box, Door, FloorPlan, Room, Segment, freiburg_plan
 from topomap.sim.render import Camera, Renderer, View
 from topomap.sim.textures import CLASSES
@@ -43,7 +43,6 @@ from topomap.sim.trajectory import (
     Motion,
     OdometryNoise,
     Trajectory,
-    plan_trajectory,
 )
 from topomap.sim.world import World, build_world
 
@@ -78,37 +77,6 @@ __all__ = [
     "simulate",
     "trajectory",
 ]
-
-
-def trajectory(
-    world: World,
-    frames: int = 1600,
-    *,
-    seed: int = 0,
-    traverse: int = 0,
-    motion: Motion | None = None,
-    odometry: OdometryNoise | None = None,
-) -> Trajectory:
-    """Run (``seed``, ``traverse``) of the robot through ``world``, sampled at ``frames`` frames.
-
-    The whole route is always driven (about 110 m in about 310 s); ``frames`` sets the frame
-    rate (1600 frames is about 5 Hz, as in COLD).
-
-    Examples
-    --------
-    >>> run = trajectory(build_world(), 200, seed=3, traverse=1)
-    >>> len(run), run.poses.shape, sorted(set(run.labels))
-    (200, (200, 3), ['1PO', '2PO', 'CR', 'KT', 'PA', 'ST', 'TL'])
-    """
-    return plan_trajectory(
-        world.plan,
-        frames,
-        seed=seed,
-        traverse=traverse,
-        motion=motion,
-        odometry=odometry,
-        clearance_fn=world.clearance,
-    )
 
 
 def plot_world(*args: Any, **kwargs: Any) -> Figure:

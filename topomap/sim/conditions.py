@@ -9,6 +9,7 @@ sequences show.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Any
 
 from topomap.errors import InputError
 
@@ -62,50 +63,26 @@ class Condition:
         return asdict(self)
 
 
-CONDITIONS: dict[str, Condition] = {
-    "cloudy": Condition(
-        "cloudy",
-        daylight=0.62,
-        lamps=0.3,
-        sun=0.0,
-        window=1.0,
-        lamp_radiance=1.25,
-        directional=0.06,
-        exposure=1.0,
-        cast=(0.96, 1.0, 1.06),
-        gamma=1.0,
-        noise=2.0,
-        blur=0.0,
-    ),
-    "sunny": Condition(
-        "sunny",
-        daylight=0.8,
-        lamps=0.1,
-        sun=0.6,
-        window=1.7,
-        lamp_radiance=1.1,
-        directional=0.16,
-        exposure=1.15,
-        cast=(1.08, 1.0, 0.88),
-        gamma=0.88,
-        noise=1.5,
-        blur=0.0,
-    ),
-    "night": Condition(
-        "night",
-        daylight=0.0,
-        lamps=0.7,
-        sun=0.0,
-        window=0.12,
-        lamp_radiance=1.6,
-        directional=0.03,
-        exposure=0.9,
-        cast=(1.12, 0.96, 0.72),
-        gamma=1.18,
-        noise=3.5,
-        blur=0.5,
-    ),
-}
+def _presets(name: tuple[str, ...], **fields: tuple[Any, ...]) -> dict[str, Condition]:
+    """One :class:`Condition` per ``name``: the i-th value of every field goes to the i-th."""
+    return {n: Condition(n, **{k: v[i] for k, v in fields.items()}) for i, n in enumerate(name)}
+
+
+# A column per condition, a row per field of Condition.
+CONDITIONS: dict[str, Condition] = _presets(
+    name=("cloudy", "sunny", "night"),
+    daylight=(0.62, 0.8, 0.0),
+    lamps=(0.3, 0.1, 0.7),
+    sun=(0.0, 0.6, 0.0),
+    window=(1.0, 1.7, 0.12),
+    lamp_radiance=(1.25, 1.1, 1.6),
+    directional=(0.06, 0.16, 0.03),
+    exposure=(1.0, 1.15, 0.9),
+    cast=((0.96, 1.0, 1.06), (1.08, 1.0, 0.88), (1.12, 0.96, 0.72)),
+    gamma=(1.0, 0.88, 1.18),
+    noise=(2.0, 1.5, 3.5),
+    blur=(0.0, 0.0, 0.5),
+)
 
 
 def get_condition(name: str | Condition) -> Condition:

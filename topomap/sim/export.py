@@ -24,7 +24,7 @@ from topomap.sim.conditions import get_condition
 from topomap.sim.render import Camera, Renderer
 from topomap.sim.textures import CLASSES
 from topomap.sim.trajectory import Motion, OdometryNoise, Trajectory, plan_trajectory
-from topomap.sim.world import BUILDINGS, build_world
+from topomap.sim.world import BUILDINGS, World, build_world
 
 FORMAT = "topomap-sequence"
 VERSION = 1
@@ -70,6 +70,37 @@ def _check_target(out: Path, overwrite: bool) -> bool:
     if not ours:
         raise InputError(out, "folder is not a topomap sequence; refusing to overwrite it")
     return True
+
+
+def trajectory(
+    world: World,
+    frames: int = 1600,
+    *,
+    seed: int = 0,
+    traverse: int = 0,
+    motion: Motion | None = None,
+    odometry: OdometryNoise | None = None,
+) -> Trajectory:
+    """Run (``seed``, ``traverse``) of the robot through ``world``, sampled at ``frames`` frames.
+
+    The whole route is always driven (about 110 m in about 310 s); ``frames`` sets the frame
+    rate (1600 frames is about 5 Hz, as in COLD).
+
+    Examples
+    --------
+    >>> run = trajectory(build_world(), 200, seed=3, traverse=1)
+    >>> len(run), run.poses.shape, sorted(set(run.labels))
+    (200, (200, 3), ['1PO', '2PO', 'CR', 'KT', 'PA', 'ST', 'TL'])
+    """
+    return plan_trajectory(
+        world.plan,
+        frames,
+        seed=seed,
+        traverse=traverse,
+        motion=motion,
+        odometry=odometry,
+        clearance_fn=world.clearance,
+    )
 
 
 def simulate(
@@ -168,15 +199,7 @@ def simulate(
     world = build_world(world_seed, building)
     camera = Camera(width=width, height=height)
     renderer = Renderer(world, camera)
-    traj: Trajectory = plan_trajectory(
-        world.plan,
-        frames,
-        seed=seed,
-        traverse=traverse,
-        motion=motion,
-        odometry=odometry,
-        clearance_fn=world.clearance,
-    )
+    traj = trajectory(world, frames, seed=seed, traverse=traverse, motion=motion, odometry=odometry)
     digits = max(6, len(str(frames - 1)))
     names = [f"{i:0{digits}d}" for i in range(frames)]
 

@@ -680,27 +680,15 @@ def plant(rng: np.random.Generator, w: int, h: int) -> Item:
         cx, cy = w // 2, h - ph - 4
         tip = (int(cx + np.cos(a) * length * w / h * 1.3), int(cy + np.sin(a) * length))
         c = _colour(rng, (60, 130, 50), 25)
-        cv2.ellipse(
-            rgb,
+        leaf = (
             ((cx + tip[0]) // 2, (cy + tip[1]) // 2),
             (int(length / 2), max(2, w // 14)),
             float(np.degrees(a)),
             0,
             360,
-            c,
-            -1,
-            cv2.LINE_AA,
         )
-        cv2.ellipse(
-            cls,
-            ((cx + tip[0]) // 2, (cy + tip[1]) // 2),
-            (int(length / 2), max(2, w // 14)),
-            float(np.degrees(a)),
-            0,
-            360,
-            FURNITURE,
-            -1,
-        )
+        cv2.ellipse(rgb, *leaf, c, -1, cv2.LINE_AA)
+        cv2.ellipse(cls, *leaf, FURNITURE, -1)
     return rgb, cls
 
 

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from benchcommon import add_param_option, robust_overrides
+from benchcommon import add_robust_options, robust_params
 from sklearn.metrics import adjusted_rand_score, normalized_mutual_info_score
 
 from topomap.datasets import shared_data_dir
@@ -46,11 +46,6 @@ from topomap.evaluation.simulated import (
     regions_from_communities,
 )
 from topomap.io.sequences import read_cold_list
-from topomap.merge import (
-    ROBUST_CONTACT,
-    ROBUST_DEFAULTS,
-    ROBUST_SHARE,
-)
 
 
 @dataclass(frozen=True)
@@ -185,21 +180,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--fraction", type=float, default=0.05, help="share of frames perturbed")
     ap.add_argument("--seeds", type=int, default=5, help="noise draws per sequence")
     ap.add_argument("--tolerance", type=int, default=0, help="temporal_split tolerance (frames)")
-    ap.add_argument(
-        "--share", type=float, default=ROBUST_SHARE, help="back-merge share (robust column)"
-    )
-    ap.add_argument(
-        "--contact", type=float, default=ROBUST_CONTACT, help="region split, m (robust column)"
-    )
+    add_robust_options(ap, " (robust column)")
     ap.add_argument("--threshold", type=float, default=0.78, help="paper inconsistency cut")
-    add_param_option(ap)
     ap.add_argument("--family", action="store_true", help="also run 24 over-segmentations")
     ap.add_argument("--loo", action="store_true", help="leave-one-out choice of offset_fraction")
     ap.add_argument("--json", action="store_true", help="print one JSON document instead")
     args = ap.parse_args(argv)
 
     trajs = [read_cold_lst(p) for p in _paths(args.paths)]
-    robust = {**ROBUST_DEFAULTS, **robust_overrides(args.param)}
+    robust = robust_params(args.param)
     t0 = time.perf_counter()
     doc = collect(trajs, args, robust)
     doc["seconds"] = time.perf_counter() - t0

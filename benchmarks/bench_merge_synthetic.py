@@ -58,18 +58,13 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from benchcommon import add_param_option, robust_overrides
+from benchcommon import add_robust_options, robust_overrides, robust_params
 from sklearn.metrics import adjusted_rand_score
 
 from topomap.evaluation.simulated import (
     oversegment_by_heading,
     perturb_communities,
     regions_from_communities,
-)
-from topomap.merge import (
-    ROBUST_CONTACT,
-    ROBUST_DEFAULTS,
-    ROBUST_SHARE,
 )
 from topomap.sim.buildings import random_plan
 from topomap.sim.trajectory import OdometryNoise, plan_trajectory
@@ -248,9 +243,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--world-seeds", type=int, nargs=2, default=(0, 199), metavar=("A", "B"))
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
     ap.add_argument("--refine", type=float, default=0.0, help="refine_boundaries distance (m)")
-    ap.add_argument("--share", type=float, default=ROBUST_SHARE, help="back-merge share")
-    ap.add_argument("--contact", type=float, default=ROBUST_CONTACT, help="region split (m)")
-    add_param_option(ap)
+    add_robust_options(ap)
     ap.add_argument("--compare", action="store_true", help="also the legacy robust merge")
     ap.add_argument("--json", action="store_true", help="print one JSON document instead")
     args = ap.parse_args(argv)
@@ -271,7 +264,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "refine": args.refine,
         "share": args.share,
         "contact": args.contact,
-        "robust": {**ROBUST_DEFAULTS, **params},
+        "robust": robust_params(args.param),
         "variants": {v: {name: summary(a) for name, a in row.items()} for v, row in table.items()},
         "ari": {
             v: {name: a.round(4).tolist() for name, a in row.items()} for v, row in table.items()

@@ -25,21 +25,24 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Sequence
 
 import numpy as np
 
 from topomap.datasets import shared_data_dir
 from topomap.sequence import (
+    Detection,
     IncrementalDTW,
+    PruningComparison,
     compare_pruning,
     detect_transitions,
     detected_mask,
     detection_table,
     dtw,
     histogram_intersection,
+    histogram_transitions,
     intersection_difference,
     label_changes,
-    relative_threshold,
     sequence_retrieve,
     similarity_to_difference,
     transition_curve,
@@ -132,6 +135,26 @@ CONDITIONS = {
 }
 
 
+def score_row(
+    name: str,
+    width: int,
+    det: tuple[Detection, ...],
+    labels: Sequence[str],
+    cmp: PruningComparison,
+    gap: int,
+) -> str:
+    """A test's row: detection rates, doorways found, accuracy of VTM, VTM* and VTBL."""
+    n = len(labels)
+    r = detection_table(detected_mask(det, n), transition_mask(labels, HALF_WIDTH)).rates()
+    changes = label_changes(labels)
+    found = sum(any(0 <= d.frame - c <= 2 * HALF_WIDTH + 10 for d in det) for c in changes)
+    return (
+        f"{name:<{width}} {r['tp']:>5.1f} {r['fp']:>5.1f} {r['tn']:>5.1f} {r['fn']:>5.1f} {n:>6}"
+        f"  {found}/{len(changes)}{' ' * gap}{cmp.vtm.accuracy:.3f}  {cmp.vtm_kept.accuracy:.3f}"
+        f"  {cmp.vtbl.accuracy:.3f}"
+    )
+
+
 def bench_toy(show_confusion: bool) -> None:
     world = toy_world(seed=0)
     train = toy_traverse(world, seed=1, condition=0.0)
@@ -144,20 +167,7 @@ def bench_toy(show_confusion: bool) -> None:
     tables = []
     for name, kw in CONDITIONS.items():
         test = toy_traverse(world, **kw)
-        diffs = [
-            intersection_difference(
-                histogram_intersection(train.histograms[t.start : t.stop], test.histograms)
-            )
-            for t in templates
-        ]
-        curve = transition_curve(diffs)
-        det = detect_transitions(
-            curve, threshold=relative_threshold(curve), max_detections=len(templates)
-        )
-        n = len(test.labels)
-        tab = detection_table(detected_mask(det, n), transition_mask(test.labels, HALF_WIDTH))
-        changes = label_changes(test.labels)
-        found = sum(any(0 <= d.frame - c <= 2 * HALF_WIDTH + 10 for d in det) for c in changes)
+        _, det = histogram_transitions(train.histograms, test.histograms, templates)
         cmp = compare_pruning(
             histogram_intersection,
             train.histograms,
@@ -165,14 +175,9 @@ def bench_toy(show_confusion: bool) -> None:
             test.histograms,
             test.labels,
             train_transitions=prune,
-            test_transitions=detected_mask(det, n),
+            test_transitions=detected_mask(det, len(test.labels)),
         )
-        r = tab.rates()
-        print(
-            f"{name:<30} {r['tp']:>5.1f} {r['fp']:>5.1f} {r['tn']:>5.1f} {r['fn']:>5.1f} {n:>6}"
-            f"  {found}/{len(changes)}    {cmp.vtm.accuracy:.3f}  {cmp.vtm_kept.accuracy:.3f}"
-            f"  {cmp.vtbl.accuracy:.3f}"
-        )
+        print(score_row(name, 30, det, test.labels, cmp, gap=4))
         tables.append((name, cmp))
     print("VTM* = VTM on the test frames VTBL classifies (not flagged as transitions)\n")
     if show_confusion:
@@ -222,10 +227,6 @@ def bench_sim(frames: int) -> None:
         ]
         curve = transition_curve(diffs)
         det = detect_transitions(curve, max_detections=len(templates))
-        n = len(test)
-        tab = detection_table(detected_mask(det, n), transition_mask(labels, HALF_WIDTH))
-        changes = label_changes(labels)
-        found = sum(any(0 <= d.frame - c <= 2 * HALF_WIDTH + 10 for d in det) for c in changes)
         cmp = compare_pruning(
             sad,
             train,
@@ -233,15 +234,9 @@ def bench_sim(frames: int) -> None:
             test,
             labels,
             train_transitions=transition_mask(train_labels, HALF_WIDTH),
-            test_transitions=detected_mask(det, n),
+            test_transitions=detected_mask(det, len(test)),
         )
-        r = tab.rates()
-        print(
-            f"{condition:<18} {r['tp']:>5.1f} {r['fp']:>5.1f} {r['tn']:>5.1f} {r['fn']:>5.1f}"
-            f" {n:>6}"
-            f"  {found}/{len(changes)}  {cmp.vtm.accuracy:.3f}  {cmp.vtm_kept.accuracy:.3f}"
-            f"  {cmp.vtbl.accuracy:.3f}"
-        )
+        print(score_row(condition, 18, det, labels, cmp, gap=2))
         shown = shown or (condition, cmp)
     print("VTM* = VTM on the test frames VTBL classifies (not flagged as transitions)\n")
     if shown is not None:

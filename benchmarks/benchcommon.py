@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from topomap.merge import ROBUST_DEFAULTS
+from topomap.merge import ROBUST_CONTACT, ROBUST_DEFAULTS, ROBUST_SHARE
 
 
 def add_param_option(ap: argparse.ArgumentParser) -> None:
@@ -27,3 +27,15 @@ def robust_overrides(items: list[str]) -> dict[str, float]:
             raise SystemExit(f"--param {item}: unknown; known: {', '.join(ROBUST_DEFAULTS)}")
         params[key] = float(value)
     return params
+
+
+def add_robust_options(ap: argparse.ArgumentParser, note: str = "") -> None:
+    """``--share`` and ``--contact`` (the robust merge's defaults) and ``--param``."""
+    ap.add_argument("--share", type=float, default=ROBUST_SHARE, help=f"back-merge share{note}")
+    ap.add_argument("--contact", type=float, default=ROBUST_CONTACT, help=f"region split (m){note}")
+    add_param_option(ap)
+
+
+def robust_params(items: list[str]) -> dict[str, float]:
+    """The robust merge's parameters: the defaults with the ``--param`` items applied."""
+    return {**ROBUST_DEFAULTS, **robust_overrides(items)}

@@ -23,9 +23,9 @@ from topomap.sequence import (
     dtw,
     enhance_contrast,
     histogram_intersection,
+    histogram_transitions,
     intersection_difference,
     label_changes,
-    relative_threshold,
     seqslam,
     sequence_retrieve,
     similarity_to_difference,
@@ -258,16 +258,7 @@ def _toy_run(condition: float, seed: int, **kw):
     train = toy_traverse(world, seed=1, condition=0.0)
     test = toy_traverse(world, seed=seed, condition=condition, **kw)
     templates = transition_templates(train.labels, half_width=15)
-    diffs = [
-        intersection_difference(
-            histogram_intersection(train.histograms[t.start : t.stop], test.histograms)
-        )
-        for t in templates
-    ]
-    curve = transition_curve(diffs)
-    det = detect_transitions(
-        curve, threshold=relative_threshold(curve), max_detections=len(templates)
-    )
+    curve, det = histogram_transitions(train.histograms, test.histograms, templates)
     return world, train, test, templates, curve, det
 
 

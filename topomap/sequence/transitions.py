@@ -22,6 +22,7 @@ import numpy as np
 from topomap.errors import InputError
 from topomap.evaluation.transitions import ConfusionMatrix, confusion_matrix
 from topomap.progress import progress
+from topomap.sequence.distances import histogram_intersection, intersection_difference
 from topomap.sequence.warping import BUFFER, MIN_WINDOW, IncrementalDTW
 
 #: Paper (§IV-B): two landmarks are at least 60 frames apart.
@@ -283,6 +284,54 @@ def detect_transitions(
         )
         for i in sorted(picked)
     )
+
+
+def histogram_transitions(
+    train: np.ndarray,
+    test: np.ndarray,
+    templates: Sequence[TransitionTemplate],
+    *,
+    fraction: float = 0.5,
+) -> tuple[TransitionCurve, tuple[Detection, ...]]:
+    """Transitions of a test traverse from bag-of-words histograms, with no calibration run.
+
+    Each template's frames of ``train`` are compared with ``test`` by
+    ``intersection_difference(histogram_intersection(...))``; the IV-DTW curve
+    (:func:`transition_curve`) gives at most one detection per template, below
+    :func:`relative_threshold` (``fraction`` x the median distance).
+
+    Parameters
+    ----------
+    train, test : (N_train, V), (N_test, V) array or sparse matrix
+        Histograms of the training and the test traverse.
+    templates : sequence of TransitionTemplate
+        Frame ranges of ``train`` (:func:`transition_templates`).
+    fraction : float
+        Of the curve's median distance: the detection threshold.
+
+    Returns
+    -------
+    (TransitionCurve, tuple of Detection)
+
+    Examples
+    --------
+    >>> from topomap.sequence.synthetic import toy_traverse, toy_world
+    >>> world = toy_world(seed=0)
+    >>> train, test = toy_traverse(world, seed=1), toy_traverse(world, seed=2)
+    >>> templates = transition_templates(train.labels)
+    >>> curve, found = histogram_transitions(train.histograms, test.histograms, templates)
+    >>> len(curve.distance) == len(test.labels), len(found) <= len(templates)
+    (True, True)
+    """
+    diffs = [
+        intersection_difference(histogram_intersection(train[t.start : t.stop], test))
+        for t in templates
+    ]
+    curve = transition_curve(diffs)
+    found = detect_transitions(
+        curve, threshold=relative_threshold(curve, fraction), max_detections=len(templates)
+    )
+    return curve, found
 
 
 def detected_mask(detections: Sequence[Detection], n_frames: int) -> np.ndarray:

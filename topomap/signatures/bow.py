@@ -22,7 +22,7 @@ import scipy.sparse as sp
 from topomap.errors import InputError
 from topomap.io.checks import check_shape
 from topomap.signatures.base import FrameData, cosine_similarity
-from topomap.signatures.common import frame_features, frame_masks
+from topomap.signatures.common import check_choice, frame_features, frame_masks
 from topomap.similarity import similarity_matrix
 from topomap.types import FeatureSet
 from topomap.vocabulary import VocabularyTree
@@ -125,8 +125,7 @@ class TfidfBowSignature:
         quiet: bool = True,
         node_sample: int | None = None,
     ):
-        if scoring not in ("balaska", "cosine"):
-            raise InputError(None, f"scoring must be 'balaska' or 'cosine', got {scoring!r}")
+        check_choice("scoring", scoring, ("balaska", "cosine"))
         self.detector = detector
         self.n_features = n_features
         self.branching = branching

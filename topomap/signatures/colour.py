@@ -22,9 +22,8 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.features import COLOUR_BINS, hsv_histogram
-from topomap.progress import progress
 from topomap.signatures.base import FrameData
-from topomap.signatures.common import as_dense, l1_similarity
+from topomap.signatures.common import as_dense, image_rows, l1_similarity
 
 
 def intersection_similarity(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -86,11 +85,13 @@ class ColourHistogramSignature:
         if f is not None and f.histograms is not None and self.bins == COLOUR_BINS:
             if len(f.histograms) == len(seq):
                 return np.asarray(f.histograms, dtype=np.float32)
-        rows = [
-            hsv_histogram(seq.image(i), self.bins)
-            for i in progress(range(len(seq)), desc="colour", total=len(seq), quiet=self.quiet)
-        ]
-        return np.array(rows, dtype=np.float32).reshape(len(seq), int(np.prod(self.bins)))
+        return image_rows(
+            data,
+            lambda image: hsv_histogram(image, self.bins),
+            int(np.prod(self.bins)),
+            desc="colour",
+            quiet=self.quiet,
+        )
 
     def similarity(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return intersection_similarity(a, b)

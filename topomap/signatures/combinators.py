@@ -32,6 +32,7 @@ import scipy.sparse as sp
 from topomap.errors import InputError
 from topomap.io.checks import check_finite, check_shape
 from topomap.signatures.base import FrameData, Matrix, Signature, create_signature
+from topomap.signatures.common import check_choice
 from topomap.signatures.state import (
     nest,
     signature_from_arrays,
@@ -186,8 +187,7 @@ class FusionSignature(_Pair):
     ):
         if not 0.0 <= alpha <= 1.0:
             raise InputError(None, f"fusion alpha must be in [0, 1], got {alpha}")
-        if normalise not in ("none", "std"):
-            raise InputError(None, f"fusion normalise must be 'none' or 'std', got {normalise!r}")
+        check_choice("fusion normalise", normalise, ("none", "std"))
         self.a = a
         self.b = b
         self.alpha = alpha

@@ -8,6 +8,7 @@ and extract features once.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -76,6 +77,17 @@ def extract_kind(config: FeatureConfig) -> tuple[bool, int]:
     return det.binary, det.descriptor_width
 
 
+def _per_frame(
+    data: FrameData, what: str, read: Callable[[int], np.ndarray], *, who: str, quiet: bool
+) -> list[np.ndarray]:
+    """``read(i)`` of every frame, once per ``data`` (``what``: the need and the cache key)."""
+    data.require(what, who=who)
+    if what not in data.cache:
+        n = len(data.sequence)
+        data.cache[what] = [read(i) for i in progress(range(n), desc=what, quiet=quiet)]
+    return data.cache[what]
+
+
 def frame_masks(data: FrameData, *, who: str, quiet: bool = True) -> list[np.ndarray]:
     """The (H, W) int32 semantic masks of every frame (clear error when there are none).
 
@@ -87,13 +99,7 @@ def frame_masks(data: FrameData, *, who: str, quiet: bool = True) -> list[np.nda
     >>> len(masks), masks[0].shape, masks[0].dtype
     (6, (120, 160), dtype('int32'))
     """
-    data.require("masks", who=who)
-    if "masks" not in data.cache:
-        seq = data.sequence
-        data.cache["masks"] = [
-            seq.mask(i) for i in progress(range(len(seq)), desc="masks", quiet=quiet)
-        ]
-    return data.cache["masks"]
+    return _per_frame(data, "masks", data.sequence.mask, who=who, quiet=quiet)
 
 
 def frame_depths(data: FrameData, *, who: str, quiet: bool = True) -> list[np.ndarray]:
@@ -107,13 +113,50 @@ def frame_depths(data: FrameData, *, who: str, quiet: bool = True) -> list[np.nd
     >>> len(depths), depths[0].dtype, bool(depths[0].max() > 1.0)
     (6, dtype('float32'), True)
     """
-    data.require("depth", who=who)
-    if "depth" not in data.cache:
-        seq = data.sequence
-        data.cache["depth"] = [
-            seq.depth(i) for i in progress(range(len(seq)), desc="depth", quiet=quiet)
-        ]
-    return data.cache["depth"]
+    return _per_frame(data, "depth", data.sequence.depth, who=who, quiet=quiet)
+
+
+def image_rows(
+    data: FrameData,
+    encode: Callable[[np.ndarray], np.ndarray],
+    width: int,
+    *,
+    desc: str,
+    quiet: bool = True,
+) -> np.ndarray:
+    """(N, width) float32: ``encode`` of every frame's image, one (flattened) row each.
+
+    Examples
+    --------
+    >>> from topomap.sim import example_sequence
+    >>> data = FrameData(example_sequence())  # six frames of the synthetic world
+    >>> image_rows(data, lambda im: im.mean(axis=(0, 1)), 3, desc="means").shape
+    (6, 3)
+    """
+    seq = data.sequence
+    bar = progress(range(len(seq)), desc=desc, total=len(seq), quiet=quiet)
+    rows = [encode(seq.image(i)) for i in bar]
+    return np.array(rows, dtype=np.float32).reshape(len(seq), width)
+
+
+def check_choice(what: str, value: str, choices: tuple[str, ...]) -> None:
+    """Refuse a parameter ``value`` not among ``choices`` (``what``: how the message names it).
+
+    Examples
+    --------
+    >>> check_choice("metric", "l1", ("l1", "cosine"))
+    >>> check_choice("metric", "l2", ("l1", "cosine"))
+    Traceback (most recent call last):
+    ...
+    topomap.errors.InputError: metric must be 'l1' or 'cosine', got 'l2'
+    >>> check_choice("variant", "x", ("a", "b", "c"))
+    Traceback (most recent call last):
+    ...
+    topomap.errors.InputError: variant must be one of ('a', 'b', 'c'), got 'x'
+    """
+    if value not in choices:
+        allowed = f"{choices[0]!r} or {choices[1]!r}" if len(choices) == 2 else f"one of {choices}"
+        raise InputError(None, f"{what} must be {allowed}, got {value!r}")
 
 
 def unpack_descriptors(desc: np.ndarray, binary: bool) -> np.ndarray:

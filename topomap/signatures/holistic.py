@@ -31,7 +31,7 @@ from topomap.features import to_grey
 from topomap.io.checks import meta_int
 from topomap.progress import progress
 from topomap.signatures.base import FrameData, cosine_similarity
-from topomap.signatures.common import as_dense, l1_similarity
+from topomap.signatures.common import as_dense, check_choice, image_rows, l1_similarity
 
 
 def _bgr(image: np.ndarray) -> np.ndarray:
@@ -130,10 +130,13 @@ class ColourThumbnailSignature:
 
     def transform(self, data: FrameData) -> np.ndarray:
         """(N, height * width * 3) float32 standardised Lab thumbnails."""
-        seq = data.sequence
-        bar = progress(range(len(seq)), desc="colour thumbnails", total=len(seq), quiet=self.quiet)
-        rows = [lab_thumbnail(seq.image(i), self.width, self.height).ravel() for i in bar]
-        return np.array(rows, dtype=np.float32).reshape(len(seq), self.width * self.height * 3)
+        return image_rows(
+            data,
+            lambda image: lab_thumbnail(image, self.width, self.height).ravel(),
+            self.width * self.height * 3,
+            desc="colour thumbnails",
+            quiet=self.quiet,
+        )
 
     def similarity(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         shape = (self.height, self.width, 3)
@@ -267,8 +270,7 @@ class HogSignature:
         metric: str = "l1",
         quiet: bool = True,
     ):
-        if metric not in ("l1", "cosine"):
-            raise InputError(None, f"hog metric must be 'l1' or 'cosine', got {metric!r}")
+        check_choice("hog metric", metric, ("l1", "cosine"))
         self.width = width
         self.height = height
         self.cell = cell

@@ -29,6 +29,7 @@ from topomap.io.checks import check_finite, check_offsets, check_shape, meta_int
 from topomap.signatures.base import FrameData, cosine_similarity
 from topomap.signatures.common import (
     as_dense,
+    check_choice,
     frame_features,
     frame_masks,
     keypoint_classes,
@@ -251,10 +252,7 @@ class BosvwSignature(_SemanticFeatures):
         max_per_class: int = 20_000,
         quiet: bool = True,
     ):
-        if assignment not in ("euclidean", "cosine"):
-            raise InputError(
-                None, f"{self.name} assignment must be 'euclidean' or 'cosine', got {assignment!r}"
-            )
+        check_choice(f"{self.name} assignment", assignment, ("euclidean", "cosine"))
         if k < 1:
             raise InputError(None, f"{self.name} k must be >= 1, got {k}")
         self.k = k

@@ -16,8 +16,8 @@ import numpy as np
 from topomap.errors import InputError
 from topomap.features import to_grey
 from topomap.io.checks import meta_int
-from topomap.progress import progress
 from topomap.signatures.base import FrameData
+from topomap.signatures.common import image_rows
 
 
 def patch_normalise(img: np.ndarray, patch: int) -> np.ndarray:
@@ -215,12 +215,13 @@ class ThumbnailSignature:
 
     def transform(self, data: FrameData) -> np.ndarray:
         """(N, height * width) float32."""
-        seq = data.sequence
-        rows = [
-            thumbnail(seq.image(i), self.width, self.height, self.patch)
-            for i in progress(range(len(seq)), desc="thumbnails", total=len(seq), quiet=self.quiet)
-        ]
-        return np.array(rows, dtype=np.float32).reshape(len(seq), self.width * self.height)
+        return image_rows(
+            data,
+            lambda image: thumbnail(image, self.width, self.height, self.patch),
+            self.width * self.height,
+            desc="thumbnails",
+            quiet=self.quiet,
+        )
 
     def similarity(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return sad_similarity(a, b)

@@ -31,7 +31,13 @@ from topomap.errors import InputError
 from topomap.io.checks import meta_int
 from topomap.progress import progress
 from topomap.signatures.base import FrameData, l2_normalise_rows
-from topomap.signatures.common import UNLABELLED_NAMES, as_dense, frame_depths, frame_masks
+from topomap.signatures.common import (
+    UNLABELLED_NAMES,
+    as_dense,
+    check_choice,
+    frame_depths,
+    frame_masks,
+)
 
 VARIANTS = ("se", "seb", "sebd")
 
@@ -239,8 +245,7 @@ class VsaSceneSignature:
         seed: int = 0,
         quiet: bool = True,
     ):
-        if variant not in VARIANTS:
-            raise InputError(None, f"vsa-scene variant must be one of {VARIANTS}, got {variant!r}")
+        check_choice("vsa-scene variant", variant, VARIANTS)
         self.variant = variant
         self.dim = dim
         self.min_area = min_area

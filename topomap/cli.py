@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from topomap.errors import InputError, TopomapError, TopomapWarning
+from topomap.errors import InputError, TopomapError, TopomapWarning, UsageError
 
 _CONFIG_HELP = {
     "detector": "local features: orb (binary, default) or sift (float)",
@@ -63,6 +63,7 @@ _CONFIG_HELP = {
 
 
 def _add_config_options(p: argparse.ArgumentParser) -> None:
+    """One option per :class:`~topomap.mapping.MapConfig` field, its default the field's."""
     from topomap.mapping import MERGE_METHODS, PRESETS, MapConfig
     from topomap.merge import LINKAGES
 
@@ -72,9 +73,29 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--preset", choices=sorted(PRESETS), default="default", help="start from a named preset"
     )
+    p.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="build options from a .toml or .json file (as --print-config writes); the "
+        "options given on the command line override it",
+    )
+    p.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print every build option's value (the preset, then --config, then the options "
+        "given) and exit",
+    )
+    p.add_argument(
+        "--print-format",
+        choices=("toml", "json"),
+        default="toml",
+        help="the format of --print-config",
+    )
     for f in fields(MapConfig):
         flag = "--" + f.name.replace("_", "-")
         default = f.default
+        shown = f"{_CONFIG_HELP.get(f.name, f.name)} (default: {default!r})".replace("%", "%%")
         if f.name == "signature_params":
             p.add_argument(
                 "--signature-param",
@@ -83,36 +104,27 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
                 help="parameter of --signature (repeatable)",
             )
         elif isinstance(default, bool):
-            p.add_argument(
-                flag,
-                action=argparse.BooleanOptionalAction,
-                default=None,
-                help=_CONFIG_HELP.get(f.name, f.name),
-            )
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=shown)
         elif f.name in choices:
-            p.add_argument(
-                flag,
-                choices=choices[f.name],
-                default=None,
-                help=f"{_CONFIG_HELP.get(f.name, f.name)} (default {default})",
-            )
+            p.add_argument(flag, choices=choices[f.name], default=None, help=shown)
         else:
             p.add_argument(
-                flag,
-                type=type(default),
-                default=None,
-                metavar=f.name.upper(),
-                help=f"{_CONFIG_HELP.get(f.name, f.name)} (default {default})",
+                flag, type=type(default), default=None, metavar=f.name.upper(), help=shown
             )
 
 
 def _config_from_args(args: argparse.Namespace):
+    """The preset, then the ``--config`` file's fields, then the options given."""
+    from topomap.io.configfile import read_config
     from topomap.mapping import PRESETS, MapConfig, with_overrides
 
+    config = PRESETS[args.preset]
+    if getattr(args, "config", None) is not None:
+        config = read_config(args.config, config)
     overrides = {f.name: getattr(args, f.name, None) for f in fields(MapConfig)}
     if args.signature_param:
         overrides["signature_params"] = tuple(sorted(_params(args.signature_param).items()))
-    return with_overrides(PRESETS[args.preset], **overrides)
+    return with_overrides(config, **overrides)
 
 
 def _read_sequence(path: Path, args: argparse.Namespace):
@@ -216,11 +228,18 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_build(args: argparse.Namespace) -> int:
+    from topomap.io.configfile import config_to_json, config_to_toml
     from topomap.io.mapfile import save_map
     from topomap.mapping import build_map_timed
 
     config = _config_from_args(args)
-    _check_outputs([args.output], [args.sequence, args.poses, args.labels_file])
+    if args.print_config:
+        text = config_to_json(config) if args.print_format == "json" else config_to_toml(config)
+        sys.stdout.write(text)
+        return 0
+    if args.sequence is None or args.output is None:
+        raise UsageError("give the sequence and -o/--output (or --print-config)")
+    _check_outputs([args.output], [args.sequence, args.poses, args.labels_file, args.config])
     seq = _read_sequence(args.sequence, args)
     _check_outputs([args.output], [], [seq])
     res = build_map_timed(seq, config, cache_dir=_cache_dir(args), quiet=args.quiet)
@@ -511,8 +530,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--overwrite", action="store_true", help="replace a previous sequence there")
 
     b = add("build", cmd_build, "build a topological map from an image sequence")
-    b.add_argument("sequence", type=Path, help="sequence folder, video or image folder")
-    b.add_argument("-o", "--output", type=Path, required=True, help="map file to write")
+    b.add_argument(
+        "sequence", type=Path, nargs="?", help="sequence folder, video, image folder or ROS bag"
+    )
+    b.add_argument("-o", "--output", type=Path, help="map file to write (needed to build)")
     b.add_argument(
         "--format",
         choices=_sequence_formats(),
@@ -701,6 +722,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         except KeyboardInterrupt:
             print("interrupted", file=sys.stderr)
             return 130
+        except UsageError as exc:  # options that do not go together: argparse's status
+            print(f"topomap {args.command}: error: {_text(exc)}", file=sys.stderr)
+            return 2
         except Exception as exc:
             if debug:
                 traceback.print_exc()

@@ -1,4 +1,5 @@
-"""Exceptions that the CLI turns into a one-line message and exit code 1, and its warning."""
+"""Exceptions that the CLI turns into a one-line message (exit code 1; a usage error 2), and its
+warning."""
 
 from __future__ import annotations
 
@@ -22,6 +23,16 @@ class InputError(TopomapError, ValueError):
         self.path = None if path is None else Path(path)
         self.problem = problem
         super().__init__(problem if path is None else f"{path}: {problem}")
+
+
+class UsageError(TopomapError, ValueError):
+    """Options of a command that do not go together (the CLI exits with status 2, as argparse).
+
+    Examples
+    --------
+    >>> str(UsageError("give -o/--output, or --print-config"))
+    'give -o/--output, or --print-config'
+    """
 
 
 class MapFileError(InputError):

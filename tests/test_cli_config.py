@@ -111,3 +111,59 @@ def test_build_without_sequence_or_output_is_a_usage_error(seq, capsys):
     assert main(["build", str(seq), "-q"]) == 2
     err = capsys.readouterr().err
     assert "-o/--output" in err and len(err.splitlines()) == 1
+
+
+# --- --time-offset -------------------------------------------------------------------------
+
+
+def _tum_copy(seq, root, shift: float = 0.0):
+    """The simulated sequence as a TUM folder (rgb.txt, groundtruth.txt); poses ``shift`` s later."""
+    import math
+    import shutil
+
+    from topomap.io.sequences import read_sequence
+
+    s = read_sequence(seq)
+    (root / "rgb").mkdir(parents=True)
+    rgb, gt = [], []
+    for name, t, p, h in zip(s.names, s.timestamps, s.positions, s.headings, strict=True):
+        shutil.copy(seq / "images" / f"{name}.png", root / "rgb" / f"{name}.png")
+        rgb.append(f"{t:.6f} rgb/{name}.png")
+        q = f"0 0 {math.sin(h / 2):.9f} {math.cos(h / 2):.9f}"
+        gt.append(f"{t + shift:.6f} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} {q}")
+    (root / "rgb.txt").write_text("\n".join(rgb) + "\n")
+    (root / "groundtruth.txt").write_text("\n".join(gt) + "\n")
+    shutil.copy(seq / "labels.txt", root / "labels.txt")
+    return root
+
+
+def test_time_offset_undoes_a_shifted_pose_clock(seq, tmp_path, capsys):
+    plain = _tum_copy(seq, tmp_path / "plain")
+    shifted = tmp_path / "shifted.txt"
+    _tum_copy(seq, tmp_path / "s", shift=0.5)
+    shifted.write_text((tmp_path / "s" / "groundtruth.txt").read_text())
+    a, b = tmp_path / "a.topomap", tmp_path / "b.topomap"
+    assert main(["build", str(plain), *FAST, "-o", str(a)]) == 0
+    args = ["build", str(plain), *FAST, "--poses", str(shifted), "-o", str(b)]
+    capsys.readouterr()
+    assert main(args) == 1  # 0.5 s apart: no pose within --max-time-diff
+    assert "no pose within 0.02 s" in capsys.readouterr().err
+    assert main([*args, "--time-offset", "-0.5"]) == 0
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_time_offset_on_every_command_that_reads_poses():
+    from topomap.cli import build_parser
+
+    parser = build_parser()
+    for command in ("build", "localize", "retrieve", "view"):
+        sub = parser._subparsers._group_actions[0].choices[command]  # type: ignore[union-attr]
+        assert "--time-offset" in sub.format_help(), command
+
+
+def test_time_offset_is_ignored_with_a_warning_where_poses_are_not_timed(seq):
+    from topomap.errors import TopomapWarning
+    from topomap.io.sequences import read_sequence
+
+    with pytest.warns(TopomapWarning, match="time_offset 0.5 s has no effect"):
+        read_sequence(seq, time_offset=0.5)

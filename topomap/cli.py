@@ -127,13 +127,28 @@ def _config_from_args(args: argparse.Namespace):
     return with_overrides(config, **overrides)
 
 
-def _read_sequence(path: Path, args: argparse.Namespace):
+def read_sequence_from(
+    path: Path, args: argparse.Namespace, *, poses: Path | None = None, fmt: str | None = None
+):
+    """Read the sequence ``path`` with the reader options of ``args`` (:func:`add_reader_options`).
+
+    ``poses`` and ``fmt`` default to ``args.poses`` and ``args.format``; options that a
+    command lacks take their defaults.
+
+    Examples
+    --------
+    >>> import tempfile, cv2, numpy as np
+    >>> d = Path(tempfile.mkdtemp())
+    >>> _ = cv2.imwrite(str(d / "t1_x0_y0_a0.png"), np.zeros((4, 4), np.uint8))
+    >>> len(read_sequence_from(d, argparse.Namespace()))
+    1
+    """
     from topomap.io.sequences import read_sequence
 
     return read_sequence(
         path,
-        fmt=getattr(args, "format", "auto"),
-        poses=getattr(args, "poses", None),
+        fmt=fmt or getattr(args, "format", "auto"),
+        poses=poses if poses is not None else getattr(args, "poses", None),
         labels=getattr(args, "labels_file", None),
         image_topic=getattr(args, "image_topic", None),
         pose_topic=getattr(args, "pose_topic", None),
@@ -141,6 +156,7 @@ def _read_sequence(path: Path, args: argparse.Namespace):
         base_frame=getattr(args, "base_frame", None),
         pose_format=getattr(args, "pose_format", "auto"),
         max_time_diff=getattr(args, "max_time_diff", 0.02),
+        time_offset=getattr(args, "time_offset", 0.0),
         unmatched=getattr(args, "unmatched", "error"),
     )
 
@@ -151,7 +167,16 @@ def _sequence_formats() -> list[str]:
     return ["auto", *READERS.names()]
 
 
-def _add_reader_options(sp: argparse.ArgumentParser) -> None:
+def add_reader_options(sp: argparse.ArgumentParser) -> None:
+    """The options of how a sequence is read: pose format, time association, ROS bag topics.
+
+    Examples
+    --------
+    >>> p = argparse.ArgumentParser()
+    >>> add_reader_options(p)
+    >>> p.parse_args(["--time-offset", "-0.5"]).time_offset
+    -0.5
+    """
     from topomap.io.sequences import POSE_FORMATS
 
     sp.add_argument(
@@ -165,6 +190,14 @@ def _add_reader_options(sp: argparse.ArgumentParser) -> None:
         type=float,
         default=0.02,
         help="seconds between a frame and its pose, at most (TUM, EuRoC, ROS bags; default 0.02)",
+    )
+    sp.add_argument(
+        "--time-offset",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="added to the pose times before they are matched to the frames: the camera's "
+        "clock offset from the odometry's (TUM, EuRoC, ROS bags; default 0)",
     )
     sp.add_argument(
         "--unmatched",
@@ -240,7 +273,7 @@ def cmd_build(args: argparse.Namespace) -> int:
     if args.sequence is None or args.output is None:
         raise UsageError("give the sequence and -o/--output (or --print-config)")
     _check_outputs([args.output], [args.sequence, args.poses, args.labels_file, args.config])
-    seq = _read_sequence(args.sequence, args)
+    seq = read_sequence_from(args.sequence, args)
     _check_outputs([args.output], [], [seq])
     res = build_map_timed(seq, config, cache_dir=_cache_dir(args), quiet=args.quiet)
     save_map(res.map, args.output)
@@ -328,7 +361,7 @@ def cmd_localize(args: argparse.Namespace) -> int:
         ratio=args.ratio,
         min_confidence=args.min_confidence,
     )
-    seq = _read_sequence(args.query, args)
+    seq = read_sequence_from(args.query, args)
     _check_outputs([args.output], [], [seq])
     results = loc.localize_sequence(seq, cache_dir=_cache_dir(args), quiet=args.quiet)
     places = None if topo.labels is None else regions_to_places(topo.regions, topo.labels)
@@ -407,14 +440,13 @@ def _accepts(signature: str, parameter: str) -> bool:
 
 def cmd_retrieve(args: argparse.Namespace) -> int:
     from topomap.io.retrieval_files import write_matches
-    from topomap.io.sequences import read_sequence
     from topomap.retrieval import retrieve
     from topomap.signatures import create_signature
 
     inputs = [args.db, args.query, args.db_poses, args.query_poses]
     _check_outputs([args.output], inputs)
-    db = read_sequence(args.db, poses=args.db_poses)
-    q = read_sequence(args.query, poses=args.query_poses)
+    db = read_sequence_from(args.db, args, poses=args.db_poses)
+    q = read_sequence_from(args.query, args, poses=args.query_poses)
     _check_outputs([args.output], [], [db, q])
     seq_params = None
     if args.sequence is not None:
@@ -544,7 +576,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--labels-file", type=Path, help="ground-truth labels to keep in the map")
     b.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
     b.add_argument("--no-cache", action="store_true", help="do not cache features")
-    _add_reader_options(b)
+    add_reader_options(b)
     _add_config_options(b)
 
     ins = add("inspect", cmd_inspect, "list the topics of a ROS bag: types, counts, rates")
@@ -594,7 +626,7 @@ def build_parser() -> argparse.ArgumentParser:
     lo.add_argument(
         "--format", choices=_sequence_formats(), default="auto", help="query format (default auto)"
     )
-    _add_reader_options(lo)
+    add_reader_options(lo)
     lo.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
     lo.add_argument("--no-cache", action="store_true", help="do not cache features")
 
@@ -624,6 +656,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rt.add_argument("--enhance-window", default="10", help="contrast window (frames) or none")
     rt.add_argument("--anchor", choices=["end", "centre"], default="end")
+    add_reader_options(rt)
 
     er = add("evaluate-retrieval", cmd_evaluate_retrieval, "Recall@K, PR curve, AR@1 within d")
     er.add_argument("matches", type=Path)

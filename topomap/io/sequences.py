@@ -37,9 +37,10 @@ Conventions
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
-from topomap.errors import InputError
+from topomap.errors import InputError, TopomapWarning
 from topomap.io.formats.cold import (
     looks_like_cold_list,
     parse_cold_name,
@@ -50,6 +51,7 @@ from topomap.io.formats.common import (
     ReadOptions,
     SequenceReader,
     Sidecars,
+    check_offset,
     first_row_width,
     list_images,
     locate_images,
@@ -205,6 +207,7 @@ def read_sequence(
     depth: Path | None = None,
     pose_format: str = "auto",
     max_time_diff: float = 0.02,
+    time_offset: float = 0.0,
     unmatched: str = "error",
     validate: bool = False,
     image_topic: str | None = None,
@@ -228,7 +231,12 @@ def read_sequence(
     pose_format : str
         ``"auto"`` (sniff the file) or ``"csv"``, ``"kitti"``, ``"tum"``.
     max_time_diff, unmatched
-        Image-to-pose association by time (TUM, ROS bags), see :func:`read_tum`.
+        Image-to-pose association by time (TUM, EuRoC, ROS bags), see :func:`read_tum`.
+    time_offset : float
+        Seconds added to the pose times before that association: the offset of the camera's
+        clock from the odometry's. Formats that match poses to frames by name or order
+        (CSV, KITTI, ...) ignore it, with a :class:`~topomap.errors.TopomapWarning` when
+        it is not 0.
     validate : bool
         Check every image, mask and depth file up front (existence and a decodable header)
         instead of when it is first read.
@@ -264,6 +272,7 @@ def read_sequence(
         depth=depth,
         pose_format=pose_format,
         max_time_diff=max_time_diff,
+        time_offset=check_offset(time_offset),
         unmatched=unmatched,
         validate=validate,
         image_topic=image_topic,
@@ -277,6 +286,13 @@ def read_sequence(
         raise InputError(path, reader.no_sidecars)
     if reader.source == "folder" and not path.is_dir():
         raise InputError(path, f"fmt {fmt!r} reads a folder, this is a file")
+    if options.time_offset != 0 and not reader.times_poses:
+        warnings.warn(
+            f"{path}: time_offset {options.time_offset:g} s has no effect: fmt {fmt!r} does not "
+            "match poses to frames by time",
+            TopomapWarning,
+            stacklevel=2,
+        )
     return reader.read(path, options)
 
 

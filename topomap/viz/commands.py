@@ -18,6 +18,8 @@ AddCommand = Callable[[str, Callable[[argparse.Namespace], int], str], argparse.
 
 def register(add: AddCommand) -> None:
     """Add the ``view`` and ``plot`` sub-commands through the CLI's ``add(name, fn, help)``."""
+    from topomap.cli import add_reader_options
+
     v = add("view", cmd_view, "show a map in the rerun viewer (save, spawn or serve on loopback)")
     v.add_argument("map", type=Path)
     v.add_argument("--seq", type=Path, help="the mapping sequence: keyframe images, masks, depth")
@@ -29,6 +31,7 @@ def register(add: AddCommand) -> None:
     v.add_argument("--sim-plan", action="store_true", help="draw the synthetic world's walls")
     v.add_argument("--camera-every", type=int, help="also show every k-th frame (needs --seq)")
     v.add_argument("--max-similarity", type=int, default=512, help="similarity image side")
+    add_reader_options(v)
     how = v.add_mutually_exclusive_group(required=True)
     how.add_argument("--save", type=Path, metavar="OUT.rrd", help="write a recording file")
     how.add_argument("--spawn", action="store_true", help="open a native viewer")
@@ -65,9 +68,9 @@ def cmd_view(args: argparse.Namespace) -> int:
     topo = load_map(args.map)
     seq = None
     if args.seq is not None:
-        from topomap.io.sequences import read_sequence
+        from topomap.cli import read_sequence_from
 
-        seq = read_sequence(args.seq, fmt=args.format, poses=args.poses)
+        seq = read_sequence_from(args.seq, args)
         check_outputs([args.save], [], sequences=[seq])
     kwargs = {
         "sequence": seq,

@@ -139,6 +139,7 @@ class ReadOptions:
     depth: Path | None = None
     pose_format: str = "auto"
     max_time_diff: float = 0.02
+    time_offset: float = 0.0
     unmatched: str = "error"
     validate: bool = False
     image_topic: str | None = None
@@ -166,6 +167,8 @@ class SequenceReader:
         Non-empty: the format refuses label / mask / depth overrides, for this reason.
     description : str
         One line for ``--help`` and the docs.
+    times_poses : bool
+        Whether frames take their pose by time (``max_time_diff``, ``time_offset`` apply).
     """
 
     read: Callable[[Path, ReadOptions], Sequence]
@@ -173,6 +176,7 @@ class SequenceReader:
     takes_poses: bool
     no_sidecars: str = ""
     description: str = ""
+    times_poses: bool = False
 
 
 def assemble(
@@ -338,6 +342,24 @@ def check_finite(values: np.ndarray, path: Path, where: Callable[[int], str]) ->
     bad = np.flatnonzero(~np.all(np.isfinite(values), axis=1))
     if bad.size:
         raise InputError(path, f"{where(bad[0])} has a non-finite value {values[bad[0]].tolist()}")
+
+
+def check_offset(seconds: float) -> float:
+    """A clock offset (``time_offset``) as a float: it must be a finite number of seconds.
+
+    Examples
+    --------
+    >>> check_offset(-0.5)
+    -0.5
+    >>> check_offset(float("nan"))
+    Traceback (most recent call last):
+    ...
+    topomap.errors.InputError: time_offset must be a finite number of seconds, got nan
+    """
+    value = float(seconds)
+    if not np.isfinite(value):
+        raise InputError(None, f"time_offset must be a finite number of seconds, got {seconds}")
+    return value
 
 
 def check_increasing(

@@ -38,7 +38,13 @@ from pathlib import Path
 import numpy as np
 
 from topomap.errors import InputError
-from topomap.io.formats.common import ReadOptions, SequenceReader, assemble, check_increasing
+from topomap.io.formats.common import (
+    ReadOptions,
+    SequenceReader,
+    assemble,
+    check_increasing,
+    check_offset,
+)
 from topomap.io.poses import associate, heading_from_rotation, quaternion_to_rotation
 from topomap.io.tables import read_csv_rows
 from topomap.types import Sequence
@@ -92,6 +98,7 @@ def read_euroc(
     *,
     camera: str = "cam0",
     max_time_diff: float = 0.02,
+    time_offset: float = 0.0,
     unmatched: str = "error",
     labels: Path | None = None,
     masks: Path | None = None,
@@ -108,6 +115,8 @@ def read_euroc(
         Camera folder under ``mav0`` (``cam0``, ``cam1``).
     max_time_diff : float
         Seconds between a frame and its pose, at most.
+    time_offset : float
+        Seconds added to the pose times before the association (camera-to-pose clock offset).
     unmatched : {"error", "drop"}
         Frames without a pose that close: an error naming the first, or left out.
     labels, masks, depth : path, optional
@@ -151,7 +160,7 @@ def read_euroc(
         if not pt:
             raise InputError(pose_file, "no poses")
         order = np.argsort(pt, kind="stable")
-        ref = np.asarray(pt, dtype=np.float64)[order] / 1e9
+        ref = np.asarray(pt, dtype=np.float64)[order] / 1e9 + check_offset(time_offset)
         arr = np.asarray(values, dtype=np.float64)[order]
         index, dt = associate(times, ref, max_time_diff)
         lost = np.flatnonzero(index < 0)
@@ -190,8 +199,8 @@ def read_euroc(
 
 def _read(path: Path, o: ReadOptions) -> Sequence:
     return read_euroc(
-        path, max_time_diff=o.max_time_diff, unmatched=o.unmatched, validate=o.validate,
-        **o.sidecars(),
+        path, max_time_diff=o.max_time_diff, time_offset=o.time_offset, unmatched=o.unmatched,
+        validate=o.validate, **o.sidecars(),
     )  # fmt: skip
 
 
@@ -200,5 +209,6 @@ READER = SequenceReader(
     _read,
     "folder",
     takes_poses=False,
+    times_poses=True,
     description="EuRoC / ASL folder (mav0/cam0/data.csv, nanosecond stamps, ground truth)",
 )

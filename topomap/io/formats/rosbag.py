@@ -46,7 +46,13 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.io.featurecache import default_cache_dir
-from topomap.io.formats.common import ReadOptions, SequenceReader, assemble, check_increasing
+from topomap.io.formats.common import (
+    ReadOptions,
+    SequenceReader,
+    assemble,
+    check_increasing,
+    check_offset,
+)
 from topomap.io.images import imdecode
 from topomap.io.poses import associate, heading_from_rotation, quaternion_to_rotation
 from topomap.types import Sequence
@@ -258,6 +264,7 @@ def read_rosbag(
     pose_frame: str | None = None,
     base_frame: str | None = None,
     max_time_diff: float = 0.05,
+    time_offset: float = 0.0,
     unmatched: str = "error",
     frames_dir: Path | None = None,
     labels: Path | None = None,
@@ -277,6 +284,9 @@ def read_rosbag(
         ``base_link``). Given, they must be found.
     max_time_diff : float
         Seconds between a frame and the pose given to it, at most.
+    time_offset : float
+        Seconds added to the pose stamps before the association (camera-to-odometry clock
+        offset).
     unmatched : {"error", "drop"}
         Frames without a pose that close: an error naming the first, or left out.
     frames_dir : path or None
@@ -372,7 +382,7 @@ def read_rosbag(
                 )
         if pt:
             order = np.argsort(pt, kind="stable")
-            ref = np.asarray(pt, dtype=np.float64)[order] / 1e9
+            ref = np.asarray(pt, dtype=np.float64)[order] / 1e9 + check_offset(time_offset)
             index, dt = associate(times, ref, max_time_diff)
             lost = np.flatnonzero(index < 0)
             if lost.size and unmatched == "error":
@@ -489,6 +499,7 @@ def _read(path: Path, o: ReadOptions) -> Sequence:
         pose_frame=o.pose_frame,
         base_frame=o.base_frame,
         max_time_diff=o.max_time_diff,
+        time_offset=o.time_offset,
         unmatched=o.unmatched,
         labels=o.labels,
         validate=o.validate,
@@ -500,5 +511,6 @@ READER = SequenceReader(
     _read,
     "any",
     takes_poses=False,
+    times_poses=True,
     description="ROS 1 .bag file or ROS 2 bag folder (images, odometry / pose topics)",
 )

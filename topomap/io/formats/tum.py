@@ -12,6 +12,7 @@ from topomap.io.formats.common import (
     SequenceReader,
     assemble,
     check_increasing,
+    check_offset,
     data_lines,
     first_row_width,
     list_images,
@@ -112,6 +113,7 @@ def read_tum(
     trajectory: Path | None = None,
     *,
     max_time_diff: float = 0.02,
+    time_offset: float = 0.0,
     unmatched: str = "error",
     forward_axis: str = "x",
     labels: Path | None = None,
@@ -130,6 +132,9 @@ def read_tum(
 
     Parameters
     ----------
+    time_offset : float
+        Seconds added to the trajectory's times before the association (the offset of the
+        camera's clock from the trajectory's).
     unmatched : {"error", "drop"}
         An image with no pose close enough is an error (default), or is left out.
     forward_axis : {"x", "z"}
@@ -156,6 +161,7 @@ def read_tum(
     root, image_dir = locate_images(path)
     traj_file = Path(trajectory) if trajectory is not None else _find_tum_trajectory(root)
     ref_t, xyz, quats = read_tum_trajectory(traj_file)
+    ref_t = ref_t + check_offset(time_offset)
     rotations = quaternion_to_rotation(quats)
     rgb_txt = root / "rgb.txt"
     if rgb_txt.is_file():
@@ -201,11 +207,13 @@ READER = SequenceReader(
         p,
         o.poses,
         max_time_diff=o.max_time_diff,
+        time_offset=o.time_offset,
         unmatched=o.unmatched,
         validate=o.validate,
         **o.sidecars(),
     ),
     "folder",
     takes_poses=True,
+    times_poses=True,
     description="TUM RGB-D layout (rgb.txt / groundtruth.txt, time association)",
 )

@@ -78,7 +78,7 @@ def test_retrieve_and_evaluate_retrieval(small_world, tmp_path, capsys):
     args = ["retrieve", str(small_world), str(small_world), "--signature", "thumbnail"]
     assert main([*args, "-o", str(out), "-q", "--db-poses", gt, "--query-poses", gt]) == 0
     capsys.readouterr()
-    assert main(["evaluate-retrieval", str(out), "--poses", "--radius", "1", "--json"]) == 0
+    assert main(["evaluate-retrieval", str(out), "--radius", "1", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["recall_at"]["1"] == 1.0  # every frame retrieves itself (distance 0)
 

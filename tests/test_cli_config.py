@@ -117,7 +117,7 @@ def test_build_without_sequence_or_output_is_a_usage_error(seq, capsys):
 
 
 def _tum_copy(seq, root, shift: float = 0.0):
-    """The simulated sequence as a TUM folder (rgb.txt, groundtruth.txt); poses ``shift`` s later."""
+    """The simulated sequence as a TUM folder (rgb.txt, groundtruth.txt), poses ``shift`` later."""
     import math
     import shutil
 
@@ -152,13 +152,12 @@ def test_time_offset_undoes_a_shifted_pose_clock(seq, tmp_path, capsys):
     assert a.read_bytes() == b.read_bytes()
 
 
-def test_time_offset_on_every_command_that_reads_poses():
-    from topomap.cli import build_parser
-
-    parser = build_parser()
-    for command in ("build", "localize", "retrieve", "view"):
-        sub = parser._subparsers._group_actions[0].choices[command]  # type: ignore[union-attr]
-        assert "--time-offset" in sub.format_help(), command
+@pytest.mark.parametrize("command", ["build", "localize", "retrieve", "view"])
+def test_time_offset_on_every_command_that_reads_poses(capsys, command):
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    text = capsys.readouterr().out
+    assert "--time-offset SECONDS" in text and "--max-time-diff" in text
 
 
 def test_time_offset_is_ignored_with_a_warning_where_poses_are_not_timed(seq):

@@ -210,9 +210,7 @@ def test_non_utf8_file_names_build_with_and_without_cache(tiny, tmp_path, capsys
     if sys.version_info < (3, 11):
         pytest.skip("rerun-sdk needs Python >= 3.11")
     rrd = tmp_path / "v.rrd"
-    assert (
-        main(["view", str(tmp_path / "a.map"), "--seq", str(frames), "--save", str(rrd), "-q"]) == 0
-    )
+    assert main(["view", str(tmp_path / "a.map"), str(frames), "--save", str(rrd), "-q"]) == 0
     assert "warning" not in capsys.readouterr().err
 
 
@@ -413,9 +411,9 @@ def test_view_seq_of_another_run_warns(tiny, tiny_map, tmp_path, capsys):
 
     other = simulate(tmp_path / "t1", frames=80, width=96, height=72, traverse=1, quiet=True)
     rrd = tmp_path / "v.rrd"
-    assert main(["view", str(tiny_map), "--seq", str(tiny), "--save", str(rrd), "-q"]) == 0
+    assert main(["view", str(tiny_map), str(tiny), "--save", str(rrd), "-q"]) == 0
     assert "warning" not in capsys.readouterr().err
-    assert main(["view", str(tiny_map), "--seq", str(other), "--save", str(rrd), "-q"]) == 0
+    assert main(["view", str(tiny_map), str(other), "--save", str(rrd), "-q"]) == 0
     err = capsys.readouterr().err
     assert "warning:" in err and "not the sequence this map was built from" in err
     assert "timestamps differ" in err
@@ -446,7 +444,7 @@ def test_cli_failures_are_one_line(tiny, tiny_map, tmp_path, capsys):
     png = tiny / "images" / "000000.png"
     fails(*build, "-o", str(tmp_path / "m.map"), "--poses", str(png), parts=(str(png),))
     fails("evaluate", str(tiny_map), "--labels", str(png), parts=(str(png),))
-    fails("evaluate-retrieval", str(png), "--poses", "--radius", "1", parts=(str(png),))
+    fails("evaluate-retrieval", str(png), "--radius", "1", parts=(str(png),))
     fails(
         "evaluate-localization", str(png), "--labels", str(tiny / "labels.txt"), parts=(str(png),)
     )

@@ -28,23 +28,23 @@ import numpy as np
 from topomap.errors import InputError, TopomapError, TopomapWarning, UsageError
 
 _CONFIG_HELP = {
-    "detector": "local features: orb (binary, default) or sift (float)",
+    "detector": "local features: orb (binary) or sift (float)",
     "n_features": "f, strongest keypoints kept per image (paper: 300)",
     "branching": "vocabulary tree branches K (paper: 10)",
     "levels": "vocabulary tree levels L (paper: 5)",
     "vocabulary_descriptors": "descriptors sampled to train the vocabulary",
     "vocabulary_node_sample": "vocabulary tree nodes with more rows fit their centres on a "
     "sample of this many (0: all rows, as DBoW2)",
-    "graph": "community graph: knn (sparse, default) or dense (complete, paper parity)",
+    "graph": "community graph: knn (sparse) or dense (complete, paper parity)",
     "knn": "neighbours per frame in knn mode",
     "context": "temporal context: sum each frame's signature over this many frames either side "
     "before the similarity (0 = paper)",
     "boundary": "metres of path around each community switch whose frames take the community "
     "of the nearest settled frame by odometry (0 = paper)",
-    "backend": "community backend: leiden (default), igraph, python-louvain, networkx, dense",
+    "backend": "community backend: leiden, igraph, python-louvain, networkx, dense",
     "resolution": "Louvain resolution gamma",
     "temporal_tolerance": "interruptions of at most this many frames do not split a community",
-    "merge": "odometry merge: robust (default), paper, distance, none (no poses)",
+    "merge": "odometry merge: robust, paper, distance, none (no poses)",
     "threshold": "inconsistency coefficient threshold r (paper: 0.78)",
     "linkage": "agglomerative linkage of the paper/distance merges",
     "merge_distance": "distance cut in metres for --merge distance",
@@ -52,14 +52,77 @@ _CONFIG_HELP = {
     "at least this fraction of either (0 = the paper's plain union)",
     "region_vocabulary_alpha": "alpha of the per-region vocabularies k = alpha*N (0: none)",
     "keep_features": "store map features (feature-voting localization needs them)",
-    "signature": "node descriptor: tfidf-bow (default) or any registered signature",
+    "signature": "node descriptor: tfidf-bow or any registered signature",
     "community_signature": "descriptor whose similarity graph Louvain partitions: "
-    "colour-histogram (default) or any registered signature; '' = the node descriptor (paper)",
+    "colour-histogram or any registered signature; '' = the node descriptor (paper)",
     "consensus": "Louvain runs per round of consensus clustering (1 = a single run, paper)",
     "region_contact": "metres: split regions into parts that never come this close "
     "(0 = no split, paper)",
     "seed": "seed of every random choice",
 }
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """``--help`` of every command: each option's default, and the example epilog as written.
+
+    Examples
+    --------
+    >>> p = argparse.ArgumentParser(formatter_class=HelpFormatter)
+    >>> _ = p.add_argument("-k", type=int, default=10, help="matches kept")
+    >>> "matches kept (default: 10)" in p.format_help()
+    True
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if (
+            "default" in text
+            or not action.option_strings
+            or action.default is None
+            or action.default is False
+            or action.default is argparse.SUPPRESS
+        ):
+            return action.help
+        return text + " (default: %(default)s)"
+
+
+class DeprecatedAlias(argparse.Action):
+    """An old spelling of an option: does what the new one does, with a note on stderr.
+
+    Examples
+    --------
+    >>> p = argparse.ArgumentParser(prog="topomap build")
+    >>> _ = p.add_argument("--labels")
+    >>> deprecated_alias(p, "--labels-file", "--labels", dest="labels")
+    >>> p.parse_args(["--labels-file", "l.txt"]).labels  # doctest: +SKIP
+    topomap build: warning: --labels-file is deprecated: use --labels
+    'l.txt'
+    """
+
+    def __init__(self, option_strings, dest, *, use: str, note: str = "", **kwargs) -> None:
+        self.use, self.note = use, note
+        super().__init__(option_strings, dest, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        note = self.note or f"use {self.use}"
+        print(f"{parser.prog}: warning: {option_string} is deprecated: {note}", file=sys.stderr)
+        setattr(namespace, self.dest, self.const if self.nargs == 0 else values)
+
+
+def deprecated_alias(
+    parser: argparse.ArgumentParser, old: str, new: str, *, switch: bool = False, **kwargs
+) -> None:
+    """Accept option ``old`` as a hidden, deprecated spelling of ``new`` (same ``dest``).
+
+    ``switch``: the old option takes no value (it stores True). Other keyword arguments go to
+    ``add_argument`` (``dest``, ``type``, ``note``: the hint on stderr).
+    """
+    if switch:
+        kwargs.update(nargs=0, const=True)
+    parser.add_argument(
+        old, action=DeprecatedAlias, use=new, default=argparse.SUPPRESS, help=argparse.SUPPRESS,
+        **kwargs,
+    )  # fmt: skip
 
 
 def _add_config_options(p: argparse.ArgumentParser) -> None:
@@ -95,7 +158,8 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
     for f in fields(MapConfig):
         flag = "--" + f.name.replace("_", "-")
         default = f.default
-        shown = f"{_CONFIG_HELP.get(f.name, f.name)} (default: {default!r})".replace("%", "%%")
+        value = "''" if default == "" else default
+        shown = f"{_CONFIG_HELP.get(f.name, f.name)} (default: {value})".replace("%", "%%")
         if f.name == "signature_params":
             p.add_argument(
                 "--signature-param",
@@ -149,7 +213,7 @@ def read_sequence_from(
         path,
         fmt=fmt or getattr(args, "format", "auto"),
         poses=poses if poses is not None else getattr(args, "poses", None),
-        labels=getattr(args, "labels_file", None),
+        labels=getattr(args, "labels", None),
         image_topic=getattr(args, "image_topic", None),
         pose_topic=getattr(args, "pose_topic", None),
         pose_frame=getattr(args, "pose_frame", None),
@@ -183,13 +247,13 @@ def add_reader_options(sp: argparse.ArgumentParser) -> None:
         "--pose-format",
         choices=POSE_FORMATS,
         default="auto",
-        help="format of --poses (default auto)",
+        help="format of --poses",
     )
     sp.add_argument(
         "--max-time-diff",
         type=float,
         default=0.02,
-        help="seconds between a frame and its pose, at most (TUM, EuRoC, ROS bags; default 0.02)",
+        help="seconds between a frame and its pose, at most (TUM, EuRoC, ROS bags)",
     )
     sp.add_argument(
         "--time-offset",
@@ -197,18 +261,18 @@ def add_reader_options(sp: argparse.ArgumentParser) -> None:
         default=0.0,
         metavar="SECONDS",
         help="added to the pose times before they are matched to the frames: the camera's "
-        "clock offset from the odometry's (TUM, EuRoC, ROS bags; default 0)",
+        "clock offset from the odometry's (TUM, EuRoC, ROS bags)",
     )
     sp.add_argument(
         "--unmatched",
         choices=["error", "drop"],
         default="error",
-        help="frames without a pose that close: an error, or left out (default error)",
+        help="frames without a pose that close: an error, or left out",
     )
     sp.add_argument("--image-topic", help="ROS bags: the image topic (needed when several)")
     sp.add_argument("--pose-topic", help="ROS bags: odometry / pose topic (default: the only one)")
-    sp.add_argument("--pose-frame", help="ROS bags: parent frame of the /tf poses (default odom)")
-    sp.add_argument("--base-frame", help="ROS bags: the robot's frame in /tf (default base_link)")
+    sp.add_argument("--pose-frame", help="ROS bags: parent frame of the /tf poses (default: odom)")
+    sp.add_argument("--base-frame", help="ROS bags: the robot's frame in /tf (default: base_link)")
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
@@ -272,7 +336,7 @@ def cmd_build(args: argparse.Namespace) -> int:
         return 0
     if args.sequence is None or args.output is None:
         raise UsageError("give the sequence and -o/--output (or --print-config)")
-    _check_outputs([args.output], [args.sequence, args.poses, args.labels_file, args.config])
+    _check_outputs([args.output], [args.sequence, args.poses, args.labels, args.config])
     seq = read_sequence_from(args.sequence, args)
     _check_outputs([args.output], [], [seq])
     res = build_map_timed(seq, config, cache_dir=_cache_dir(args), quiet=args.quiet)
@@ -352,7 +416,7 @@ def cmd_localize(args: argparse.Namespace) -> int:
     from topomap.io.mapfile import load_map
     from topomap.localize import MapLocalizer, regions_to_places
 
-    _check_outputs([args.output], [args.map, args.query])
+    _check_outputs([args.output], [args.map, args.query, args.poses])
     topo = load_map(args.map)
     loc = MapLocalizer(
         topo,
@@ -418,7 +482,7 @@ def _params(pairs: list[str] | None) -> dict[str, object]:
     for item in pairs or []:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise InputError(None, f"--param needs key=value, got {item!r}")
+            raise UsageError(f"--param needs key=value, got {item!r}")
         try:
             out[key.replace("-", "_")] = json.loads(value)
         except json.JSONDecodeError:
@@ -449,7 +513,7 @@ def cmd_retrieve(args: argparse.Namespace) -> int:
     q = read_sequence_from(args.query, args, poses=args.query_poses)
     _check_outputs([args.output], [], [db, q])
     seq_params = None
-    if args.sequence is not None:
+    if args.seqslam is not None:
         v_min, v_max, n_v = args.velocities
         seq_params = {
             "v_min": v_min,
@@ -474,7 +538,7 @@ def cmd_retrieve(args: argparse.Namespace) -> int:
         q,
         signature,
         k=args.k,
-        sequence=args.sequence,
+        sequence=args.seqslam,
         sequence_params=seq_params,
     )
     write_matches(args.output, m)
@@ -498,14 +562,12 @@ def cmd_evaluate_retrieval(args: argparse.Namespace) -> int:
 
     _check_outputs([args.plot_pr, args.plot_distances], [args.matches, args.gt])
     m = read_matches(args.matches)
-    if (args.gt is None) == (not args.poses):
-        raise InputError(None, "give exactly one ground truth: --gt FILE or --poses --radius M")
+    if (args.gt is None) == (args.radius is None):
+        raise UsageError("give exactly one ground truth: --gt FILE or --radius METRES")
     if args.gt is not None:
         truth = read_frame_ground_truth(args.gt, n_queries=len(m.query_names), n_db=m.n_db)
         rep = evaluate_retrieval(m, truth=truth, within=args.within)
     else:
-        if args.radius is None:
-            raise InputError(None, "--poses needs --radius METRES")
         rep = evaluate_retrieval(m, radius=args.radius, within=args.within)
     if args.plot_pr:
         plot_pr_curves({m.signature or "signature": rep}, args.plot_pr)
@@ -515,19 +577,50 @@ def cmd_evaluate_retrieval(args: argparse.Namespace) -> int:
     return 0
 
 
+#: An example command line for each command's ``--help``.
+EXAMPLES = {
+    "simulate": "topomap simulate out/world --frames 1600\n"
+    "  topomap simulate out/sunny --condition sunny --traverse 1",
+    "build": "topomap build out/world -o out/world.topomap\n"
+    "  topomap build out/world --print-config > run.toml   # edit, then:\n"
+    "  topomap build out/world --config run.toml -o out/world.topomap\n"
+    "  topomap build run1.bag --image-topic /camera/image_raw --time-offset -0.03 "
+    "-o run1.topomap",
+    "inspect": "topomap inspect run1.bag",
+    "evaluate": "topomap evaluate out/world.topomap --labels out/world/labels.txt",
+    "export": "topomap export out/world.topomap --format graphml -o out/world.graphml",
+    "demo": "topomap demo --frames 800 --out-dir out/demo",
+    "localize": "topomap localize out/world.topomap out/sunny -o out/sunny.csv",
+    "evaluate-localization": "topomap evaluate-localization out/sunny.csv "
+    "--labels out/sunny/labels.txt",
+    "retrieve": "topomap retrieve out/world out/sunny --signature thumbnail -o out/matches.csv",
+    "evaluate-retrieval": "topomap evaluate-retrieval out/matches.csv --radius 1.5 --within 1 2",
+}
+
+
 def build_parser() -> argparse.ArgumentParser:
+    """The ``topomap`` parser: one sub-command per task, each ``--help`` with an example."""
     import topomap
 
     p = argparse.ArgumentParser(
         prog="topomap",
         description="Topological semantic maps from robot image sequences.",
+        epilog="example:\n  topomap demo\n  topomap COMMAND --help",
+        formatter_class=HelpFormatter,
     )
     p.add_argument("--version", action="version", version=f"topomap {topomap.__version__}")
     p.add_argument("--debug", action="store_true", help="show the traceback of an unexpected error")
     sub = p.add_subparsers(dest="command", required=True)
 
     def add(name: str, fn: Callable[[argparse.Namespace], int], help_: str):
-        sp = sub.add_parser(name, help=help_, description=help_)
+        example = EXAMPLES.get(name)
+        sp = sub.add_parser(
+            name,
+            help=help_,
+            description=help_,
+            formatter_class=HelpFormatter,
+            epilog=f"example:\n  {example}" if example else None,
+        )
         sp.set_defaults(func=fn)
         sp.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
         sp.add_argument(
@@ -539,42 +632,43 @@ def build_parser() -> argparse.ArgumentParser:
         return sp
 
     s = add("simulate", cmd_simulate, "render the synthetic world into a sequence folder")
-    s.add_argument("out_dir", type=Path)
-    s.add_argument("--frames", type=int, default=1600)
-    s.add_argument("--condition", default="cloudy", help="cloudy, sunny or night")
+    s.add_argument("out_dir", type=Path, help="the sequence folder to write")
+    s.add_argument("--frames", type=int, default=1600, help="frames to render")
+    s.add_argument(
+        "--condition", choices=["cloudy", "sunny", "night"], default="cloudy", help="lighting"
+    )
     s.add_argument("--traverse", type=int, default=0, help="0 = mapping run, 1.. = later runs")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--width", type=int, default=320)
-    s.add_argument("--height", type=int, default=240)
+    s.add_argument("--seed", type=int, default=0, help="seed of the path and the noise")
+    s.add_argument("--width", type=int, default=320, help="image width (pixels)")
+    s.add_argument("--height", type=int, default=240, help="image height (pixels)")
     s.add_argument(
         "--building",
         choices=["freiburg", "random"],
         default="freiburg",
-        help="freiburg: the embedded scale model of COLD-Freiburg (default); random: a "
+        help="freiburg: the embedded scale model of COLD-Freiburg; random: a "
         "procedural office floor drawn from --world-seed",
     )
     s.add_argument(
         "--world-seed",
         type=int,
         default=0,
-        help="freiburg: seeds its textures; random: seeds the whole building (default 0)",
+        help="freiburg: seeds its textures; random: seeds the whole building",
     )
     s.add_argument("--overwrite", action="store_true", help="replace a previous sequence there")
 
     b = add("build", cmd_build, "build a topological map from an image sequence")
     b.add_argument(
-        "sequence", type=Path, nargs="?", help="sequence folder, video, image folder or ROS bag"
+        "sequence",
+        type=Path,
+        nargs="?",
+        help="sequence folder, video, image folder or ROS bag (not needed by --print-config)",
     )
-    b.add_argument("-o", "--output", type=Path, help="map file to write (needed to build)")
-    b.add_argument(
-        "--format",
-        choices=_sequence_formats(),
-        default="auto",
-        help="sequence format (default auto)",
-    )
+    b.add_argument("-o", "--output", type=Path, help="map file to write")
+    b.add_argument("--format", choices=_sequence_formats(), default="auto", help="sequence format")
     b.add_argument("--poses", type=Path, help="poses file (CSV, TUM, KITTI) beside the images")
-    b.add_argument("--labels-file", type=Path, help="ground-truth labels to keep in the map")
-    b.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
+    b.add_argument("--labels", type=Path, help="ground-truth labels to keep in the map")
+    deprecated_alias(b, "--labels-file", "--labels", dest="labels", type=Path)
+    b.add_argument("--cache-dir", type=Path, help="feature cache (default: ~/.cache/topomap)")
     b.add_argument("--no-cache", action="store_true", help="do not cache features")
     add_reader_options(b)
     _add_config_options(b)
@@ -584,7 +678,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = add("evaluate", cmd_evaluate, "score a map's regions against ground-truth places")
     e.add_argument("map", type=Path)
-    e.add_argument("--labels", type=Path, help="labels file (`name label` lines)")
+    e.add_argument(
+        "--labels",
+        type=Path,
+        help="labels of the map's frames (`name label` lines; default: those kept in the map)",
+    )
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
     x = add("export", cmd_export, "export the region graph, the labelling or the trajectory")
@@ -595,11 +693,11 @@ def build_parser() -> argparse.ArgumentParser:
         default="graphml",
         help="graphml: region graph; json: the whole labelling; tum: trajectory + regions file",
     )
-    x.add_argument("-o", "--output", type=Path)
+    x.add_argument("-o", "--output", type=Path, help="default: the map's name, new suffix")
 
     d = add("demo", cmd_demo, "simulate the demo world, build its map, evaluate it")
-    d.add_argument("--frames", type=int, default=1600)
-    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--frames", type=int, default=1600, help="frames to render")
+    d.add_argument("--seed", type=int, default=0, help="seed of the world and the map")
     d.add_argument("--out-dir", type=Path, help="keep the outputs here (default: a temp dir)")
 
     lo = add("localize", cmd_localize, "localize query frames in a saved map")
@@ -623,11 +721,10 @@ def build_parser() -> argparse.ArgumentParser:
     lo.add_argument(
         "--min-confidence", type=float, default=0.0, help="vote share below which: unknown"
     )
-    lo.add_argument(
-        "--format", choices=_sequence_formats(), default="auto", help="query format (default auto)"
-    )
+    lo.add_argument("--format", choices=_sequence_formats(), default="auto", help="query format")
+    lo.add_argument("--poses", type=Path, help="poses file of the query sequence")
     add_reader_options(lo)
-    lo.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
+    lo.add_argument("--cache-dir", type=Path, help="feature cache (default: ~/.cache/topomap)")
     lo.add_argument("--no-cache", action="store_true", help="do not cache features")
 
     el = add(
@@ -638,8 +735,10 @@ def build_parser() -> argparse.ArgumentParser:
     el.add_argument("results", type=Path)
     el.add_argument("--labels", type=Path, required=True, help="labels of the query frames")
     el.add_argument("--map", type=Path, help="map (when the results carry no places)")
-    el.add_argument("--map-labels", type=Path, help="labels of the map frames")
-    el.add_argument("--json", action="store_true")
+    el.add_argument(
+        "--map-labels", type=Path, help="labels of the map frames (default: those in the map)"
+    )
+    el.add_argument("--json", action="store_true", help="print JSON instead of tables")
 
     rt = add("retrieve", cmd_retrieve, "rank database frames for every query frame")
     rt.add_argument("db", type=Path, help="database sequence")
@@ -650,23 +749,42 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("--param", action="append", metavar="KEY=VALUE", help="signature parameter")
     rt.add_argument("--db-poses", type=Path, help="poses of the database (e.g. gt_poses.csv)")
     rt.add_argument("--query-poses", type=Path, help="poses of the queries")
-    rt.add_argument("--sequence", type=int, metavar="D_S", help="SeqSLAM sequence length d_s")
     rt.add_argument(
-        "--velocities", type=float, nargs=3, default=(0.8, 1.2, 5), metavar=("VMIN", "VMAX", "N")
+        "--seqslam", type=int, metavar="D_S", help="match SeqSLAM sequences of d_s frames"
     )
-    rt.add_argument("--enhance-window", default="10", help="contrast window (frames) or none")
-    rt.add_argument("--anchor", choices=["end", "centre"], default="end")
+    deprecated_alias(rt, "--sequence", "--seqslam", dest="seqslam", type=int)
+    rt.add_argument(
+        "--velocities",
+        type=float,
+        nargs=3,
+        default=(0.8, 1.2, 5),
+        metavar=("VMIN", "VMAX", "N"),
+        help="--seqslam: relative speeds searched, VMIN to VMAX in N steps",
+    )
+    rt.add_argument(
+        "--enhance-window", default="10", help="--seqslam: contrast window (frames) or none"
+    )
+    rt.add_argument(
+        "--anchor",
+        choices=["end", "centre"],
+        default="end",
+        help="--seqslam: the query frame ends or centres its sequence",
+    )
     add_reader_options(rt)
 
     er = add("evaluate-retrieval", cmd_evaluate_retrieval, "Recall@K, PR curve, AR@1 within d")
     er.add_argument("matches", type=Path)
-    er.add_argument("--gt", type=Path, help="query_index,matching_ref_indices file")
-    er.add_argument("--poses", action="store_true", help="ground truth from poses (--radius)")
-    er.add_argument("--radius", type=float, help="metres")
+    er.add_argument("--gt", type=Path, help="ground truth: a query_index,matching_ref_indices file")
+    er.add_argument(
+        "--radius", type=float, help="ground truth from poses: matches within this many metres"
+    )
+    deprecated_alias(
+        er, "--poses", "--radius", switch=True, dest="poses", note="--radius M alone is enough"
+    )
     er.add_argument("--within", type=float, nargs="+", help="AR@1 within these metres")
     er.add_argument("--plot-pr", type=Path, help="PR curve PNG")
     er.add_argument("--plot-distances", type=Path, help="distance distribution PNG")
-    er.add_argument("--json", action="store_true")
+    er.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
     for extra in _EXTRA_COMMANDS:
         extra(add)
@@ -743,9 +861,33 @@ def _warning_line(command: str):
     return show
 
 
+#: Commands whose sequence is an optional positional argument (``view MAP [SEQUENCE]``).
+_OPTIONAL_SEQUENCE = ("build", "view")
+
+
+def _parse(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> argparse.Namespace:
+    """``parser.parse_args``, but an optional ``SEQUENCE`` may also come after the options.
+
+    (argparse before 3.12.8 fills an optional positional that follows another positional with
+    its default as soon as it meets an option: ``view MAP --save r.rrd SEQ`` would fail.)
+    """
+    args, extras = parser.parse_known_args(argv)
+    if (
+        len(extras) == 1
+        and not extras[0].startswith("-")
+        and args.command in _OPTIONAL_SEQUENCE
+        and getattr(args, "sequence", "") is None
+    ):
+        args.sequence = Path(extras[0])
+        extras = []
+    if extras:
+        parser.error(f"unrecognized arguments: {' '.join(extras)}")
+    return args
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = _parse(parser, argv)
     debug = bool(getattr(args, "debug", False))
     with warnings.catch_warnings():
         if not debug:

@@ -18,18 +18,31 @@ AddCommand = Callable[[str, Callable[[argparse.Namespace], int], str], argparse.
 
 def register(add: AddCommand) -> None:
     """Add the ``view`` and ``plot`` sub-commands through the CLI's ``add(name, fn, help)``."""
-    from topomap.cli import add_reader_options
+    from topomap.cli import add_reader_options, deprecated_alias
+    from topomap.io.sequences import READERS
 
     v = add("view", cmd_view, "show a map in the rerun viewer (save, spawn or serve on loopback)")
+    v.epilog = (
+        "example:\n  topomap view out/world.topomap out/world --save out/world.rrd\n"
+        "  topomap view out/world.topomap --serve"
+    )
     v.add_argument("map", type=Path)
-    v.add_argument("--seq", type=Path, help="the mapping sequence: keyframe images, masks, depth")
-    v.add_argument("--format", default="auto", help="sequence format (auto, folder, cold, ...)")
+    v.add_argument(
+        "sequence",
+        type=Path,
+        nargs="?",
+        help="the mapping sequence: keyframe images, masks, depth (optional)",
+    )
+    deprecated_alias(v, "--seq", "SEQUENCE (after MAP)", dest="seq", type=Path)
+    v.add_argument(
+        "--format", choices=["auto", *READERS.names()], default="auto", help="sequence format"
+    )
     v.add_argument("--poses", type=Path, help="poses file of the sequence")
     v.add_argument(
         "--localization", type=Path, help="results CSV: name,predicted,confidence[,true]"
     )
     v.add_argument("--sim-plan", action="store_true", help="draw the synthetic world's walls")
-    v.add_argument("--camera-every", type=int, help="also show every k-th frame (needs --seq)")
+    v.add_argument("--camera-every", type=int, help="also show every k-th frame (needs SEQUENCE)")
     v.add_argument("--max-similarity", type=int, default=512, help="similarity image side")
     add_reader_options(v)
     how = v.add_mutually_exclusive_group(required=True)
@@ -40,6 +53,7 @@ def register(add: AddCommand) -> None:
     v.add_argument("--grpc-port", type=int, help="--serve: data port (default: free)")
 
     p = add("plot", cmd_plot, "draw a map as a static figure (path by region, graph, similarity)")
+    p.epilog = "example:\n  topomap plot out/world.topomap -o out/map.png --stages out/stages.png"
     p.add_argument("map", type=Path)
     p.add_argument("-o", "--output", type=Path, required=True, help="figure file (png, pdf, svg)")
     p.add_argument("--stages", type=Path, help="also draw the four pipeline stages to this file")
@@ -63,14 +77,15 @@ def cmd_view(args: argparse.Namespace) -> int:
     from topomap.viz.tracks import read_localization_csv
 
     _check_limits(args)
-    inputs = [args.map, args.seq, args.poses, args.localization]
+    path = _sequence_path(args)
+    inputs = [args.map, path, args.poses, args.localization]
     check_outputs([args.save], inputs)
     topo = load_map(args.map)
     seq = None
-    if args.seq is not None:
+    if path is not None:
         from topomap.cli import read_sequence_from
 
-        seq = read_sequence_from(args.seq, args)
+        seq = read_sequence_from(path, args)
         check_outputs([args.save], [], sequences=[seq])
     kwargs = {
         "sequence": seq,
@@ -102,6 +117,16 @@ def cmd_view(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
     return 0
+
+
+def _sequence_path(args: argparse.Namespace) -> Path | None:
+    """SEQUENCE, or the deprecated ``--seq``; not both."""
+    old = getattr(args, "seq", None)
+    if old is not None and args.sequence is not None:
+        from topomap.errors import UsageError
+
+        raise UsageError("give the sequence once: SEQUENCE (or the old --seq), not both")
+    return args.sequence if old is None else old
 
 
 def _exit_on_sigterm(signum: int, frame: object) -> None:

@@ -94,9 +94,10 @@ class DeprecatedAlias(argparse.Action):
     >>> p = argparse.ArgumentParser(prog="topomap build")
     >>> _ = p.add_argument("--labels")
     >>> deprecated_alias(p, "--labels-file", "--labels", dest="labels")
-    >>> p.parse_args(["--labels-file", "l.txt"]).labels  # doctest: +SKIP
-    topomap build: warning: --labels-file is deprecated: use --labels
+    >>> p.parse_args(["--labels-file", "l.txt"]).labels  # and a note on stderr
     'l.txt'
+    >>> p.parse_args([]).labels is None
+    True
     """
 
     def __init__(self, option_strings, dest, *, use: str, note: str = "", **kwargs) -> None:

@@ -25,26 +25,26 @@ from pathlib import Path
 
 import numpy as np
 
-from topomap.errors import InputError, TopomapError, TopomapWarning
+from topomap.errors import InputError, TopomapError, TopomapWarning, UsageError
 
 _CONFIG_HELP = {
-    "detector": "local features: orb (binary, default) or sift (float)",
+    "detector": "local features: orb (binary) or sift (float)",
     "n_features": "f, strongest keypoints kept per image (paper: 300)",
     "branching": "vocabulary tree branches K (paper: 10)",
     "levels": "vocabulary tree levels L (paper: 5)",
     "vocabulary_descriptors": "descriptors sampled to train the vocabulary",
     "vocabulary_node_sample": "vocabulary tree nodes with more rows fit their centres on a "
     "sample of this many (0: all rows, as DBoW2)",
-    "graph": "community graph: knn (sparse, default) or dense (complete, paper parity)",
+    "graph": "community graph: knn (sparse) or dense (complete, paper parity)",
     "knn": "neighbours per frame in knn mode",
     "context": "temporal context: sum each frame's signature over this many frames either side "
     "before the similarity (0 = paper)",
     "boundary": "metres of path around each community switch whose frames take the community "
     "of the nearest settled frame by odometry (0 = paper)",
-    "backend": "community backend: leiden (default), igraph, python-louvain, networkx, dense",
+    "backend": "community backend: leiden, igraph, python-louvain, networkx, dense",
     "resolution": "Louvain resolution gamma",
     "temporal_tolerance": "interruptions of at most this many frames do not split a community",
-    "merge": "odometry merge: robust (default), paper, distance, none (no poses)",
+    "merge": "odometry merge: robust, paper, distance, none (no poses)",
     "threshold": "inconsistency coefficient threshold r (paper: 0.78)",
     "linkage": "agglomerative linkage of the paper/distance merges",
     "merge_distance": "distance cut in metres for --merge distance",
@@ -52,9 +52,9 @@ _CONFIG_HELP = {
     "at least this fraction of either (0 = the paper's plain union)",
     "region_vocabulary_alpha": "alpha of the per-region vocabularies k = alpha*N (0: none)",
     "keep_features": "store map features (feature-voting localization needs them)",
-    "signature": "node descriptor: tfidf-bow (default) or any registered signature",
+    "signature": "node descriptor: tfidf-bow or any registered signature",
     "community_signature": "descriptor whose similarity graph Louvain partitions: "
-    "colour-histogram (default) or any registered signature; '' = the node descriptor (paper)",
+    "colour-histogram or any registered signature; '' = the node descriptor (paper)",
     "consensus": "Louvain runs per round of consensus clustering (1 = a single run, paper)",
     "region_contact": "metres: split regions into parts that never come this close "
     "(0 = no split, paper)",
@@ -62,7 +62,72 @@ _CONFIG_HELP = {
 }
 
 
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """``--help`` of every command: each option's default, and the example epilog as written.
+
+    Examples
+    --------
+    >>> p = argparse.ArgumentParser(formatter_class=HelpFormatter)
+    >>> _ = p.add_argument("-k", type=int, default=10, help="matches kept")
+    >>> "matches kept (default: 10)" in p.format_help()
+    True
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if (
+            "default" in text
+            or not action.option_strings
+            or action.default is None
+            or action.default is False
+            or action.default is argparse.SUPPRESS
+        ):
+            return action.help
+        return text + " (default: %(default)s)"
+
+
+class DeprecatedAlias(argparse.Action):
+    """An old spelling of an option: does what the new one does, with a note on stderr.
+
+    Examples
+    --------
+    >>> p = argparse.ArgumentParser(prog="topomap build")
+    >>> _ = p.add_argument("--labels")
+    >>> deprecated_alias(p, "--labels-file", "--labels", dest="labels")
+    >>> p.parse_args(["--labels-file", "l.txt"]).labels  # and a note on stderr
+    'l.txt'
+    >>> p.parse_args([]).labels is None
+    True
+    """
+
+    def __init__(self, option_strings, dest, *, use: str, note: str = "", **kwargs) -> None:
+        self.use, self.note = use, note
+        super().__init__(option_strings, dest, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        note = self.note or f"use {self.use}"
+        print(f"{parser.prog}: warning: {option_string} is deprecated: {note}", file=sys.stderr)
+        setattr(namespace, self.dest, self.const if self.nargs == 0 else values)
+
+
+def deprecated_alias(
+    parser: argparse.ArgumentParser, old: str, new: str, *, switch: bool = False, **kwargs
+) -> None:
+    """Accept option ``old`` as a hidden, deprecated spelling of ``new`` (same ``dest``).
+
+    ``switch``: the old option takes no value (it stores True). Other keyword arguments go to
+    ``add_argument`` (``dest``, ``type``, ``note``: the hint on stderr).
+    """
+    if switch:
+        kwargs.update(nargs=0, const=True)
+    parser.add_argument(
+        old, action=DeprecatedAlias, use=new, default=argparse.SUPPRESS, help=argparse.SUPPRESS,
+        **kwargs,
+    )  # fmt: skip
+
+
 def _add_config_options(p: argparse.ArgumentParser) -> None:
+    """One option per :class:`~topomap.mapping.MapConfig` field, its default the field's."""
     from topomap.mapping import MERGE_METHODS, PRESETS, MapConfig
     from topomap.merge import LINKAGES
 
@@ -72,9 +137,30 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--preset", choices=sorted(PRESETS), default="default", help="start from a named preset"
     )
+    p.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="build options from a .toml or .json file (as --print-config writes); the "
+        "options given on the command line override it",
+    )
+    p.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print every build option's value (the preset, then --config, then the options "
+        "given) and exit",
+    )
+    p.add_argument(
+        "--print-format",
+        choices=("toml", "json"),
+        default="toml",
+        help="the format of --print-config",
+    )
     for f in fields(MapConfig):
         flag = "--" + f.name.replace("_", "-")
         default = f.default
+        value = "''" if default == "" else default
+        shown = f"{_CONFIG_HELP.get(f.name, f.name)} (default: {value})".replace("%", "%%")
         if f.name == "signature_params":
             p.add_argument(
                 "--signature-param",
@@ -83,52 +169,59 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
                 help="parameter of --signature (repeatable)",
             )
         elif isinstance(default, bool):
-            p.add_argument(
-                flag,
-                action=argparse.BooleanOptionalAction,
-                default=None,
-                help=_CONFIG_HELP.get(f.name, f.name),
-            )
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=shown)
         elif f.name in choices:
-            p.add_argument(
-                flag,
-                choices=choices[f.name],
-                default=None,
-                help=f"{_CONFIG_HELP.get(f.name, f.name)} (default {default})",
-            )
+            p.add_argument(flag, choices=choices[f.name], default=None, help=shown)
         else:
             p.add_argument(
-                flag,
-                type=type(default),
-                default=None,
-                metavar=f.name.upper(),
-                help=f"{_CONFIG_HELP.get(f.name, f.name)} (default {default})",
+                flag, type=type(default), default=None, metavar=f.name.upper(), help=shown
             )
 
 
 def _config_from_args(args: argparse.Namespace):
+    """The preset, then the ``--config`` file's fields, then the options given."""
+    from topomap.io.configfile import read_config
     from topomap.mapping import PRESETS, MapConfig, with_overrides
 
+    config = PRESETS[args.preset]
+    if getattr(args, "config", None) is not None:
+        config = read_config(args.config, config)
     overrides = {f.name: getattr(args, f.name, None) for f in fields(MapConfig)}
     if args.signature_param:
         overrides["signature_params"] = tuple(sorted(_params(args.signature_param).items()))
-    return with_overrides(PRESETS[args.preset], **overrides)
+    return with_overrides(config, **overrides)
 
 
-def _read_sequence(path: Path, args: argparse.Namespace):
+def read_sequence_from(
+    path: Path, args: argparse.Namespace, *, poses: Path | None = None, fmt: str | None = None
+):
+    """Read the sequence ``path`` with the reader options of ``args`` (:func:`add_reader_options`).
+
+    ``poses`` and ``fmt`` default to ``args.poses`` and ``args.format``; options that a
+    command lacks take their defaults.
+
+    Examples
+    --------
+    >>> import tempfile, cv2, numpy as np
+    >>> d = Path(tempfile.mkdtemp())
+    >>> _ = cv2.imwrite(str(d / "t1_x0_y0_a0.png"), np.zeros((4, 4), np.uint8))
+    >>> len(read_sequence_from(d, argparse.Namespace()))
+    1
+    """
     from topomap.io.sequences import read_sequence
 
     return read_sequence(
         path,
-        fmt=getattr(args, "format", "auto"),
-        poses=getattr(args, "poses", None),
-        labels=getattr(args, "labels_file", None),
+        fmt=fmt or getattr(args, "format", "auto"),
+        poses=poses if poses is not None else getattr(args, "poses", None),
+        labels=getattr(args, "labels", None),
         image_topic=getattr(args, "image_topic", None),
         pose_topic=getattr(args, "pose_topic", None),
         pose_frame=getattr(args, "pose_frame", None),
         base_frame=getattr(args, "base_frame", None),
         pose_format=getattr(args, "pose_format", "auto"),
         max_time_diff=getattr(args, "max_time_diff", 0.02),
+        time_offset=getattr(args, "time_offset", 0.0),
         unmatched=getattr(args, "unmatched", "error"),
     )
 
@@ -139,31 +232,48 @@ def _sequence_formats() -> list[str]:
     return ["auto", *READERS.names()]
 
 
-def _add_reader_options(sp: argparse.ArgumentParser) -> None:
+def add_reader_options(sp: argparse.ArgumentParser) -> None:
+    """The options of how a sequence is read: pose format, time association, ROS bag topics.
+
+    Examples
+    --------
+    >>> p = argparse.ArgumentParser()
+    >>> add_reader_options(p)
+    >>> p.parse_args(["--time-offset", "-0.5"]).time_offset
+    -0.5
+    """
     from topomap.io.sequences import POSE_FORMATS
 
     sp.add_argument(
         "--pose-format",
         choices=POSE_FORMATS,
         default="auto",
-        help="format of --poses (default auto)",
+        help="format of --poses",
     )
     sp.add_argument(
         "--max-time-diff",
         type=float,
         default=0.02,
-        help="seconds between a frame and its pose, at most (TUM, EuRoC, ROS bags; default 0.02)",
+        help="seconds between a frame and its pose, at most (TUM, EuRoC, ROS bags)",
+    )
+    sp.add_argument(
+        "--time-offset",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="added to the pose times before they are matched to the frames: the camera's "
+        "clock offset from the odometry's (TUM, EuRoC, ROS bags)",
     )
     sp.add_argument(
         "--unmatched",
         choices=["error", "drop"],
         default="error",
-        help="frames without a pose that close: an error, or left out (default error)",
+        help="frames without a pose that close: an error, or left out",
     )
     sp.add_argument("--image-topic", help="ROS bags: the image topic (needed when several)")
     sp.add_argument("--pose-topic", help="ROS bags: odometry / pose topic (default: the only one)")
-    sp.add_argument("--pose-frame", help="ROS bags: parent frame of the /tf poses (default odom)")
-    sp.add_argument("--base-frame", help="ROS bags: the robot's frame in /tf (default base_link)")
+    sp.add_argument("--pose-frame", help="ROS bags: parent frame of the /tf poses (default: odom)")
+    sp.add_argument("--base-frame", help="ROS bags: the robot's frame in /tf (default: base_link)")
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
@@ -217,12 +327,21 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_build(args: argparse.Namespace) -> int:
+    from topomap.io.configfile import config_to_json, config_to_toml
     from topomap.io.mapfile import save_map
     from topomap.mapping import build_map_timed
 
     config = _config_from_args(args)
-    _check_outputs([args.output], [args.sequence, args.poses, args.labels_file, args.vocabulary])
-    seq = _read_sequence(args.sequence, args)
+    if args.print_config:
+        text = config_to_json(config) if args.print_format == "json" else config_to_toml(config)
+        sys.stdout.write(text)
+        return 0
+    if args.sequence is None or args.output is None:
+        raise UsageError("give the sequence and -o/--output (or --print-config)")
+    _check_outputs(
+        [args.output], [args.sequence, args.poses, args.labels, args.config, args.vocabulary]
+    )
+    seq = read_sequence_from(args.sequence, args)
     _check_outputs([args.output], [], [seq])
     vocabulary = None
     if args.vocabulary is not None:
@@ -252,9 +371,9 @@ def cmd_extend(args: argparse.Namespace) -> int:
     from topomap.io.mapfile import load_map, save_map
     from topomap.sessions import ExtendConfig, extend_map
 
-    _check_outputs([args.output], [args.map, args.sequence, args.poses, args.labels_file])
+    _check_outputs([args.output], [args.map, args.sequence, args.poses, args.labels])
     topo = load_map(args.map)
-    seq = _read_sequence(args.sequence, args)
+    seq = read_sequence_from(args.sequence, args)
     _check_outputs([args.output], [], [seq])
     config = ExtendConfig(
         min_confidence=args.min_confidence,
@@ -283,7 +402,7 @@ def cmd_vocabulary_train(args: argparse.Namespace) -> int:
     from topomap.vocabulary import VocabularyTree
 
     _check_outputs([args.output], list(args.sequences))
-    seqs = [_read_sequence(p, args) for p in args.sequences]
+    seqs = [read_sequence_from(p, args) for p in args.sequences]
     _check_outputs([args.output], [], seqs)
     fcfg = FeatureConfig(detector=args.detector, n_features=args.n_features)
     feats = concatenate(
@@ -373,7 +492,7 @@ def cmd_localize(args: argparse.Namespace) -> int:
     from topomap.io.mapfile import load_map
     from topomap.localize import MapLocalizer, regions_to_places
 
-    _check_outputs([args.output], [args.map, args.query])
+    _check_outputs([args.output], [args.map, args.query, args.poses])
     topo = load_map(args.map)
     loc = MapLocalizer(
         topo,
@@ -382,7 +501,7 @@ def cmd_localize(args: argparse.Namespace) -> int:
         ratio=args.ratio,
         min_confidence=args.min_confidence,
     )
-    seq = _read_sequence(args.query, args)
+    seq = read_sequence_from(args.query, args)
     _check_outputs([args.output], [], [seq])
     results = loc.localize_sequence(seq, cache_dir=_cache_dir(args), quiet=args.quiet)
     places = None if topo.labels is None else regions_to_places(topo.regions, topo.labels)
@@ -439,7 +558,7 @@ def _params(pairs: list[str] | None) -> dict[str, object]:
     for item in pairs or []:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise InputError(None, f"--param needs key=value, got {item!r}")
+            raise UsageError(f"--param needs key=value, got {item!r}")
         try:
             out[key.replace("-", "_")] = json.loads(value)
         except json.JSONDecodeError:
@@ -461,17 +580,16 @@ def _accepts(signature: str, parameter: str) -> bool:
 
 def cmd_retrieve(args: argparse.Namespace) -> int:
     from topomap.io.retrieval_files import write_matches
-    from topomap.io.sequences import read_sequence
     from topomap.retrieval import retrieve
     from topomap.signatures import create_signature
 
     inputs = [args.db, args.query, args.db_poses, args.query_poses]
     _check_outputs([args.output], inputs)
-    db = read_sequence(args.db, poses=args.db_poses)
-    q = read_sequence(args.query, poses=args.query_poses)
+    db = read_sequence_from(args.db, args, poses=args.db_poses)
+    q = read_sequence_from(args.query, args, poses=args.query_poses)
     _check_outputs([args.output], [], [db, q])
     seq_params = None
-    if args.sequence is not None:
+    if args.seqslam is not None:
         v_min, v_max, n_v = args.velocities
         seq_params = {
             "v_min": v_min,
@@ -496,7 +614,7 @@ def cmd_retrieve(args: argparse.Namespace) -> int:
         q,
         signature,
         k=args.k,
-        sequence=args.sequence,
+        sequence=args.seqslam,
         sequence_params=seq_params,
     )
     write_matches(args.output, m)
@@ -520,14 +638,12 @@ def cmd_evaluate_retrieval(args: argparse.Namespace) -> int:
 
     _check_outputs([args.plot_pr, args.plot_distances], [args.matches, args.gt])
     m = read_matches(args.matches)
-    if (args.gt is None) == (not args.poses):
-        raise InputError(None, "give exactly one ground truth: --gt FILE or --poses --radius M")
+    if (args.gt is None) == (args.radius is None):
+        raise UsageError("give exactly one ground truth: --gt FILE or --radius METRES")
     if args.gt is not None:
         truth = read_frame_ground_truth(args.gt, n_queries=len(m.query_names), n_db=m.n_db)
         rep = evaluate_retrieval(m, truth=truth, within=args.within)
     else:
-        if args.radius is None:
-            raise InputError(None, "--poses needs --radius METRES")
         rep = evaluate_retrieval(m, radius=args.radius, within=args.within)
     if args.plot_pr:
         plot_pr_curves({m.signature or "signature": rep}, args.plot_pr)
@@ -537,19 +653,56 @@ def cmd_evaluate_retrieval(args: argparse.Namespace) -> int:
     return 0
 
 
+#: An example command line for each command's ``--help``.
+EXAMPLES = {
+    "simulate": "topomap simulate out/world --frames 1600\n"
+    "  topomap simulate out/sunny --condition sunny --traverse 1",
+    "build": "topomap build out/world -o out/world.topomap\n"
+    "  topomap build out/world --print-config > run.toml   # edit, then:\n"
+    "  topomap build out/world --config run.toml -o out/world.topomap\n"
+    "  topomap build run1.bag --image-topic /camera/image_raw --time-offset -0.03 "
+    "-o run1.topomap",
+    "inspect": "topomap inspect run1.bag",
+    "evaluate": "topomap evaluate out/world.topomap --labels out/world/labels.txt",
+    "export": "topomap export out/world.topomap --format graphml -o out/world.graphml",
+    "demo": "topomap demo --frames 800 --out-dir out/demo",
+    "localize": "topomap localize out/world.topomap out/sunny -o out/sunny.csv",
+    "evaluate-localization": "topomap evaluate-localization out/sunny.csv "
+    "--labels out/sunny/labels.txt",
+    "retrieve": "topomap retrieve out/world out/sunny --signature thumbnail -o out/matches.csv",
+    "evaluate-retrieval": "topomap evaluate-retrieval out/matches.csv --radius 1.5 --within 1 2",
+    "extend": "topomap extend out/world.topomap out/sunny -o out/two-sessions.topomap",
+    "vocabulary": "topomap vocabulary train out/world out/sunny -o out/office.voc\n"
+    "  topomap vocabulary export out/world.topomap -o out/world.voc\n"
+    "  topomap build out/night --vocabulary out/office.voc -o out/night.topomap",
+    "vocabulary train": "topomap vocabulary train out/world out/sunny -o out/office.voc",
+    "vocabulary export": "topomap vocabulary export out/world.topomap -o out/world.voc",
+}
+
+
 def build_parser() -> argparse.ArgumentParser:
+    """The ``topomap`` parser: one sub-command per task, each ``--help`` with an example."""
     import topomap
 
     p = argparse.ArgumentParser(
         prog="topomap",
         description="Topological semantic maps from robot image sequences.",
+        epilog="example:\n  topomap demo\n  topomap COMMAND --help",
+        formatter_class=HelpFormatter,
     )
     p.add_argument("--version", action="version", version=f"topomap {topomap.__version__}")
     p.add_argument("--debug", action="store_true", help="show the traceback of an unexpected error")
     sub = p.add_subparsers(dest="command", required=True)
 
     def add(name: str, fn: Callable[[argparse.Namespace], int], help_: str):
-        sp = sub.add_parser(name, help=help_, description=help_)
+        example = EXAMPLES.get(name)
+        sp = sub.add_parser(
+            name,
+            help=help_,
+            description=help_,
+            formatter_class=HelpFormatter,
+            epilog=f"example:\n  {example}" if example else None,
+        )
         sp.set_defaults(func=fn)
         sp.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
         sp.add_argument(
@@ -561,9 +714,11 @@ def build_parser() -> argparse.ArgumentParser:
         return sp
 
     s = add("simulate", cmd_simulate, "render the synthetic world into a sequence folder")
-    s.add_argument("out_dir", type=Path)
-    s.add_argument("--frames", type=int, default=1600)
-    s.add_argument("--condition", default="cloudy", help="cloudy, sunny or night")
+    s.add_argument("out_dir", type=Path, help="the sequence folder to write")
+    s.add_argument("--frames", type=int, default=1600, help="frames to render")
+    s.add_argument(
+        "--condition", choices=["cloudy", "sunny", "night"], default="cloudy", help="lighting"
+    )
     s.add_argument("--traverse", type=int, default=0, help="0 = mapping run, 1.. = later runs")
     s.add_argument(
         "--skip",
@@ -572,36 +727,37 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ROOM",
         help="a room of the freiburg route the run does not enter (repeatable), e.g. KT",
     )
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--width", type=int, default=320)
-    s.add_argument("--height", type=int, default=240)
+    s.add_argument("--seed", type=int, default=0, help="seed of the path and the noise")
+    s.add_argument("--width", type=int, default=320, help="image width (pixels)")
+    s.add_argument("--height", type=int, default=240, help="image height (pixels)")
     s.add_argument(
         "--building",
         choices=["freiburg", "random"],
         default="freiburg",
-        help="freiburg: the embedded scale model of COLD-Freiburg (default); random: a "
+        help="freiburg: the embedded scale model of COLD-Freiburg; random: a "
         "procedural office floor drawn from --world-seed",
     )
     s.add_argument(
         "--world-seed",
         type=int,
         default=0,
-        help="freiburg: seeds its textures; random: seeds the whole building (default 0)",
+        help="freiburg: seeds its textures; random: seeds the whole building",
     )
     s.add_argument("--overwrite", action="store_true", help="replace a previous sequence there")
 
     b = add("build", cmd_build, "build a topological map from an image sequence")
-    b.add_argument("sequence", type=Path, help="sequence folder, video or image folder")
-    b.add_argument("-o", "--output", type=Path, required=True, help="map file to write")
     b.add_argument(
-        "--format",
-        choices=_sequence_formats(),
-        default="auto",
-        help="sequence format (default auto)",
+        "sequence",
+        type=Path,
+        nargs="?",
+        help="sequence folder, video, image folder or ROS bag (not needed by --print-config)",
     )
+    b.add_argument("-o", "--output", type=Path, help="map file to write")
+    b.add_argument("--format", choices=_sequence_formats(), default="auto", help="sequence format")
     b.add_argument("--poses", type=Path, help="poses file (CSV, TUM, KITTI) beside the images")
-    b.add_argument("--labels-file", type=Path, help="ground-truth labels to keep in the map")
-    b.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
+    b.add_argument("--labels", type=Path, help="ground-truth labels to keep in the map")
+    deprecated_alias(b, "--labels-file", "--labels", dest="labels", type=Path)
+    b.add_argument("--cache-dir", type=Path, help="feature cache (default: ~/.cache/topomap)")
     b.add_argument("--no-cache", action="store_true", help="do not cache features")
     b.add_argument(
         "--vocabulary",
@@ -610,7 +766,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="use this trained vocabulary tree (a vocabulary file or a map) instead of "
         "training one: the same words and IDF",
     )
-    _add_reader_options(b)
+    add_reader_options(b)
     _add_config_options(b)
 
     ex = add("extend", cmd_extend, "add a later traverse to a saved map as a new session")
@@ -619,7 +775,7 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("-o", "--output", type=Path, required=True, help="extended map to write")
     ex.add_argument("--format", choices=_sequence_formats(), default="auto", help="sequence format")
     ex.add_argument("--poses", type=Path, help="poses file of the new traverse")
-    ex.add_argument("--labels-file", type=Path, help="ground-truth labels of the new traverse")
+    ex.add_argument("--labels", type=Path, help="ground-truth labels of the new traverse")
     ex.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
     ex.add_argument("--no-cache", action="store_true", help="do not cache features")
     from topomap.sessions import ExtendConfig
@@ -629,44 +785,59 @@ def build_parser() -> argparse.ArgumentParser:
         "--min-confidence",
         type=float,
         default=ec.min_confidence,
-        help=f"vote share for a frame to count as recognised (default {ec.min_confidence})",
+        help="vote share for a frame to count as recognised",
     )
     ex.add_argument(
         "--max-distance",
         type=float,
         default=ec.max_distance,
         help="metres from the voted region's frames, after alignment, for a recognised frame "
-        f"to join it (default {ec.max_distance})",
+        "to join it",
     )
     ex.add_argument(
         "--min-new",
         type=float,
         default=ec.min_new,
-        help=f"seconds: shorter unrecognised runs are not new places (default {ec.min_new})",
+        help="seconds: shorter unrecognised runs are not new places",
     )
-    ex.add_argument("--seed", type=int, default=0, help="seed of the alignment (default 0)")
-    _add_reader_options(ex)
+    ex.add_argument("--seed", type=int, default=0, help="seed of the alignment")
+    add_reader_options(ex)
 
     vo = add("vocabulary", cmd_vocabulary_train, "train a vocabulary tree, or export a map's")
     vsub = vo.add_subparsers(dest="vocabulary_command", required=True)
-    vt = vsub.add_parser("train", help="train a vocabulary tree on sequences")
+
+    def add_vocabulary(name: str, help_: str) -> argparse.ArgumentParser:
+        return vsub.add_parser(
+            name,
+            help=help_,
+            description=help_,
+            formatter_class=HelpFormatter,
+            epilog=f"example:\n  {EXAMPLES['vocabulary ' + name]}",
+        )
+
+    vt = add_vocabulary("train", "train a vocabulary tree on sequences")
     vt.set_defaults(func=cmd_vocabulary_train)
     vt.add_argument("sequences", type=Path, nargs="+", help="sequences to train on")
     vt.add_argument("-o", "--output", type=Path, required=True, help="vocabulary file to write")
     from topomap.mapping import MapConfig
 
     mc = MapConfig()
-    vt.add_argument("--detector", default=mc.detector, help=f"(default {mc.detector})")
-    vt.add_argument("--n-features", type=int, default=mc.n_features)
-    vt.add_argument("--branching", type=int, default=mc.branching)
-    vt.add_argument("--levels", type=int, default=mc.levels)
-    vt.add_argument("--vocabulary-descriptors", type=int, default=mc.vocabulary_descriptors)
-    vt.add_argument("--seed", type=int, default=mc.seed)
+    vt.add_argument("--detector", default=mc.detector, help="local features")
+    vt.add_argument("--n-features", type=int, default=mc.n_features, help="features per frame")
+    vt.add_argument("--branching", type=int, default=mc.branching, help="tree branching K")
+    vt.add_argument("--levels", type=int, default=mc.levels, help="tree depth L")
+    vt.add_argument(
+        "--vocabulary-descriptors",
+        type=int,
+        default=mc.vocabulary_descriptors,
+        help="training sample size",
+    )
+    vt.add_argument("--seed", type=int, default=mc.seed, help="seed of the training sample")
     vt.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
     vt.add_argument("--no-cache", action="store_true", help="do not cache features")
     vt.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
-    _add_reader_options(vt)
-    ve = vsub.add_parser("export", help="write a map's vocabulary tree to a vocabulary file")
+    add_reader_options(vt)
+    ve = add_vocabulary("export", "write a map's vocabulary tree to a vocabulary file")
     ve.set_defaults(func=cmd_vocabulary_export)
     ve.add_argument("map", type=Path)
     ve.add_argument("-o", "--output", type=Path, required=True, help="vocabulary file to write")
@@ -677,7 +848,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = add("evaluate", cmd_evaluate, "score a map's regions against ground-truth places")
     e.add_argument("map", type=Path)
-    e.add_argument("--labels", type=Path, help="labels file (`name label` lines)")
+    e.add_argument(
+        "--labels",
+        type=Path,
+        help="labels of the map's frames (`name label` lines; default: those kept in the map)",
+    )
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
     x = add("export", cmd_export, "export the region graph, the labelling or the trajectory")
@@ -688,11 +863,11 @@ def build_parser() -> argparse.ArgumentParser:
         default="graphml",
         help="graphml: region graph; json: the whole labelling; tum: trajectory + regions file",
     )
-    x.add_argument("-o", "--output", type=Path)
+    x.add_argument("-o", "--output", type=Path, help="default: the map's name, new suffix")
 
     d = add("demo", cmd_demo, "simulate the demo world, build its map, evaluate it")
-    d.add_argument("--frames", type=int, default=1600)
-    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--frames", type=int, default=1600, help="frames to render")
+    d.add_argument("--seed", type=int, default=0, help="seed of the world and the map")
     d.add_argument("--out-dir", type=Path, help="keep the outputs here (default: a temp dir)")
 
     lo = add("localize", cmd_localize, "localize query frames in a saved map")
@@ -716,11 +891,10 @@ def build_parser() -> argparse.ArgumentParser:
     lo.add_argument(
         "--min-confidence", type=float, default=0.0, help="vote share below which: unknown"
     )
-    lo.add_argument(
-        "--format", choices=_sequence_formats(), default="auto", help="query format (default auto)"
-    )
-    _add_reader_options(lo)
-    lo.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
+    lo.add_argument("--format", choices=_sequence_formats(), default="auto", help="query format")
+    lo.add_argument("--poses", type=Path, help="poses file of the query sequence")
+    add_reader_options(lo)
+    lo.add_argument("--cache-dir", type=Path, help="feature cache (default: ~/.cache/topomap)")
     lo.add_argument("--no-cache", action="store_true", help="do not cache features")
 
     el = add(
@@ -731,8 +905,10 @@ def build_parser() -> argparse.ArgumentParser:
     el.add_argument("results", type=Path)
     el.add_argument("--labels", type=Path, required=True, help="labels of the query frames")
     el.add_argument("--map", type=Path, help="map (when the results carry no places)")
-    el.add_argument("--map-labels", type=Path, help="labels of the map frames")
-    el.add_argument("--json", action="store_true")
+    el.add_argument(
+        "--map-labels", type=Path, help="labels of the map frames (default: those in the map)"
+    )
+    el.add_argument("--json", action="store_true", help="print JSON instead of tables")
 
     rt = add("retrieve", cmd_retrieve, "rank database frames for every query frame")
     rt.add_argument("db", type=Path, help="database sequence")
@@ -743,22 +919,42 @@ def build_parser() -> argparse.ArgumentParser:
     rt.add_argument("--param", action="append", metavar="KEY=VALUE", help="signature parameter")
     rt.add_argument("--db-poses", type=Path, help="poses of the database (e.g. gt_poses.csv)")
     rt.add_argument("--query-poses", type=Path, help="poses of the queries")
-    rt.add_argument("--sequence", type=int, metavar="D_S", help="SeqSLAM sequence length d_s")
     rt.add_argument(
-        "--velocities", type=float, nargs=3, default=(0.8, 1.2, 5), metavar=("VMIN", "VMAX", "N")
+        "--seqslam", type=int, metavar="D_S", help="match SeqSLAM sequences of d_s frames"
     )
-    rt.add_argument("--enhance-window", default="10", help="contrast window (frames) or none")
-    rt.add_argument("--anchor", choices=["end", "centre"], default="end")
+    deprecated_alias(rt, "--sequence", "--seqslam", dest="seqslam", type=int)
+    rt.add_argument(
+        "--velocities",
+        type=float,
+        nargs=3,
+        default=(0.8, 1.2, 5),
+        metavar=("VMIN", "VMAX", "N"),
+        help="--seqslam: relative speeds searched, VMIN to VMAX in N steps",
+    )
+    rt.add_argument(
+        "--enhance-window", default="10", help="--seqslam: contrast window (frames) or none"
+    )
+    rt.add_argument(
+        "--anchor",
+        choices=["end", "centre"],
+        default="end",
+        help="--seqslam: the query frame ends or centres its sequence",
+    )
+    add_reader_options(rt)
 
     er = add("evaluate-retrieval", cmd_evaluate_retrieval, "Recall@K, PR curve, AR@1 within d")
     er.add_argument("matches", type=Path)
-    er.add_argument("--gt", type=Path, help="query_index,matching_ref_indices file")
-    er.add_argument("--poses", action="store_true", help="ground truth from poses (--radius)")
-    er.add_argument("--radius", type=float, help="metres")
+    er.add_argument("--gt", type=Path, help="ground truth: a query_index,matching_ref_indices file")
+    er.add_argument(
+        "--radius", type=float, help="ground truth from poses: matches within this many metres"
+    )
+    deprecated_alias(
+        er, "--poses", "--radius", switch=True, dest="poses", note="--radius M alone is enough"
+    )
     er.add_argument("--within", type=float, nargs="+", help="AR@1 within these metres")
     er.add_argument("--plot-pr", type=Path, help="PR curve PNG")
     er.add_argument("--plot-distances", type=Path, help="distance distribution PNG")
-    er.add_argument("--json", action="store_true")
+    er.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
     for extra in _EXTRA_COMMANDS:
         extra(add)
@@ -835,9 +1031,33 @@ def _warning_line(command: str):
     return show
 
 
+#: Commands whose sequence is an optional positional argument (``view MAP [SEQUENCE]``).
+_OPTIONAL_SEQUENCE = ("build", "view")
+
+
+def _parse(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> argparse.Namespace:
+    """``parser.parse_args``, but an optional ``SEQUENCE`` may also come after the options.
+
+    (argparse before 3.12.8 fills an optional positional that follows another positional with
+    its default as soon as it meets an option: ``view MAP --save r.rrd SEQ`` would fail.)
+    """
+    args, extras = parser.parse_known_args(argv)
+    if (
+        len(extras) == 1
+        and not extras[0].startswith("-")
+        and args.command in _OPTIONAL_SEQUENCE
+        and getattr(args, "sequence", "") is None
+    ):
+        args.sequence = Path(extras[0])
+        extras = []
+    if extras:
+        parser.error(f"unrecognized arguments: {' '.join(extras)}")
+    return args
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = _parse(parser, argv)
     debug = bool(getattr(args, "debug", False))
     with warnings.catch_warnings():
         if not debug:
@@ -847,6 +1067,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         except KeyboardInterrupt:
             print("interrupted", file=sys.stderr)
             return 130
+        except UsageError as exc:  # options that do not go together: argparse's status
+            print(f"topomap {args.command}: error: {_text(exc)}", file=sys.stderr)
+            return 2
         except Exception as exc:
             if debug:
                 traceback.print_exc()

@@ -43,6 +43,7 @@ from topomap.io.formats.common import (
     SequenceReader,
     assemble,
     check_increasing,
+    check_offset,
     check_unmatched,
     match_times,
 )
@@ -99,6 +100,7 @@ def read_euroc(
     *,
     camera: str = "cam0",
     max_time_diff: float = 0.02,
+    time_offset: float = 0.0,
     unmatched: str = "error",
     labels: Path | None = None,
     masks: Path | None = None,
@@ -115,6 +117,8 @@ def read_euroc(
         Camera folder under ``mav0`` (``cam0``, ``cam1``).
     max_time_diff : float
         Seconds between a frame and its pose, at most.
+    time_offset : float
+        Seconds added to the pose times before the association (camera-to-pose clock offset).
     unmatched : {"error", "drop"}
         Frames without a pose that close: an error naming the first, or left out.
     labels, masks, depth : path, optional
@@ -157,7 +161,7 @@ def read_euroc(
         if not pt:
             raise InputError(pose_file, "no poses")
         order = np.argsort(pt, kind="stable")
-        ref = np.asarray(pt, dtype=np.float64)[order] / 1e9
+        ref = np.asarray(pt, dtype=np.float64)[order] / 1e9 + check_offset(time_offset)
         arr = np.asarray(values, dtype=np.float64)[order]
         keep, index = match_times(
             times,
@@ -196,8 +200,8 @@ def read_euroc(
 
 def _read(path: Path, o: ReadOptions) -> Sequence:
     return read_euroc(
-        path, max_time_diff=o.max_time_diff, unmatched=o.unmatched, validate=o.validate,
-        **o.sidecars(),
+        path, max_time_diff=o.max_time_diff, time_offset=o.time_offset, unmatched=o.unmatched,
+        validate=o.validate, **o.sidecars(),
     )  # fmt: skip
 
 
@@ -206,5 +210,6 @@ READER = SequenceReader(
     _read,
     "folder",
     takes_poses=False,
+    times_poses=True,
     description="EuRoC / ASL folder (mav0/cam0/data.csv, nanosecond stamps, ground truth)",
 )

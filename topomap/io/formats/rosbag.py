@@ -51,6 +51,7 @@ from topomap.io.formats.common import (
     SequenceReader,
     assemble,
     check_increasing,
+    check_offset,
     check_unmatched,
     match_times,
 )
@@ -265,6 +266,7 @@ def read_rosbag(
     pose_frame: str | None = None,
     base_frame: str | None = None,
     max_time_diff: float = 0.05,
+    time_offset: float = 0.0,
     unmatched: str = "error",
     frames_dir: Path | None = None,
     labels: Path | None = None,
@@ -284,6 +286,9 @@ def read_rosbag(
         ``base_link``). Given, they must be found.
     max_time_diff : float
         Seconds between a frame and the pose given to it, at most.
+    time_offset : float
+        Seconds added to the pose stamps before the association (camera-to-odometry clock
+        offset).
     unmatched : {"error", "drop"}
         Frames without a pose that close: an error naming the first, or left out.
     frames_dir : path or None
@@ -378,7 +383,7 @@ def read_rosbag(
                 )
         if pt:
             order = np.argsort(pt, kind="stable")
-            ref = np.asarray(pt, dtype=np.float64)[order] / 1e9
+            ref = np.asarray(pt, dtype=np.float64)[order] / 1e9 + check_offset(time_offset)
             keep, index = match_times(
                 times,
                 ref,
@@ -496,6 +501,7 @@ def _read(path: Path, o: ReadOptions) -> Sequence:
         pose_frame=o.pose_frame,
         base_frame=o.base_frame,
         max_time_diff=o.max_time_diff,
+        time_offset=o.time_offset,
         unmatched=o.unmatched,
         labels=o.labels,
         validate=o.validate,
@@ -507,5 +513,6 @@ READER = SequenceReader(
     _read,
     "any",
     takes_poses=False,
+    times_poses=True,
     description="ROS 1 .bag file or ROS 2 bag folder (images, odometry / pose topics)",
 )

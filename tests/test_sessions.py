@@ -7,6 +7,7 @@ import json
 import zipfile
 from collections import Counter
 from dataclasses import replace
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -27,6 +28,7 @@ from topomap.sessions import (
     extend_map,
     map_sessions,
     match_frames,
+    merge_maps,
     rigid_fit,
     session_transitions,
 )
@@ -316,3 +318,47 @@ def test_tampered_sessions_are_refused(world, tmp_path):
             z.writestr(n, data)
     with pytest.raises(MapFileError, match="sessions cover"):
         load_map(bad)
+
+
+def test_export_and_evaluate_know_sessions(world, tmp_path, capsys):
+    import jsonschema
+
+    from topomap.io.mapfile import export_map
+
+    path = save_map(extend_map(world.topo, world.moved, quiet=True).map, tmp_path / "e.topomap")
+    out = export_map(load_map(path), tmp_path / "e.json", "json")
+    doc = json.loads(out.read_text())
+    schema = json.loads((Path(__file__).parents[1] / "docs/map-export.schema.json").read_text())
+    jsonschema.validate(doc, schema)
+    assert [f["session"] for f in doc["frames"]] == [0] * 240 + [1] * 240
+    assert doc["sessions"][1]["alignment"]["inliers"] > 0
+    # one label file per session, in session order
+    a, b = world.root / "a" / "labels.txt", world.root / "b" / "labels.txt"
+    assert main(["evaluate", str(path), "--labels", str(a), "--labels", str(b), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["n_places"] == 7
+    assert main(["evaluate", str(path), "--labels", str(a), "--labels", str(a), "--labels",
+                 str(b)]) == 2  # fmt: skip
+    assert "one per session" in capsys.readouterr().err
+
+
+def test_merge_maps_keeps_both_maps_regions(world, tmp_path, capsys):
+    other = build_map(world.moved, CONFIG, quiet=True)  # the second run, in its own frame
+    res = merge_maps(world.topo, other)
+    m = res.map
+    assert m.regions[: len(world.topo)].tolist() == world.topo.regions.tolist()
+    # each region of the second map stays whole: its frames share one merged region
+    for r, merged in res.region_map.items():
+        assert set(m.regions[len(world.topo) :][other.regions == r].tolist()) == {merged}
+    back = _inverse(MOVE)
+    est = res.alignment.apply_xy(world.moved.positions[:, :2])
+    ideal = back.apply_xy(world.moved.positions[:, :2])
+    assert np.sqrt(np.mean(np.sum((est - ideal) ** 2, axis=1))) < 1.0
+    assert int(m.region_vocabularies["region_sizes"].sum()) == len(m.features.descriptors)
+    # the CLI; a map of other features is refused
+    a, b = save_map(world.topo, tmp_path / "a.topomap"), save_map(other, tmp_path / "b.topomap")
+    out = tmp_path / "c.topomap"
+    assert main(["merge-maps", str(a), str(b), "-o", str(out), "-q"]) == 0
+    assert len(map_sessions(load_map(out))) == 2
+    sift = build_map(world.second, replace(CONFIG, detector="sift", n_features=100), quiet=True)
+    with pytest.raises(InputError, match="other features"):
+        merge_maps(world.topo, sift)

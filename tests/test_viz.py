@@ -628,3 +628,22 @@ def test_rerun_switched_off_by_the_environment_is_a_clear_error(tmp_path, monkey
     )  # fmt: skip
     assert run.returncode == 1 and not out.exists()
     assert "rerun is disabled by RERUN='off'" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_sessions_are_separate_paths(topo: TopoMap, tmp_path: Path) -> None:
+    half = len(topo) // 2
+    sessions = tuple(
+        {"source": s, "start": a, "frames": b - a, "t0": 0.0, "t1": 1.0,
+         "alignment": {"theta": 0.0, "translation": [0.0, 0.0], "matches": 0, "inliers": 0,
+                       "rms": 0.0}}
+        for s, a, b in (("one", 0, half), ("two", half, len(topo)))
+    )  # fmt: skip
+    ents = read_rrd(viz.save_rrd(replace(topo, sessions=sessions), tmp_path / "s.rrd"))
+    assert "/world/trajectory" not in ents
+    pos = np.asarray(topo.positions)
+    for k, (a, b) in enumerate(((0, half), (half, len(topo)))):
+        strips = ents[f"/world/trajectory/session{k}"].static["LineStrips3D:strips"]
+        points = np.concatenate([np.asarray(s, np.float64) for s in strips])
+        assert len(points) == (b - a) + len(strips) - 1  # runs overlap by one frame, no more
+        # every point is a frame of this session: no strip crosses the gap between them
+        assert np.isin(points[:, 0].astype(np.float32), pos[a:b, 0].astype(np.float32)).all()

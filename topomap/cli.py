@@ -366,8 +366,6 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 
 def cmd_extend(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from topomap.io.mapfile import load_map, save_map
     from topomap.sessions import ExtendConfig, extend_map
 
@@ -390,6 +388,26 @@ def cmd_extend(args: argparse.Namespace) -> int:
         f"{len(res.new_regions)} new regions; alignment {np.degrees(a.theta):.1f} deg, "
         f"({a.translation[0]:.2f}, {a.translation[1]:.2f}) m, {a.inliers}/{a.matches} inliers, "
         f"residual {a.rms:.2f} m",
+        args.output,
+    )
+    _say(f"wrote {args.output}", args.output)
+    return 0
+
+
+def cmd_merge_maps(args: argparse.Namespace) -> int:
+    from topomap.io.mapfile import load_map, save_map
+    from topomap.sessions import ExtendConfig, merge_maps
+
+    _check_outputs([args.output], [args.first, args.second])
+    res = merge_maps(load_map(args.first), load_map(args.second), ExtendConfig(seed=args.seed))
+    save_map(res.map, args.output)
+    a = res.alignment
+    _say(
+        f"{len(res.region_map)} regions of the second map -> "
+        f"{len(set(res.region_map.values()))} regions of the merged map "
+        f"({res.map.n_regions} in all); alignment {np.degrees(a.theta):.1f} deg, "
+        f"({a.translation[0]:.2f}, {a.translation[1]:.2f}) m, {a.inliers}/{a.matches} "
+        f"inliers, residual {a.rms:.2f} m",
         args.output,
     )
     _say(f"wrote {args.output}", args.output)
@@ -430,14 +448,29 @@ def cmd_vocabulary_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def _labels_for(topo, labels_file: Path | None) -> list[str]:
+def _labels_for(topo, labels_file: Path | list[Path] | None) -> list[str]:
+    """The map's frame labels: one file, one file per session (in session order), or the
+    labels kept in the map."""
     from topomap.io.labels import labels_for
+    from topomap.sessions import map_sessions
 
-    if labels_file is None:
+    files = [labels_file] if isinstance(labels_file, Path) else list(labels_file or [])
+    if not files:
         if topo.labels is None:
             raise InputError(None, "no ground-truth labels: pass --labels FILE")
         return list(topo.labels)
-    return list(labels_for(labels_file, topo.names))
+    if len(files) == 1:
+        return list(labels_for(files[0], topo.names))
+    sessions = map_sessions(topo)
+    if len(files) != len(sessions):
+        raise UsageError(
+            f"{len(files)} --labels files for a map of {len(sessions)} sessions: give one "
+            "file, or one per session in session order"
+        )
+    out: list[str] = []
+    for f, sess in zip(files, sessions, strict=True):
+        out += labels_for(f, topo.names[sess["start"] : sess["start"] + sess["frames"]])
+    return out
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -672,6 +705,7 @@ EXAMPLES = {
     "retrieve": "topomap retrieve out/world out/sunny --signature thumbnail -o out/matches.csv",
     "evaluate-retrieval": "topomap evaluate-retrieval out/matches.csv --radius 1.5 --within 1 2",
     "extend": "topomap extend out/world.topomap out/sunny -o out/two-sessions.topomap",
+    "merge-maps": "topomap merge-maps out/world.topomap out/sunny.topomap -o out/both.topomap",
     "vocabulary": "topomap vocabulary train out/world out/sunny -o out/office.voc\n"
     "  topomap vocabulary export out/world.topomap -o out/world.voc\n"
     "  topomap build out/night --vocabulary out/office.voc -o out/night.topomap",
@@ -725,7 +759,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="ROOM",
-        help="a room of the freiburg route the run does not enter (repeatable), e.g. KT",
+        help="a room the run does not enter (repeatable; e.g. KT, the freiburg kitchen)",
     )
     s.add_argument("--seed", type=int, default=0, help="seed of the path and the noise")
     s.add_argument("--width", type=int, default=320, help="image width (pixels)")
@@ -803,6 +837,12 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--seed", type=int, default=0, help="seed of the alignment")
     add_reader_options(ex)
 
+    mm = add("merge-maps", cmd_merge_maps, "merge two maps of one building into one")
+    mm.add_argument("first", type=Path, help="the map to merge into (its frame is kept)")
+    mm.add_argument("second", type=Path, help="the map whose frames and regions are added")
+    mm.add_argument("-o", "--output", type=Path, required=True, help="merged map to write")
+    mm.add_argument("--seed", type=int, default=0, help="seed of the alignment")
+
     vo = add("vocabulary", cmd_vocabulary_train, "train a vocabulary tree, or export a map's")
     vsub = vo.add_subparsers(dest="vocabulary_command", required=True)
 
@@ -851,7 +891,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--labels",
         type=Path,
-        help="labels of the map's frames (`name label` lines; default: those kept in the map)",
+        action="append",
+        help="labels of the map's frames (`name label` lines; default: those kept in the map); "
+        "for a map of several sessions one file, or one per session in session order",
     )
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
 

@@ -52,12 +52,15 @@ __all__ = [
     "Alignment",
     "ExtendConfig",
     "ExtendResult",
+    "MergeResult",
     "add_words",
     "align_poses",
+    "compose",
     "extend_map",
     "fill_from_nearest",
     "map_sessions",
     "match_frames",
+    "merge_maps",
     "novel_runs",
     "rigid_fit",
     "self_similarity",
@@ -394,6 +397,15 @@ def session_transitions(regions: np.ndarray, starts: list[int]) -> np.ndarray:
 
 
 def _check_extendable(topo: TopoMap, seq: Sequence) -> MapConfig:
+    _check_extendable_map(topo)
+    if seq.positions is None:
+        raise InputError(seq.source or None, "the new session has no poses (odometry)")
+    if len(seq) == 0:
+        raise InputError(seq.source or None, "the new session has no frames")
+    return MapConfig.from_dict(topo.config)
+
+
+def _check_extendable_map(topo: TopoMap) -> None:
     where = topo.source or None
     if topo.vocabulary is None or topo.signature_state is not None:
         raise InputError(
@@ -413,11 +425,6 @@ def _check_extendable(topo: TopoMap, seq: Sequence) -> MapConfig:
         )
     if topo.positions is None:
         raise InputError(where, "this map has no poses: extending aligns sessions by odometry")
-    if seq.positions is None:
-        raise InputError(seq.source or None, "the new session has no poses (odometry)")
-    if len(seq) == 0:
-        raise InputError(seq.source or None, "the new session has no frames")
-    return MapConfig.from_dict(topo.config)
 
 
 def novel_runs(unseen: np.ndarray, far: np.ndarray, min_new: int) -> np.ndarray:
@@ -648,8 +655,6 @@ def extend_map(
     (True, True)
     """
     mcfg = _check_extendable(topo, seq)
-    assert topo.vocabulary is not None and topo.features is not None
-    assert topo.region_vocabularies is not None and topo.positions is not None
     assert seq.positions is not None
     t: dict[str, float] = {}
     clock = time.perf_counter()
@@ -665,72 +670,25 @@ def extend_map(
         features = extract_features(seq, fcfg, cache_dir=cache_dir, quiet=quiet)
     elif len(features) != len(seq):
         raise InputError(None, f"{len(features)} feature frames for {len(seq)} sequence frames")
-    if features.binary != topo.features.binary or (
-        features.descriptors.shape[1] != topo.features.descriptors.shape[1]
-    ):
-        raise InputError(
-            seq.source or None,
-            "the new session's features are not of the map's detector "
-            f"({mcfg.detector}): extract them with the map's settings",
-        )
     lap("features")
-
-    sig_new, words_new = topo.vocabulary.transform_words(features.descriptors, features.offsets)
-    lap("bow")
-
-    # 2. localize every new frame: its most similar map frames by signature vote for regions
-    top, voted, conf, best = match_frames(
-        sig_new, topo.signatures, topo.regions, k=int(config.candidates), context=mcfg.context
+    m = _match_and_align(
+        topo, mcfg, features, seq.positions, seq.headings, seq.timestamps, seq.source, config
     )
-    dt = float(np.median(np.diff(seq.timestamps))) if len(seq) > 1 else 1.0
-    dt = dt if np.isfinite(dt) and dt > 0 else 1.0
-    lo, hi = (max(1, round(v / dt)) for v in config.self_window)
-    own = self_similarity(temporal_context(sp.csr_matrix(sig_new), mcfg.context), lo, max(lo, hi))
-    # a frame unlike anything in the map, compared with how alike its own neighbours are
-    unseen = best < config.novelty * own
-    lap("localize")
-
-    # 3. align the new odometry to the map
-    map_xy = np.asarray(topo.positions)[:, :2]
-    src = np.asarray(seq.positions)[:, :2]
-    same = topo.regions[top] == voted[:, None]
-    cand = np.where(same[:, :, None], map_xy[top], np.nan)
-    order = np.argsort(~same, axis=1, kind="stable")  # same-region candidates first
-    cand = np.take_along_axis(cand, order[:, :, None], axis=1)
-    valid = (conf >= config.align_confidence) & same.any(axis=1)
-    if int(valid.sum()) < 2:
-        raise InputError(
-            seq.source or None,
-            f"only {int(valid.sum())} of {len(seq)} new frames are recognised in the map "
-            "confidently: cannot align the session (is it the same building?); nothing added",
-        )
-    alignment = align_poses(src, cand, valid=valid, seed=config.seed)
-    positions, headings = alignment.apply(np.asarray(seq.positions), seq.headings)
-    lap("align")
+    t.update(m.timings)
+    clock = time.perf_counter()
 
     # 4. recognised frames join their region; long runs of unseen, unmapped frames are new
     n_old_regions = topo.n_regions
-    trees = {r: cKDTree(map_xy[topo.regions == r]) for r in range(n_old_regions)}
-    dist = np.full(len(seq), np.inf)
-    for r in np.unique(voted[voted >= 0]):
-        rows = np.flatnonzero(voted == r)
-        dist[rows] = trees[int(r)].query(positions[rows, :2])[0]
-    far = cKDTree(map_xy).query(positions[:, :2])[0] > config.far_distance
-    known = (voted >= 0) & (conf >= config.min_confidence) & (dist <= config.max_distance)
-    known &= ~unseen
-    novel_mask = novel_runs(unseen, far, max(1, round(config.min_new / dt)))
-    known &= ~novel_mask
-    labels = fill_from_nearest(np.where(known, voted, -1), known, ~novel_mask)
-    novel = np.flatnonzero(novel_mask)
+    labels = fill_from_nearest(np.where(m.known, m.voted, -1), m.known, ~m.novel)
+    novel = np.flatnonzero(m.novel)
     new_regions: tuple[int, ...] = ()
-    sub_comm = np.zeros(0, np.int64)
-    sub_pieces = np.zeros(0, np.int64)
-    sub_groups = np.zeros(0, np.int64)
+    communities = _joined_communities(topo, m.top, labels)
+    groups: dict[int, int] = {}
     if len(novel):
         sub_seq = replace(
             seq.subset(novel),
-            positions=positions[novel],
-            headings=None if headings is None else headings[novel],
+            positions=m.positions[novel],
+            headings=None if m.headings is None else m.headings[novel],
         )
         sub = build_map_timed(
             sub_seq,
@@ -741,50 +699,196 @@ def extend_map(
         ).map
         labels[novel] = sub.regions + n_old_regions
         new_regions = tuple(range(n_old_regions, n_old_regions + sub.n_regions))
-        sub_comm, sub_pieces, sub_groups = sub.communities, sub.pieces, sub.piece_groups
+        communities[novel] = sub.communities + int(topo.communities.max()) + 1
+        # a new region's pieces keep the odometry group the sub-build gave them
+        sub_group = sub.piece_groups[sub.pieces]
+        groups = {int(f): int(g) for f, g in zip(novel, sub_group, strict=True)}
     lap("new regions")
 
-    # 5. the extended map
-    n_old = len(topo)
-    regions = np.concatenate([topo.regions, labels]).astype(np.int64)
-    n_regions = int(regions.max()) + 1
-    communities = np.empty(len(seq), np.int64)
-    # a joined frame takes the community of its best-matching map frame of its region, or the
-    # region's most common community
-    old_comm = topo.communities
-    majority = np.array(
-        [np.bincount(old_comm[topo.regions == r]).argmax() for r in range(n_old_regions)],
-        np.int64,
+    ts = np.asarray(seq.timestamps, np.float64)
+    session = {
+        "source": seq.source,
+        "start": len(topo),
+        "frames": len(seq),
+        "t0": float(ts[0]),
+        "t1": float(ts[-1]),
+        "alignment": m.alignment.to_dict(),
+    }
+    extended = _compose(
+        topo,
+        mcfg,
+        names=tuple(seq.names),
+        timestamps=ts,
+        positions=m.positions,
+        headings=m.headings,
+        labels_gt=seq.labels,
+        features=features,
+        matched=m,
+        regions=labels,
+        communities=communities,
+        new_groups=groups,
+        sessions=[session],
+        seed=config.seed,
+        quiet=quiet,
     )
-    joined = labels < n_old_regions
-    for i in np.flatnonzero(joined):
+    lap("region vocabularies")
+    return ExtendResult(extended, m.alignment, m.known, new_regions, t)
+
+
+@dataclass(frozen=True)
+class _Matched:
+    """New frames against a map: matches, votes, novelty cues, the alignment."""
+
+    sig: sp.csr_matrix
+    words: np.ndarray
+    top: np.ndarray
+    voted: np.ndarray
+    known: np.ndarray
+    novel: np.ndarray
+    alignment: Alignment
+    positions: np.ndarray
+    headings: np.ndarray | None
+    timings: dict[str, float]
+
+
+def _match_and_align(
+    topo: TopoMap,
+    mcfg: MapConfig,
+    features: FeatureSet,
+    positions: np.ndarray,
+    headings: np.ndarray | None,
+    timestamps: np.ndarray,
+    source: str,
+    config: ExtendConfig,
+) -> _Matched:
+    """Steps 1-4 of the module docstring for frames given by their features and odometry."""
+    assert topo.vocabulary is not None and topo.features is not None
+    assert topo.positions is not None
+    t: dict[str, float] = {}
+    clock = time.perf_counter()
+
+    def lap(name: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        t[name] = now - clock
+        clock = now
+
+    if features.binary != topo.features.binary or (
+        features.descriptors.shape[1] != topo.features.descriptors.shape[1]
+    ):
+        raise InputError(
+            source or None,
+            "the new frames' features are not of the map's detector "
+            f"({mcfg.detector}): extract them with the map's settings",
+        )
+    sig, words = topo.vocabulary.transform_words(features.descriptors, features.offsets)
+    lap("bow")
+
+    # 2. the new frames' most similar map frames vote for regions
+    top, voted, conf, best = match_frames(
+        sig, topo.signatures, topo.regions, k=int(config.candidates), context=mcfg.context
+    )
+    dt = float(np.median(np.diff(timestamps))) if len(timestamps) > 1 else 1.0
+    dt = dt if np.isfinite(dt) and dt > 0 else 1.0
+    lo, hi = (max(1, round(v / dt)) for v in config.self_window)
+    own = self_similarity(temporal_context(sp.csr_matrix(sig), mcfg.context), lo, max(lo, hi))
+    # a frame unlike anything in the map, compared with how alike its own neighbours are
+    unseen = best < config.novelty * own
+    lap("localize")
+
+    # 3. align the new odometry to the map
+    map_xy = np.asarray(topo.positions)[:, :2]
+    src = np.asarray(positions)[:, :2]
+    same = topo.regions[top] == voted[:, None]
+    cand = np.where(same[:, :, None], map_xy[top], np.nan)
+    order = np.argsort(~same, axis=1, kind="stable")  # same-region candidates first
+    cand = np.take_along_axis(cand, order[:, :, None], axis=1)
+    valid = (conf >= config.align_confidence) & same.any(axis=1)
+    if int(valid.sum()) < 2:
+        raise InputError(
+            source or None,
+            f"only {int(valid.sum())} of {len(src)} new frames are recognised in the map "
+            "confidently: cannot align the session (is it the same building?); nothing added",
+        )
+    alignment = align_poses(src, cand, valid=valid, seed=config.seed)
+    moved, moved_headings = alignment.apply(np.asarray(positions), headings)
+    lap("align")
+
+    # 4. recognised frames; runs of unseen frames away from the map's path
+    trees = {r: cKDTree(map_xy[topo.regions == r]) for r in range(topo.n_regions)}
+    dist = np.full(len(src), np.inf)
+    for r in np.unique(voted[voted >= 0]):
+        rows = np.flatnonzero(voted == r)
+        dist[rows] = trees[int(r)].query(moved[rows, :2])[0]
+    far = cKDTree(map_xy).query(moved[:, :2])[0] > config.far_distance
+    known = (voted >= 0) & (conf >= config.min_confidence) & (dist <= config.max_distance)
+    novel = novel_runs(unseen, far, max(1, round(config.min_new / dt)))
+    known &= ~unseen & ~novel
+    return _Matched(sig, words, top, voted, known, novel, alignment, moved, moved_headings, t)
+
+
+def _joined_communities(topo: TopoMap, top: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """A new frame in a map region takes the community of its best-matching map frame of that
+    region, or the region's most common community; other frames get -1."""
+    out = np.full(len(labels), -1, np.int64)
+    comm = topo.communities
+    for i in np.flatnonzero((labels >= 0) & (labels < topo.n_regions)):
         hits = top[i][topo.regions[top[i]] == labels[i]]
-        communities[i] = old_comm[hits[0]] if len(hits) else majority[labels[i]]
-    n_comm = int(old_comm.max()) + 1
-    communities[novel] = sub_comm + n_comm
-    new_pieces = temporal_split(labels) + len(topo.piece_groups)
-    n_groups = int(topo.piece_groups.max()) + 1
-    piece_groups = list(topo.piece_groups)
+        out[i] = (
+            comm[hits[0]] if len(hits) else np.bincount(comm[topo.regions == labels[i]]).argmax()
+        )
+    return out
+
+
+def _compose(
+    topo: TopoMap,
+    mcfg: MapConfig,
+    *,
+    names: tuple[str, ...],
+    timestamps: np.ndarray,
+    positions: np.ndarray,
+    headings: np.ndarray | None,
+    labels_gt: tuple[str, ...] | None,
+    features: FeatureSet,
+    matched: _Matched,
+    regions: np.ndarray,
+    communities: np.ndarray,
+    new_groups: dict[int, int],
+    sessions: list[dict[str, Any]],
+    seed: int,
+    quiet: bool,
+) -> TopoMap:
+    """The map with the new frames (their regions, communities, sub-build groups) appended."""
+    assert topo.features is not None and topo.positions is not None
+    assert topo.vocabulary is not None and topo.region_vocabularies is not None
+    n_old_regions = topo.n_regions
+    all_regions = np.concatenate([topo.regions, regions]).astype(np.int64)
+    n_regions = int(all_regions.max()) + 1
+    all_sessions = map_sessions(topo) + sessions
+    starts = [int(x["start"]) - len(topo) for x in sessions]
+    # pieces: runs of one region within each new session; a piece in a map region joins the
+    # odometry group of that region's first piece, a new region's piece its own group
+    new_pieces = _pieces_by_session(regions, starts) + len(topo.piece_groups)
     first_piece = {
         r: int(topo.pieces[np.flatnonzero(topo.regions == r)[0]]) for r in range(n_old_regions)
     }
-    sub_group_of = dict(zip(sub_pieces.tolist(), sub_groups[sub_pieces].tolist(), strict=True))
-    novel_pos = {int(f): i for i, f in enumerate(novel)}
+    n_groups = int(topo.piece_groups.max()) + 1
+    new_group_ids: dict[tuple[int, int], int] = {}  # (region, sub-build group) -> new group
+    piece_groups = list(topo.piece_groups)
     for p in np.unique(new_pieces):
         f = int(np.flatnonzero(new_pieces == p)[0])
-        if labels[f] < n_old_regions:
-            piece_groups.append(int(topo.piece_groups[first_piece[int(labels[f])]]))
+        if regions[f] < n_old_regions:
+            piece_groups.append(int(topo.piece_groups[first_piece[int(regions[f])]]))
         else:
-            piece_groups.append(n_groups + int(sub_group_of[int(sub_pieces[novel_pos[f]])]))
-    pieces = np.concatenate([topo.pieces, new_pieces]).astype(np.int64)
-    signatures = sp.vstack([sp.csr_matrix(topo.signatures), sig_new]).tocsr().astype(np.float32)
-
+            key = (int(regions[f]), new_groups.get(f, -1))
+            piece_groups.append(new_group_ids.setdefault(key, n_groups + len(new_group_ids)))
+    signatures = sp.vstack([sp.csr_matrix(topo.signatures), matched.sig]).tocsr()
+    signatures = signatures.astype(np.float32)
     changed = np.zeros(n_regions, bool)
-    changed[np.unique(labels)] = True
+    changed[np.unique(regions)] = True
     keyframes = np.concatenate([topo.keyframes, np.zeros(n_regions - n_old_regions, np.int64)])
-    fresh = region_keyframes(regions, signatures)
+    fresh = region_keyframes(all_regions, signatures)
     keyframes[changed] = fresh[changed]
-
     all_features = concatenate(
         [
             replace(topo.features, histograms=None, image_sizes=None),
@@ -793,62 +897,177 @@ def extend_map(
     )
     # the regions that gained frames get words for the new descriptors, fitted on those alone
     # (alpha per new descriptor, as the build's): the old words stay
-    new_desc_regions = labels[features.frame_of_row()]
     added = fit_region_vocabularies(
         features.descriptors,
-        new_desc_regions,
+        regions[features.frame_of_row()],
         features.binary,
         alpha=mcfg.region_vocabulary_alpha,
-        seed=config.seed,
-        paths=topo.vocabulary.ancestors(words_new),
+        seed=seed,
+        paths=topo.vocabulary.ancestors(matched.words),
         quiet=quiet,
     )
     old_rv = RegionVocabularies.from_arrays(topo.region_vocabularies)
-    region_vocabularies = add_words(old_rv, added).to_arrays()
-    lap("region vocabularies")
-
-    sessions = map_sessions(topo)
-    ts = np.asarray(seq.timestamps, np.float64)
-    sessions.append(
-        {
-            "source": seq.source,
-            "start": n_old,
-            "frames": len(seq),
-            "t0": float(ts[0]),
-            "t1": float(ts[-1]),
-            "alignment": alignment.to_dict(),
-        }
-    )
-    labels_gt = None
-    if topo.labels is not None and seq.labels is not None:
-        labels_gt = tuple(topo.labels) + tuple(seq.labels)
+    comm = communities.copy()
+    unset = comm < 0  # frames of new regions without a community of their own: one per region
+    base = int(max(topo.communities.max(), comm.max())) + 1
+    comm[unset] = base + np.unique(regions[unset], return_inverse=True)[1].reshape(-1)
+    both_labels = None
+    if topo.labels is not None and labels_gt is not None:
+        both_labels = tuple(topo.labels) + tuple(labels_gt)
     size = topo.image_size if topo.image_size == features.image_size() else None
-    extended = TopoMap(
-        names=tuple(topo.names) + tuple(seq.names),
-        timestamps=np.concatenate([topo.timestamps, ts]),
+    return TopoMap(
+        names=tuple(topo.names) + tuple(names),
+        timestamps=np.concatenate([topo.timestamps, timestamps]),
         positions=np.concatenate([topo.positions, positions]),
         headings=(
             None
             if topo.headings is None or headings is None
             else np.concatenate([topo.headings, headings])
         ),
-        communities=np.concatenate([topo.communities, communities]).astype(np.int64),
-        pieces=pieces,
-        piece_groups=np.unique(piece_groups, return_inverse=True)[1].astype(np.int64),
-        regions=regions,
+        communities=np.concatenate([topo.communities, comm]).astype(np.int64),
+        pieces=np.concatenate([topo.pieces, new_pieces]).astype(np.int64),
+        piece_groups=np.asarray(piece_groups, np.int64),
+        regions=all_regions,
         keyframes=keyframes,
-        transitions=session_transitions(regions, [s["start"] for s in sessions]),
+        transitions=session_transitions(all_regions, [int(x["start"]) for x in all_sessions]),
         signatures=signatures,
         features=all_features,
         vocabulary=topo.vocabulary,
-        region_vocabularies=region_vocabularies,
+        region_vocabularies=add_words(old_rv, added).to_arrays(),
         modularity=topo.modularity,
         config=dict(topo.config),
         versions=dict(topo.versions),
-        labels=labels_gt,
+        labels=both_labels,
         source=topo.source,
         signature_state=None,
         image_size=size,
-        sessions=tuple(sessions),
+        sessions=tuple(all_sessions),
     )
-    return ExtendResult(extended, alignment, known, new_regions, t)
+
+
+def _pieces_by_session(regions: np.ndarray, starts: list[int]) -> np.ndarray:
+    """Temporal pieces of ``regions``, never joined across a session start."""
+    out = np.empty(len(regions), np.int64)
+    base = 0
+    for a, b in itertools.pairwise([*starts, len(regions)]):
+        p = temporal_split(regions[a:b])
+        out[a:b] = p + base
+        base += int(p.max()) + 1 if b > a else 0
+    return out
+
+
+def compose(outer: Alignment, inner: Alignment) -> Alignment:
+    """The transform applying ``inner`` first, then ``outer`` (fit figures: ``outer``'s).
+
+    Examples
+    --------
+    >>> a = compose(Alignment(np.pi / 2, (1.0, 0.0)), Alignment(0.0, (1.0, 0.0)))
+    >>> round(a.theta, 6), np.round(a.translation, 6).tolist()
+    (1.570796, [1.0, 1.0])
+    """
+    t = outer.apply_xy(np.array([inner.translation]))[0]
+    theta = float(np.arctan2(np.sin(outer.theta + inner.theta), np.cos(outer.theta + inner.theta)))
+    return Alignment(theta, (float(t[0]), float(t[1])), outer.matches, outer.inliers, outer.rms)
+
+
+@dataclass(frozen=True)
+class MergeResult:
+    """Two maps of one building as one.
+
+    Attributes
+    ----------
+    map : TopoMap
+        The first map with the second's frames appended as its later sessions.
+    alignment : Alignment
+        From the second map's frame to the first's.
+    region_map : dict of int -> int
+        Each region of the second map -> its region in the merged map (a region of the first
+        map, or a new one).
+    """
+
+    map: TopoMap
+    alignment: Alignment
+    region_map: dict[int, int]
+
+
+def merge_maps(a: TopoMap, b: TopoMap, config: ExtendConfig = ExtendConfig()) -> MergeResult:
+    """Merge map ``b`` into map ``a`` (two maps of the same building built separately).
+
+    ``b``'s frames are matched and aligned as :func:`extend_map` does a new session (with
+    ``b``'s stored features, re-described in ``a``'s vocabulary), but ``b``'s own regions are
+    kept as units: a region of ``b`` whose frames are mostly recognised as one region of
+    ``a`` joins it, any other becomes a new region. No images are needed. ``b``'s sessions
+    follow ``a``'s, their alignments composed with the fitted one.
+
+    Raises
+    ------
+    InputError
+        ``a`` cannot be extended, ``b`` has no features or poses, the two maps' detectors
+        differ, or ``b`` cannot be aligned to ``a``.
+
+    Examples
+    --------
+    >>> from topomap.mapping import build_map, MapConfig
+    >>> from topomap.sim import example_sequence
+    >>> seq = example_sequence(frames=120, width=320, height=240)
+    >>> m = build_map(seq, MapConfig(levels=3), quiet=True)
+    >>> r = merge_maps(m, m)
+    >>> len(r.map), sorted(set(r.region_map.values())) == list(range(m.n_regions))
+    (240, True)
+    """
+    mcfg = MapConfig.from_dict(a.config)
+    _check_extendable_map(a)
+    where = b.source or None
+    if b.features is None or b.positions is None:
+        raise InputError(where, "the second map needs its features and poses to be merged")
+    other = MapConfig.from_dict(b.config)
+    if (other.detector, other.n_features) != (mcfg.detector, mcfg.n_features):
+        raise InputError(
+            where,
+            f"the maps were built with other features ({other.detector}, {other.n_features} "
+            f"against {mcfg.detector}, {mcfg.n_features}): their descriptors do not compare",
+        )
+    m = _match_and_align(
+        a, mcfg, b.features, b.positions, b.headings, b.timestamps, b.source, config
+    )
+    # each region of b, as a unit: to the region of a most of its recognised frames voted for
+    labels = np.empty(len(b), np.int64)
+    region_map: dict[int, int] = {}
+    n_new = 0
+    for r in range(b.n_regions):
+        frames = np.flatnonzero(b.regions == r)
+        votes = m.voted[frames][m.known[frames]]
+        if len(votes) and np.bincount(votes).max() >= 0.5 * len(frames):
+            region_map[r] = int(np.bincount(votes).argmax())
+        else:
+            region_map[r] = a.n_regions + n_new
+            n_new += 1
+        labels[frames] = region_map[r]
+    communities = _joined_communities(a, m.top, labels)
+    fresh = labels >= a.n_regions  # b's own communities for its new regions
+    communities[fresh] = int(a.communities.max()) + 1 + b.communities[fresh]
+    sessions = []
+    for x in map_sessions(b):
+        inner = Alignment.from_dict(x["alignment"])
+        sessions.append(
+            {**x, "start": len(a) + int(x["start"]),
+             "alignment": compose(m.alignment, inner).to_dict()}
+        )  # fmt: skip
+    merged = _compose(
+        a,
+        mcfg,
+        names=tuple(b.names),
+        timestamps=np.asarray(b.timestamps, np.float64),
+        positions=m.positions,
+        headings=m.headings,
+        labels_gt=b.labels,
+        features=b.features,
+        matched=m,
+        regions=labels,
+        communities=communities,
+        new_groups={},
+        sessions=sessions,
+        seed=config.seed,
+        quiet=True,
+    )
+    return MergeResult(merged, m.alignment, region_map)

@@ -648,9 +648,14 @@ def export_map(topo: TopoMap, path: str | Path, fmt: str = "graphml") -> Path:
             h = None if topo.headings is None else float(topo.headings[i])
             return {"x": x, "y": y, "z": z, "heading": h}
 
+        sessions = [dict(x) for x in topo.sessions] or [
+            {"source": topo.source, "start": 0, "frames": len(topo)}
+        ]
+        session_of = np.repeat(np.arange(len(sessions)), [x["frames"] for x in sessions])
         doc = {
             "format": "topomap-map-export",
             "version": EXPORT_VERSION,
+            "sessions": sessions,
             "frames": [
                 {
                     "name": name,
@@ -661,6 +666,7 @@ def export_map(topo: TopoMap, path: str | Path, fmt: str = "graphml") -> Path:
                     "piece": int(topo.pieces[i]),
                     "group": int(topo.groups[i]),
                     "region": int(topo.regions[i]),
+                    "session": int(session_of[i]),
                 }
                 for i, name in enumerate(topo.names)
             ],

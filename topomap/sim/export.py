@@ -85,8 +85,7 @@ def trajectory(
     """Run (``seed``, ``traverse``) of the robot through ``world``, sampled at ``frames`` frames.
 
     The whole route is always driven (about 110 m in about 310 s); ``frames`` sets the frame
-    rate (1600 frames is about 5 Hz, as in COLD). ``skip``: rooms of the embedded building's
-    route the run does not enter.
+    rate (1600 frames is about 5 Hz, as in COLD). ``skip``: rooms the run does not enter.
 
     Examples
     --------
@@ -155,7 +154,7 @@ def simulate(
     overwrite : bool
         Replace ``out_dir`` if it holds a previous topomap sequence (never another folder).
     skip : tuple of str
-        Rooms of the embedded building's route the run does not enter (e.g. ``("KT",)``: a
+        Rooms the run does not enter (e.g. ``("KT",)``: a
         mapping run that misses the kitchen, which a later run then visits).
     quiet : bool
         No progress bar.

@@ -217,7 +217,9 @@ def _across(door: Door) -> str:
 
 
 class _Planner:
-    def __init__(self, plan: FloorPlan, rng: np.random.Generator) -> None:
+    def __init__(
+        self, plan: FloorPlan, rng: np.random.Generator, skip: tuple[str, ...] = ()
+    ) -> None:
         self.plan = plan
         self.rng = rng
         self.graph = _Graph(plan)
@@ -236,6 +238,10 @@ class _Planner:
                 self.stops.setdefault(room, []).append(_Stop(arm, g.along(d.x, d.y), side, d, room))
             else:  # a room behind another: visited from inside its parent
                 self.children.setdefault(a, []).append((b, d))
+        for room in skip:  # never entered (nor the rooms behind it)
+            self.stops.pop(room, None)
+            for kids in self.children.values():
+                kids[:] = [(c, d) for c, d in kids if c != room]
         self.visits: list[str] = []
 
     # ---- inside rooms -----------------------------------------------------------------------
@@ -419,8 +425,11 @@ def plan_route(
     rng: np.random.Generator,
     jitter_rng: np.random.Generator | None = None,
     jitter: float = 0.0,
+    skip: tuple[str, ...] = (),
 ) -> tuple[np.ndarray, tuple[str, ...]]:
     """Waypoints of a route through a generated ``plan``, and the rooms it visits in order.
+
+    Rooms in ``skip`` (and the rooms behind them) are not entered.
 
     ``rng`` draws the route (start, order, revisits, loop directions); ``jitter_rng`` and
     ``jitter`` displace waypoints by up to 2 ``jitter`` metres (door centres only along their
@@ -441,7 +450,7 @@ def plan_route(
     >>> pts.shape[1], {v.lstrip("-") for v in visits} == set(plan.labels) - {"CR"}
     (2, True)
     """
-    planner = _Planner(plan, rng)
+    planner = _Planner(plan, rng, skip)
     pts = planner.route()
     out = []
     jr = jitter_rng if jitter_rng is not None else np.random.default_rng(0)

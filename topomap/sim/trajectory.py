@@ -326,8 +326,8 @@ def plan_trajectory(
     The embedded building (``plan.name == "freiburg"``) follows ``route``; any other plan
     gets a route of its own for each run (:func:`topomap.sim.routes.plan_route`: every
     corridor driven both ways, every room visited, some twice), drawn from
-    ``(seed, traverse)``. ``skip`` leaves rooms of the embedded building's route out (a run
-    that never enters them, e.g. a mapping run that misses a room a later run visits).
+    ``(seed, traverse)``. ``skip`` leaves rooms out of the route (a run that never enters
+    them, e.g. a mapping run that misses a room a later run visits).
 
     Examples
     --------
@@ -343,15 +343,17 @@ def plan_trajectory(
     rng = np.random.default_rng([seed, traverse, 1])
     jitter = motion.path_jitter
     if skip:
-        if plan.name != "freiburg":
-            raise ValueError("skip is only supported on the embedded building's route")
-        rooms = {v.lstrip("-") for v in route}
+        rooms = (
+            {v.lstrip("-") for v in route}
+            if plan.name == "freiburg"
+            else {r.label for r in plan.rooms if r.kind != "corridor"}
+        )
         unknown = sorted(set(skip) - rooms)
         if unknown:
             raise ValueError(f"cannot skip {unknown}: the route visits {sorted(rooms)}")
-        route = tuple(v for v in route if v.lstrip("-") not in set(skip))
-        if not route:
+        if set(skip) >= rooms:
             raise ValueError("skip leaves no room on the route")
+        route = tuple(v for v in route if v.lstrip("-") not in set(skip))
     visits = tuple(route)
     for _ in range(6):
         if plan.name == "freiburg":
@@ -359,7 +361,9 @@ def plan_trajectory(
         else:
             from topomap.sim.routes import plan_route
 
-            pts, visits = plan_route(plan, np.random.default_rng([seed, traverse, 3]), rng, jitter)
+            pts, visits = plan_route(
+                plan, np.random.default_rng([seed, traverse, 3]), rng, jitter, skip=tuple(skip)
+            )
         path = smooth_path(pts)
         if clearance_fn is None or jitter == 0:
             break

@@ -7,6 +7,8 @@ between releases). What is logged, by entity path:
 ``/world``                 z-up frame, annotation context of the regions (class id = region)
 ``/world/floor``           wall segments on the floor, when given
 ``/world/trajectory``      the path as line strips, one per run of a region, region colours
+                           (``/world/trajectory/session<k>``: one path per session of a map
+                           extended by ``topomap extend``)
 ``/world/frames``          every frame as a point, class id = region, label = frame name
 ``/world/robot``           the current frame on the ``frame`` / ``time`` timelines
 ``/world/region_graph``    region centroids (nodes) and transitions (edges) in 3-D
@@ -34,6 +36,7 @@ True
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import os
 import shutil
 import signal
@@ -554,14 +557,19 @@ def _log_world(
         )
     # one strip per region run; each strip also reaches the next run's first frame so the path
     # stays unbroken where it changes colour
-    spans = runs(regions)
-    strips = [pos[a : min(b + 1, len(pos))] for a, b in spans]
-    run_regions = [int(regions[a]) for a, _ in spans]
-    rec.log(
-        "/world/trajectory",
-        rr.LineStrips3D(strips, radii=line_r, class_ids=run_regions, show_labels=False),
-        static=True,
+    # (a map of several sessions: one path per session, never joined across the gap)
+    bounds = (
+        np.cumsum([0, *(x["frames"] for x in topo.sessions)]) if topo.sessions else [0, len(pos)]
     )
+    for k, (s0, s1) in enumerate(itertools.pairwise(bounds)):
+        spans = [(a + s0, b + s0) for a, b in runs(regions[s0:s1])]
+        strips = [pos[a : min(b + 1, s1)] for a, b in spans]
+        run_regions = [int(regions[a]) for a, _ in spans]
+        rec.log(
+            "/world/trajectory" if len(bounds) == 2 else f"/world/trajectory/session{k}",
+            rr.LineStrips3D(strips, radii=line_r, class_ids=run_regions, show_labels=False),
+            static=True,
+        )
     rec.log(
         "/world/frames",
         rr.Points3D(
@@ -743,20 +751,37 @@ def _shown(name: str) -> str:
     return name.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
 
 
+def _frames_in(topo: TopoMap, seq: Sequence) -> list[int | None]:
+    """Per map frame, the index of the same frame in ``seq`` (None: not there).
+
+    Frames are matched by name; in a map of several sessions, whose traverses may reuse
+    names, also by timestamp (a frame of another session is not there).
+    """
+    index = {name: i for i, name in enumerate(seq.names)}
+    found = [index.get(n) for n in topo.names]
+    if not topo.sessions:
+        return found
+    ts = np.asarray(seq.timestamps, np.float64)
+    return [
+        i if i is not None and abs(ts[i] - float(topo.timestamps[f])) <= 1e-6 else None
+        for f, i in enumerate(found)
+    ]
+
+
 def _check_sequence(topo: TopoMap, seq: Sequence) -> None:
     """Refuse a sequence without the map's keyframes; warn when it is not the map's own.
 
     Frames are matched by name, and another run can reuse the names (a later traverse of
     the same route): the frames' timestamps, poses and image size tell.
     """
-    index = {name: i for i, name in enumerate(seq.names)}
-    if not any(topo.names[int(k)] in index for k in topo.keyframes):
+    at = _frames_in(topo, seq)
+    if not any(at[int(k)] is not None for k in topo.keyframes):
         raise InputError(
             seq.source or None,
             f"none of the map's {topo.n_regions} keyframes is a frame of this sequence "
             "(pass the sequence the map was built from)",
         )
-    shared = [(f, index[n]) for f, n in enumerate(topo.names) if n in index]
+    shared = [(f, i) for f, i in enumerate(at) if i is not None]
     mine = np.array([f for f, _ in shared], np.int64)
     theirs = np.array([i for _, i in shared], np.int64)
     problems = []
@@ -827,11 +852,11 @@ def _log_keyframes(
     colours: np.ndarray,
     names: list[str],
 ) -> None:
-    index = {name: i for i, name in enumerate(seq.names)}
+    at = _frames_in(topo, seq)
     if seq.classes:
         rec.log("/keyframes", _class_context(seq), static=True)
     # a contact sheet: one cell per region, image on top and depth below it when present
-    found = [(r, index.get(topo.names[int(k)])) for r, k in enumerate(topo.keyframes)]
+    found = [(r, at[int(k)]) for r, k in enumerate(topo.keyframes)]
     cells = [(r, i) for r, i in found if i is not None]
     first = seq.image(cells[0][1])
     h, w = first.shape[:2]
@@ -878,11 +903,11 @@ def _log_keyframes(
 
 
 def _log_camera(rec: rr.RecordingStream, topo: TopoMap, seq: Sequence, every: int) -> None:
-    index = {name: i for i, name in enumerate(seq.names)}
+    at = _frames_in(topo, seq)
     if seq.classes:
         rec.log("/camera", _class_context(seq), static=True)
     for f in range(0, len(topo), every):
-        i = index.get(topo.names[f])
+        i = at[f]
         if i is None:
             continue
         rec.set_time(FRAME_TIMELINE, sequence=f)

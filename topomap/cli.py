@@ -338,11 +338,11 @@ def cmd_build(args: argparse.Namespace) -> int:
         return 0
     if args.sequence is None or args.output is None:
         raise UsageError("give the sequence and -o/--output (or --print-config)")
-    _check_outputs(
-        [args.output], [args.sequence, args.poses, args.labels, args.config, args.vocabulary]
-    )
+    outputs = [args.output] + ([args.timings] if args.timings is not None else [])
+    _check_outputs(outputs, [args.sequence, args.poses, args.labels, args.config, args.vocabulary])
     seq = read_sequence_from(args.sequence, args)
-    _check_outputs([args.output], [], [seq])
+    _check_outputs(outputs, [], [seq])
+    wall, cpu = time.perf_counter(), time.process_time()
     vocabulary = None
     if args.vocabulary is not None:
         from topomap.io.mapfile import read_vocabulary
@@ -352,6 +352,20 @@ def cmd_build(args: argparse.Namespace) -> int:
         seq, config, cache_dir=_cache_dir(args), vocabulary=vocabulary, quiet=args.quiet
     )
     save_map(res.map, args.output)
+    if args.timings is not None:
+        from topomap.io.outputs import write_output
+
+        report = {
+            "stages": {
+                k: {"wall_s": res.timings[k], "cpu_s": res.cpu_timings.get(k, 0.0)}
+                for k in res.timings
+            },
+            "total_wall_s": time.perf_counter() - wall,
+            "total_cpu_s": time.process_time() - cpu,
+            **res.stats,
+            "map_bytes": args.output.stat().st_size if args.output.is_file() else None,
+        }
+        write_output(args.timings, json.dumps(report, indent=1) + "\n")
     if not args.quiet:
         stages = "  ".join(f"{k} {v:.1f}s" for k, v in res.timings.items())
         _say(
@@ -793,6 +807,13 @@ def build_parser() -> argparse.ArgumentParser:
     deprecated_alias(b, "--labels-file", "--labels", dest="labels", type=Path)
     b.add_argument("--cache-dir", type=Path, help="feature cache (default: ~/.cache/topomap)")
     b.add_argument("--no-cache", action="store_true", help="do not cache features")
+    b.add_argument(
+        "--timings",
+        type=Path,
+        metavar="FILE.json",
+        help="write wall and CPU seconds per stage, the whole run's, peak memory, frames, "
+        "descriptors, graph edges, regions and the map's size as JSON",
+    )
     b.add_argument(
         "--vocabulary",
         type=Path,

@@ -8,7 +8,6 @@ features (§1) -> vocabulary-tree TF-IDF BoW (§2) -> similarity graph (§3) -> 
 from __future__ import annotations
 
 import platform
-import time
 import warnings
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -32,6 +31,7 @@ from topomap.similarity import (
     temporal_context,
 )
 from topomap.temporal import refine_boundaries, temporal_split
+from topomap.timing import StageTimer, peak_rss_bytes
 from topomap.types import FeatureSet, Sequence, TopoMap
 from topomap.vocabulary import VocabularyTree
 
@@ -280,12 +280,17 @@ PRESETS: dict[str, MapConfig] = {
 
 @dataclass(frozen=True)
 class BuildResult:
-    """A map, the wall-clock seconds of each stage, and the raw Louvain communities (N,)
-    int64 before boundary refinement (the map keeps the refined ones)."""
+    """A map, the wall-clock seconds of each stage, the raw Louvain communities (N,) int64
+    before boundary refinement (the map keeps the refined ones), the CPU seconds of each stage
+    (every thread of the process), and the build's sizes: ``frames``, ``descriptors``,
+    ``edges`` (of the community graph), ``regions`` and ``peak_rss_bytes`` (the process's peak
+    resident memory so far)."""
 
     map: TopoMap
     timings: dict[str, float] = field(default_factory=dict)
     louvain: np.ndarray | None = None
+    cpu_timings: dict[str, float] = field(default_factory=dict)
+    stats: dict[str, int] = field(default_factory=dict)
 
 
 def library_versions() -> dict[str, str]:
@@ -481,14 +486,8 @@ def build_map_timed(
             TopomapWarning,
             stacklevel=2,
         )
-    t: dict[str, float] = {}
-    clock = time.perf_counter()
-
-    def lap(name: str) -> None:
-        nonlocal clock
-        now = time.perf_counter()
-        t[name] = now - clock
-        clock = now
+    timer = StageTimer()
+    lap = timer.lap
 
     if features is None:
         features = extract_features(seq, config.feature_config, cache_dir=cache_dir, quiet=quiet)
@@ -607,7 +606,14 @@ def build_map_timed(
         signature_state=signature_state,
         image_size=features.image_size(),
     )
-    return BuildResult(topo, t, comm.labels)
+    stats = {
+        "frames": len(seq),
+        "descriptors": len(features.descriptors),
+        "edges": len(graph.edges),
+        "regions": topo.n_regions,
+        "peak_rss_bytes": peak_rss_bytes(),
+    }
+    return BuildResult(topo, dict(timer.wall), comm.labels, dict(timer.cpu), stats)
 
 
 def build_map(

@@ -31,7 +31,6 @@ An existing region's frames keep their region: extending never relabels the map.
 from __future__ import annotations
 
 import itertools
-import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -46,6 +45,7 @@ from topomap.mapping import MapConfig, build_map_timed, region_keyframes, region
 from topomap.region_vocabularies import RegionVocabularies, fit_region_vocabularies
 from topomap.similarity import temporal_context
 from topomap.temporal import temporal_split
+from topomap.timing import StageTimer
 from topomap.types import FeatureSet, Sequence, TopoMap
 
 __all__ = [
@@ -656,15 +656,8 @@ def extend_map(
     """
     mcfg = _check_extendable(topo, seq)
     assert seq.positions is not None
-    t: dict[str, float] = {}
-    clock = time.perf_counter()
-
-    def lap(name: str) -> None:
-        nonlocal clock
-        now = time.perf_counter()
-        t[name] = now - clock
-        clock = now
-
+    timer = StageTimer()
+    lap = timer.lap
     fcfg = FeatureConfig(detector=mcfg.detector, n_features=mcfg.n_features)
     if features is None:
         features = extract_features(seq, fcfg, cache_dir=cache_dir, quiet=quiet)
@@ -674,8 +667,8 @@ def extend_map(
     m = _match_and_align(
         topo, mcfg, features, seq.positions, seq.headings, seq.timestamps, seq.source, config
     )
-    t.update(m.timings)
-    clock = time.perf_counter()
+    timer.wall.update(m.timings)
+    timer.restart()
 
     # 4. recognised frames join their region; long runs of unseen, unmapped frames are new
     n_old_regions = topo.n_regions
@@ -732,7 +725,7 @@ def extend_map(
         quiet=quiet,
     )
     lap("region vocabularies")
-    return ExtendResult(extended, m.alignment, m.known, new_regions, t)
+    return ExtendResult(extended, m.alignment, m.known, new_regions, dict(timer.wall))
 
 
 @dataclass(frozen=True)
@@ -764,15 +757,8 @@ def _match_and_align(
     """Steps 1-4 of the module docstring for frames given by their features and odometry."""
     assert topo.vocabulary is not None and topo.features is not None
     assert topo.positions is not None
-    t: dict[str, float] = {}
-    clock = time.perf_counter()
-
-    def lap(name: str) -> None:
-        nonlocal clock
-        now = time.perf_counter()
-        t[name] = now - clock
-        clock = now
-
+    timer = StageTimer()
+    lap = timer.lap
     if features.binary != topo.features.binary or (
         features.descriptors.shape[1] != topo.features.descriptors.shape[1]
     ):
@@ -824,7 +810,9 @@ def _match_and_align(
     known = (voted >= 0) & (conf >= config.min_confidence) & (dist <= config.max_distance)
     novel = novel_runs(unseen, far, max(1, round(config.min_new / dt)))
     known &= ~unseen & ~novel
-    return _Matched(sig, words, top, voted, known, novel, alignment, moved, moved_headings, t)
+    return _Matched(
+        sig, words, top, voted, known, novel, alignment, moved, moved_headings, dict(timer.wall)
+    )
 
 
 def _joined_communities(topo: TopoMap, top: np.ndarray, labels: np.ndarray) -> np.ndarray:

@@ -395,13 +395,10 @@ def cmd_extend(args: argparse.Namespace) -> int:
     )
     res = extend_map(topo, seq, config, cache_dir=_cache_dir(args), quiet=args.quiet)
     save_map(res.map, args.output)
-    a = res.alignment
     joined = len(seq) - int(np.isin(res.map.regions[len(topo) :], res.new_regions).sum())
     _say(
         f"session {len(res.map.sessions)}: {len(seq)} frames, {joined} joined existing regions, "
-        f"{len(res.new_regions)} new regions; alignment {np.degrees(a.theta):.1f} deg, "
-        f"({a.translation[0]:.2f}, {a.translation[1]:.2f}) m, {a.inliers}/{a.matches} inliers, "
-        f"residual {a.rms:.2f} m",
+        f"{len(res.new_regions)} new regions; {res.alignment.describe()}",
         args.output,
     )
     _say(f"wrote {args.output}", args.output)
@@ -415,13 +412,10 @@ def cmd_merge_maps(args: argparse.Namespace) -> int:
     _check_outputs([args.output], [args.first, args.second])
     res = merge_maps(load_map(args.first), load_map(args.second), ExtendConfig(seed=args.seed))
     save_map(res.map, args.output)
-    a = res.alignment
     _say(
         f"{len(res.region_map)} regions of the second map -> "
         f"{len(set(res.region_map.values()))} regions of the merged map "
-        f"({res.map.n_regions} in all); alignment {np.degrees(a.theta):.1f} deg, "
-        f"({a.translation[0]:.2f}, {a.translation[1]:.2f}) m, {a.inliers}/{a.matches} "
-        f"inliers, residual {a.rms:.2f} m",
+        f"({res.map.n_regions} in all); {res.alignment.describe()}",
         args.output,
     )
     _say(f"wrote {args.output}", args.output)

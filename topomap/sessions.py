@@ -120,6 +120,20 @@ class Alignment:
         h = np.asarray(headings, np.float64) + self.theta
         return out, np.arctan2(np.sin(h), np.cos(h))
 
+    def describe(self) -> str:
+        """One line: the transform and the fit.
+
+        Examples
+        --------
+        >>> Alignment(0.1, (1.0, -2.0), 50, 40, 0.25).describe()
+        'alignment 5.7 deg, (1.00, -2.00) m, 40/50 inliers, residual 0.25 m'
+        """
+        x, y = self.translation
+        return (
+            f"alignment {np.degrees(self.theta):.1f} deg, ({x:.2f}, {y:.2f}) m, "
+            f"{self.inliers}/{self.matches} inliers, residual {self.rms:.2f} m"
+        )
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "theta": float(self.theta),

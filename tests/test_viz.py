@@ -253,8 +253,13 @@ def test_keyframes_with_keypoints_masks_depth(topo: TopoMap, full_rrd) -> None:
         depth = ents[f"{base}/depth"].static
         assert (depth["DepthImage:format"][0]["width"], depth["DepthImage:meter"][0]) == (64, 1.0)
         assert ents[f"{base}/outline"].static["Boxes2D:half_sizes"] == [[32.0, 24.0]]
-        label = ents[f"{base}/caption"].static["Points2D:labels"][0]
-        assert topo.names[topo.keyframes[r]] in label
+        band = ents[f"{base}/caption"].static
+        fmt = band["Image:format"][0]
+        assert (fmt["width"], fmt["height"]) == (64, 14)  # as wide as the image, above it
+        pixels = np.frombuffer(bytes(band["Image:buffer"][0]), np.uint8)
+        assert pixels.max() > 200 and pixels.min() < 150  # light text on a dark band
+        shift = band["Transform3D:translation"][0]
+        assert shift[1] == -14.0
     # camera_every=50: frames 0, 50, 100, 150 on the frame timeline
     assert ents["/camera/image"].rows["frame"] == 4
     assert ents["/camera/image/mask"].rows["frame"] == 4

@@ -52,6 +52,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
@@ -845,6 +846,32 @@ def _log_frame_views(
     return h, w
 
 
+def caption_band(text: str, width: int, colour: np.ndarray) -> np.ndarray:
+    """(H, width, 3) uint8 RGB: ``text`` in white on a band of ``colour`` (darkened), the
+    text shrunk to fit; H is a sixth of ``width`` (at least 14 pixels).
+
+    Examples
+    --------
+    >>> band = caption_band("R0 kitchen", 320, np.array([200, 40, 40], np.uint8))
+    >>> band.shape, bool(band.max() == 255)
+    ((53, 320, 3), True)
+    """
+    h = max(14, round(width / 6))
+    band = np.empty((h, width, 3), np.uint8)
+    band[:] = (np.asarray(colour, np.float64) * 0.55).astype(np.uint8)
+    if text:
+        font = cv2.FONT_HERSHEY_SIMPLEX
+        scale = h / 40.0
+        (tw, th), _ = cv2.getTextSize(text, font, scale, 1)
+        if tw > 0.94 * width:
+            scale *= 0.94 * width / tw
+            (tw, th), _ = cv2.getTextSize(text, font, scale, 1)
+        thick = max(1, round(scale * 1.5))
+        org = (max(0, (width - tw) // 2), (h + th) // 2)
+        cv2.putText(band, text, org, font, scale, (255, 255, 255), thick, cv2.LINE_AA)
+    return band
+
+
 def _log_keyframes(
     rec: rr.RecordingStream,
     topo: TopoMap,
@@ -862,7 +889,7 @@ def _log_keyframes(
     h, w = first.shape[:2]
     rows_per_cell = 2 if seq.depth_paths is not None else 1
     cols = max(1, int(np.ceil(np.sqrt(len(cells) * h / w * rows_per_cell))))
-    gap = 0.12 * w  # room for the caption above each image
+    gap = 1.15 * caption_band("", w, np.zeros(3, np.uint8)).shape[0]  # the caption above
     for j, (r, i) in enumerate(cells):
         base = f"/keyframes/R{r}"
         x, y = (j % cols) * (w + gap), (j // cols) * (rows_per_cell * h + gap)
@@ -879,20 +906,16 @@ def _log_keyframes(
             ),
             static=True,
         )
-        # the caption is a point, not the box's label: rerun 0.41 places Boxes2D labels
-        # without the entity's transform, so every box label lands in the first cell
+        # the caption is drawn into an image band above the cell: it scales with the images
+        # (a text label is drawn at a fixed screen size, and over the images once the panel
+        # shows many small cells)
+        band = caption_band(f"{names[r]}  {_shown(seq.names[i])}", iw, colours[r])
         rec.log(
             f"{base}/caption",
-            rr.Points2D(
-                [[0.5 * iw, -0.04 * w]],
-                radii=0.004 * w,
-                colors=[colours[r]],
-                labels=[f"{names[r]} · {_shown(seq.names[i])}"],
-                show_labels=True,
-                draw_order=20.0,
-            ),
+            rr.Transform3D(translation=[0.0, -float(band.shape[0]), 0.0]),
             static=True,
         )
+        rec.log(f"{base}/caption", rr.Image(band, color_model="RGB"), static=True)
         if topo.features is not None:
             kp = topo.features.frame_keypoints(int(topo.keyframes[r]))
             rec.log(

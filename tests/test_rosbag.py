@@ -143,24 +143,26 @@ def test_cli_inspect_and_build(tmp_path):
     assert "Traceback" not in bad.stderr
 
 
-def _tf_bag(path, frames=4):
-    """Images plus /tf with map -> odom (fixed) and odom -> base_link moving along y (ROS 2)."""
+def _tf_bag(path, frames=4, yaw=0.0):
+    """Images plus /tf with map -> odom (fixed, turned by ``yaw``) and odom -> base_link
+    moving along y (ROS 2)."""
     from rosbags.highlevel import AnyReader
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
 
-    src = write_test_bag(path.with_name("src"), frames=frames, ros2=True)
+    src = write_test_bag(path.with_name(path.name + "-src"), frames=frames, ros2=True)
     store = get_typestore(Stores.ROS2_HUMBLE)
     T = store.types
 
-    def transform(parent, child, sec, nsec, y):
+    def transform(parent, child, sec, nsec, y, yaw=0.0):
         stamp = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
+        qz, qw = np.sin(yaw / 2), np.cos(yaw / 2)
         return T["geometry_msgs/msg/TransformStamped"](
             header=T["std_msgs/msg/Header"](stamp=stamp, frame_id=parent),
             child_frame_id=child,
             transform=T["geometry_msgs/msg/Transform"](
                 translation=T["geometry_msgs/msg/Vector3"](x=0.0, y=y, z=0.0),
-                rotation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+                rotation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=qz, w=qw),
             ),
         )
 
@@ -173,7 +175,7 @@ def _tf_bag(path, frames=4):
             sec, nsec = divmod(t, 1_000_000_000)
             msg = T["tf2_msgs/msg/TFMessage"](
                 transforms=[
-                    transform("map", "odom", sec, nsec, 100.0),
+                    transform("map", "odom", sec, nsec, 100.0, yaw),
                     transform("/odom", "base_link", sec, nsec, 0.25 * i),
                 ]
             )
@@ -189,6 +191,14 @@ def test_poses_from_tf(tmp_path):
     np.testing.assert_allclose(mapped.positions[:, 1], 100.0)
     with pytest.raises(InputError, match=r"no odom -> camera transform on /tf \(transforms: "):
         read_rosbag(bag, base_frame="camera", frames_dir=tmp_path / "f")
+    # a chain of transforms: map -> odom -> base_link, composed
+    chained = read_rosbag(bag, pose_frame="map", frames_dir=tmp_path / "f")
+    np.testing.assert_allclose(chained.positions[:, 1], 100.0 + 0.25 * np.arange(4))
+    turned = _tf_bag(tmp_path / "tf-turned", yaw=np.pi / 2)
+    seq = read_rosbag(turned, pose_frame="map", frames_dir=tmp_path / "t")
+    np.testing.assert_allclose(seq.positions[:, 0], -0.25 * np.arange(4), atol=1e-9)
+    np.testing.assert_allclose(seq.positions[:, 1], 100.0)
+    np.testing.assert_allclose(seq.headings, np.pi / 2)
     plain = write_test_bag(tmp_path / "plain.bag", frames=2)
     with pytest.raises(InputError, match="need a tf2_msgs/msg/TFMessage topic"):
         read_rosbag(plain, pose_frame="odom", frames_dir=tmp_path / "g")

@@ -11,7 +11,9 @@ No ROS install is needed: `rosbags <https://gitlab.com/ternaris/rosbags>`_ is pu
   ``geometry_msgs/PoseWithCovarianceStamped`` (``pose_topic``; taken automatically when the
   bag has exactly one such topic), or the ``pose_frame`` -> ``base_frame`` transforms of
   ``/tf`` (``tf2_msgs/TFMessage``; default ``odom`` -> ``base_link``, used when the bag has no
-  pose topic; direct transforms only, not chains). Each frame gets the pose nearest in time, at most
+  pose topic; a chain such as ``odom -> base_footprint -> base_link``, on ``/tf`` and
+  ``/tf_static``, is composed: the moving link's stamps, every other link's transform nearest
+  in time, :func:`compose_chain`). Each frame gets the pose nearest in time, at most
   ``max_time_diff`` seconds away; heading = yaw of the pose's x axis.
 - The decoded frames are written once as PNG files to a cache folder
   (``frames_dir``, default ``$TOPOMAP_CACHE/bags/<key>`` keyed by the bag's path, size,
@@ -66,9 +68,11 @@ __all__ = [
     "TF_TYPE",
     "BagInfo",
     "TopicInfo",
+    "compose_chain",
     "inspect_bag",
     "is_bag",
     "read_rosbag",
+    "tf_chain",
     "write_test_bag",
 ]
 
@@ -283,7 +287,7 @@ def read_rosbag(
         ``pose_topic`` may name a ``tf2_msgs/TFMessage`` topic (``/tf``).
     pose_frame, base_frame : str or None
         The transform read from ``/tf`` (parent and child frame; default ``odom`` and
-        ``base_link``). Given, they must be found.
+        ``base_link``), directly or through a chain of frames. Given, they must be found.
     max_time_diff : float
         Seconds between a frame and the pose given to it, at most.
     time_offset : float
@@ -363,16 +367,23 @@ def read_rosbag(
             parent = (pose_frame or "odom").strip("/")
             child = (base_frame or "base_link").strip("/")
             pose_name = f"{tf_cons[0].topic} ({parent} -> {child})"
-            seen: set[tuple[str, str]] = set()
+            links: dict[tuple[str, str], list[tuple[int, list[float], list[float]]]] = {}
             for con, _, raw in reader.messages(connections=tf_cons):
                 for tr in reader.deserialize(raw, con.msgtype).transforms:
                     pair = (tr.header.frame_id.strip("/"), tr.child_frame_id.strip("/"))
-                    seen.add(pair)
-                    if pair == (parent, child):
-                        pt.append(_stamp(tr))
-                        v, q = tr.transform.translation, tr.transform.rotation
-                        xyz.append([v.x, v.y, v.z])
-                        quat.append([q.x, q.y, q.z, q.w])
+                    v, q = tr.transform.translation, tr.transform.rotation
+                    links.setdefault(pair, []).append(
+                        (_stamp(tr), [v.x, v.y, v.z], [q.x, q.y, q.z, q.w])
+                    )
+            seen = set(links)
+            chain = tf_chain(seen, parent, child)
+            if chain is not None:
+                try:
+                    pt, xyz, quat = compose_chain([links[pair] for pair in chain])
+                except ValueError as exc:
+                    raise InputError(path, f"{pose_name}: {exc}") from None
+                if len(chain) > 1:
+                    pose_name += " via " + " -> ".join(a for a, _ in chain[1:])
             explicit = wanted_tf or pose_frame is not None or base_frame is not None
             if not pt and explicit:
                 pairs = ", ".join(f"{a} -> {b}" for a, b in sorted(seen)) or "none"
@@ -415,6 +426,76 @@ def read_rosbag(
         labels=labels,
         validate=validate,
     )
+
+
+def tf_chain(pairs: set[tuple[str, str]], parent: str, child: str) -> list[tuple[str, str]] | None:
+    """The links (parent, child) from ``parent`` down to ``child`` in a transform tree.
+
+    Each frame has one parent in a tf tree; the chain is found by walking up from ``child``.
+    None when ``child`` does not descend from ``parent`` (or the tree has a cycle).
+
+    Examples
+    --------
+    >>> tf_chain({("odom", "base_footprint"), ("base_footprint", "base_link"),
+    ...           ("map", "odom")}, "odom", "base_link")
+    [('odom', 'base_footprint'), ('base_footprint', 'base_link')]
+    >>> tf_chain({("odom", "base_link")}, "map", "base_link") is None
+    True
+    """
+    if (parent, child) in pairs:
+        return [(parent, child)]
+    up = {c: p for p, c in sorted(pairs)}
+    chain: list[tuple[str, str]] = []
+    node = child
+    while node != parent:
+        if node not in up or len(chain) > len(pairs):
+            return None
+        chain.append((up[node], node))
+        node = up[node]
+    return chain[::-1]
+
+
+def compose_chain(
+    links: list[list[tuple[int, list[float], list[float]]]],
+) -> tuple[list[int], list[list[float]], list[list[float]]]:
+    """Stamped transforms of a chain of links, composed parent to child.
+
+    ``links[k]`` holds the (stamp ns, translation xyz, quaternion xyzw) samples of link k. The
+    stamps are those of the link with the most samples (the moving one, e.g.
+    ``odom -> base_footprint``); every other link contributes its sample nearest in time (a
+    static link its only one).
+
+    Examples
+    --------
+    >>> moving = [(1, [1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]), (2, [2.0, 0.0, 0.0], [0, 0, 0, 1])]
+    >>> mount = [(0, [0.0, 0.5, 0.0], [0.0, 0.0, 0.0, 1.0])]
+    >>> t, xyz, q = compose_chain([moving, mount])
+    >>> t, [[round(v, 6) for v in p] for p in xyz]
+    ([1, 2], [[1.0, 0.5, 0.0], [2.0, 0.5, 0.0]])
+    """
+    from scipy.spatial.transform import Rotation
+
+    if len(links) == 1:
+        samples = links[0]
+        return [s[0] for s in samples], [s[1] for s in samples], [s[2] for s in samples]
+    ref = max(range(len(links)), key=lambda k: len(links[k]))
+    stamps = [s[0] for s in links[ref]]
+    pos = np.zeros((len(stamps), 3))
+    rot = Rotation.identity(len(stamps))
+    for samples in links:
+        order = sorted(range(len(samples)), key=lambda i: samples[i][0])
+        st = np.array([samples[i][0] for i in order], np.int64)
+        k = np.clip(np.searchsorted(st, stamps), 0, len(st) - 1)
+        prev = np.clip(k - 1, 0, len(st) - 1)
+        near = np.where(np.abs(st[prev] - stamps) <= np.abs(st[k] - stamps), prev, k)
+        pick = [order[i] for i in near]
+        t = np.array([samples[i][1] for i in pick], np.float64)
+        q = np.array([samples[i][2] for i in pick], np.float64)
+        if (np.linalg.norm(q, axis=1) < 1e-9).any():
+            raise ValueError("a transform of the chain has a zero quaternion")
+        pos = pos + rot.apply(t)
+        rot = rot * Rotation.from_quat(q)
+    return stamps, pos.tolist(), rot.as_quat().tolist()
 
 
 def write_test_bag(

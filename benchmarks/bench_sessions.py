@@ -9,8 +9,8 @@ For each building (the embedded ``freiburg`` one and random buildings by world s
    together (their odometry in the simulator's common frame, which the batch build needs);
    the seconds of each with the features given (the extraction both need is reported on its
    own), and their ratio.
-2. **Alignment**: the fitted transform against the one applied (RMS over the new session's
-   frames of the distance between where each puts the frame); with perfect odometry
+2. **Alignment**: where the extended map puts the new session's frames against where the
+   inverse of the applied transform puts them (RMS over the frames); with perfect odometry
    (``NO_ODOMETRY_NOISE``) on ``freiburg`` this is the estimator's own error; with the
    simulator's drifting odometry also the RMS of the aligned poses against the true ones,
    beside the same for the unmoved odometry (the drift floor).
@@ -122,7 +122,7 @@ def extend_vs_batch(first: Sequence, second: Sequence, cache: Path) -> dict:
     r_bow = clustering_report(bow.regions, labels)
     r_map = clustering_report(topo.regions, list(first.labels or ()))
     assert new.positions is not None and second.positions is not None
-    est = res.alignment.apply_xy(new.positions[:, :2])
+    est = np.asarray(res.map.positions)[len(topo) :, :2]  # where the extended map put them
     return {
         "map_ari": r_map.ari,
         "extend_ari": r_ext.ari,

@@ -5,25 +5,28 @@ session to a map without rebuilding it:
 
 1. the new frames' features (the map's detector) and TF-IDF signatures (the map's own
    vocabulary tree, so its words and IDF);
-2. every new frame localized by per-region BoW voting (:class:`RegionBowLocalizer` on the
-   map's per-region vocabularies), and matched to its most similar map frames by signature
-   (each side summed over the map's temporal context, as the build does);
+2. every new frame matched to its most similar map frames by signature (each side summed
+   over the map's temporal context, as the build does), which vote for their regions
+   (:func:`match_frames`);
 3. the new session's odometry aligned to the map's frame: a rigid 2-D transform fitted to
-   (new odometry position, matched map frame position) pairs of confidently localized frames
+   (new odometry position, matched map frame position) pairs of confidently matched frames
    by RANSAC over pairs of matches, then refined by re-choosing, among each frame's best
    appearance matches, the one closest to where the current transform puts it, with a
-   shrinking inlier radius (:func:`align_poses`);
-4. a new frame is *known* when its vote share is at least ``min_confidence`` and the aligned
-   position is within ``max_distance`` metres of a map frame of the voted region; it joins that
-   region. Runs of unknown frames shorter than ``min_new`` frames take the region of the
-   nearest known frame in time (a few unrecognised frames are not a new place); longer runs
-   (a room the map never saw) go through the build pipeline of their own (communities,
+   shrinking inlier radius (:func:`align_poses`); then a transform per frame from the
+   matches near it in time, which follows the odometry's drift (:func:`local_alignments`);
+4. runs of frames unlike the map and away from its path are new places
+   (:func:`novel_runs`): they go through the build pipeline of their own (communities,
    temporal split, odometry merge, back-merge: :func:`topomap.mapping.build_map_timed` with
-   the map's config and vocabulary) and become new regions;
+   the map's config and vocabulary) and become new regions. Any other frame whose vote
+   share is at least ``min_confidence`` and whose aligned position is within
+   ``max_distance`` metres of a map frame of the voted region is *recognised* and joins that
+   region; the rest take the region of the nearest recognised frame in time;
 5. the region graph gains the passages of the new session (never an edge across the gap
-   between sessions); keyframes and per-region vocabularies are recomputed for the regions
-   that gained frames and kept for the others; the map records its sessions (frames, time
+   between sessions); regions that gained frames get a new keyframe and per-region words for
+   the new descriptors, the others are kept; the map records its sessions (frames, time
    span, alignment).
+
+docs/METHODS.md §8a has the method with its constants and the figures they were chosen on.
 
 An existing region's frames keep their region: extending never relabels the map.
 """
@@ -58,8 +61,10 @@ __all__ = [
     "compose",
     "extend_map",
     "fill_from_nearest",
+    "local_alignments",
     "map_sessions",
     "match_frames",
+    "matched_pairs",
     "merge_maps",
     "novel_runs",
     "rigid_fit",
@@ -188,7 +193,7 @@ def align_poses(
     candidates: np.ndarray,
     *,
     valid: np.ndarray | None = None,
-    radii: tuple[float, ...] = (2.0, 1.0, 0.5),
+    radii: tuple[float, ...] = (2.0, 1.5, 1.0),
     iterations: int = 500,
     seed: int = 0,
 ) -> Alignment:
@@ -275,6 +280,89 @@ def align_poses(
     return Alignment(float(theta), (float(t[0]), float(t[1])), len(idx), int(inl.sum()), rms)
 
 
+def matched_pairs(
+    src: np.ndarray, candidates: np.ndarray, alignment: Alignment, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each position's candidate nearest to where ``alignment`` puts it, and whether it lies
+    within ``radius`` metres: ((n, 2) targets, (n,) bool).
+
+    Examples
+    --------
+    >>> cand = np.array([[[5.0, 5.0], [1.1, 0.0]], [[9.0, 9.0], [np.nan, np.nan]]])
+    >>> t, ok = matched_pairs(np.array([[1.0, 0.0], [2.0, 0.0]]), cand, IDENTITY, 0.5)
+    >>> t.tolist(), ok.tolist()
+    ([[1.1, 0.0], [9.0, 9.0]], [True, False])
+    """
+    moved = alignment.apply_xy(np.asarray(src, np.float64))
+    dist = np.linalg.norm(np.asarray(candidates, np.float64) - moved[:, None, :], axis=2)
+    dist = np.where(np.isfinite(dist), dist, np.inf)
+    pick = np.argmin(dist, axis=1)
+    rows = np.arange(len(src))
+    return candidates[rows, pick], dist[rows, pick] < radius
+
+
+def local_alignments(
+    src: np.ndarray,
+    dst: np.ndarray,
+    times: np.ndarray,
+    use: np.ndarray,
+    fallback: Alignment,
+    *,
+    sigma: float = 30.0,
+    min_weight: float = 10.0,
+    block: int = 1024,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame rigid transforms fitted to the matches near in time: odometry drifts, so
+    one transform for a whole session leaves metres of error at its far end.
+
+    Frame i's transform is the weighted least-squares fit (:func:`rigid_fit`) of the pairs
+    ``src[j] -> dst[j]`` (``use[j]``), weighted by a Gaussian of ``times[j] - times[i]``
+    (``sigma`` seconds); where the weights sum to less than ``min_weight`` (few matches
+    nearby) the ``fallback`` transform is used.
+
+    Returns
+    -------
+    theta : (N,) float64
+    translation : (N, 2) float64
+
+    Examples
+    --------
+    >>> t = np.arange(200.0)
+    >>> src = np.c_[t * 0.5, np.zeros(200)]
+    >>> dst = src + np.c_[np.zeros(200), t * 0.01]  # a drift growing along the run
+    >>> theta, tr = local_alignments(src, dst, t, np.ones(200, bool), IDENTITY, sigma=10.0)
+    >>> moved = np.einsum("nij,nj->ni", np.stack([np.stack([np.cos(theta), -np.sin(theta)], 1),
+    ...                    np.stack([np.sin(theta), np.cos(theta)], 1)], 1), src) + tr
+    >>> bool(np.abs(moved - dst).max() < 0.05)
+    True
+    """
+    s_all, d_all = np.asarray(src, np.float64), np.asarray(dst, np.float64)
+    t_all = np.asarray(times, np.float64)
+    j = np.flatnonzero(use)
+    s, d, tj = s_all[j], d_all[j], t_all[j]
+    n = len(s_all)
+    theta = np.full(n, fallback.theta)
+    trans = np.tile(np.asarray(fallback.translation, np.float64), (n, 1))
+    if len(j) < 2:
+        return theta, trans
+    for a in range(0, n, block):
+        w = np.exp(-0.5 * ((t_all[a : a + block, None] - tj[None, :]) / sigma) ** 2)
+        ws = w.sum(axis=1)
+        ok = ws >= min_weight
+        safe = np.where(ok, ws, 1.0)[:, None]
+        ms, md = (w @ s) / safe, (w @ d) / safe
+        dot = w @ (s * d).sum(axis=1) - ws * (ms * md).sum(axis=1)
+        cross = w @ (s[:, 0] * d[:, 1] - s[:, 1] * d[:, 0]) - ws * (
+            ms[:, 0] * md[:, 1] - ms[:, 1] * md[:, 0]
+        )
+        th = np.arctan2(cross, dot)
+        c, si = np.cos(th), np.sin(th)
+        tr = md - np.c_[c * ms[:, 0] - si * ms[:, 1], si * ms[:, 0] + c * ms[:, 1]]
+        theta[a : a + block] = np.where(ok, th, theta[a : a + block])
+        trans[a : a + block] = np.where(ok[:, None], tr, trans[a : a + block])
+    return theta, trans
+
+
 @dataclass(frozen=True)
 class ExtendConfig:
     """How :func:`extend_map` decides which new frames the map already knows.
@@ -296,6 +384,10 @@ class ExtendConfig:
     far_distance : float
         Metres: a frame is *far* when its aligned position is further than this from every
         map frame.
+    drift_window : float
+        Seconds: after the session's one rigid alignment, each frame gets a transform of its
+        own fitted to the matches within about this time of it (:func:`local_alignments`),
+        which follows the odometry's drift; 0 keeps the one transform.
     self_window : (float, float)
         Seconds: the neighbours a frame's own similarity is measured against (past the
         near-duplicates right beside it).
@@ -315,6 +407,7 @@ class ExtendConfig:
     max_distance: float = 2.0
     novelty: float = 0.4
     far_distance: float = 1.0
+    drift_window: float = 30.0
     min_new: float = 5.0
     self_window: tuple[float, float] = (1.0, 3.0)
     candidates: int = 10
@@ -812,6 +905,20 @@ def _match_and_align(
         )
     alignment = align_poses(src, cand, valid=valid, seed=config.seed)
     moved, moved_headings = alignment.apply(np.asarray(positions), headings)
+    if config.drift_window > 0:
+        # the odometry drifts: each frame's own transform, from the matches near it in time
+        target, inlier = matched_pairs(src, cand, alignment, 1.5)
+        theta, trans = local_alignments(
+            src, target, np.asarray(timestamps), valid & inlier, alignment,
+            sigma=config.drift_window,
+        )  # fmt: skip
+        c, si = np.cos(theta), np.sin(theta)
+        moved = np.array(positions, np.float64, copy=True)
+        moved[:, 0] = c * src[:, 0] - si * src[:, 1] + trans[:, 0]
+        moved[:, 1] = si * src[:, 0] + c * src[:, 1] + trans[:, 1]
+        if headings is not None:
+            h = np.asarray(headings, np.float64) + theta
+            moved_headings = np.arctan2(np.sin(h), np.cos(h))
     lap("align")
 
     # 4. recognised frames; runs of unseen frames away from the map's path
@@ -823,9 +930,18 @@ def _match_and_align(
     far = cKDTree(map_xy).query(moved[:, :2])[0] > config.far_distance
     known = (voted >= 0) & (conf >= config.min_confidence) & (dist <= config.max_distance)
     novel = novel_runs(unseen, far, max(1, round(config.min_new / dt)))
-    known &= ~unseen & ~novel
+    known &= ~novel
     return _Matched(
-        sig, words, top, voted, known, novel, alignment, moved, moved_headings, dict(timer.wall)
+        sig,
+        words,
+        top,
+        voted,
+        known,
+        novel,
+        alignment,
+        moved,
+        moved_headings,
+        dict(timer.wall),
     )
 
 

@@ -226,6 +226,11 @@ def test_extend_refuses_maps_it_cannot_extend(world):
         extend_map(replace(world.topo, vocabulary=None), world.moved, quiet=True)
     with pytest.raises(InputError, match="max_distance"):
         ExtendConfig(max_distance=0.0)
+    from topomap.features import FeatureConfig, extract_features
+
+    sift = extract_features(world.moved, FeatureConfig(detector="sift", n_features=50), quiet=True)
+    with pytest.raises(InputError, match="not of the map's detector"):
+        extend_map(world.topo, world.moved, features=sift, quiet=True)
 
 
 def test_new_room_becomes_a_new_region(tmp_path):

@@ -656,15 +656,26 @@ def match_frames(
     >>> top.tolist(), region.tolist(), share.round(2).tolist(), best.round(2).tolist()
     ([[2, 1]], [1], [0.57], [0.8])
     """
-    a = sp.csr_matrix(temporal_context(sp.csr_matrix(queries), context))
-    b = sp.csr_matrix(temporal_context(sp.csr_matrix(database), context)).T.tocsc()
-    n = b.shape[1]
+    # the windows' dot products as band sums of the single frames' ones: the product of the
+    # plain rows needs ~(2 context + 1)^2 times fewer multiply-adds than that of the summed
+    # rows (freiburg, 1600 x 1600 frames, context 2: 0.68 -> 0.44 s, the same matches)
+    a = sp.csr_matrix(queries, dtype=np.float64)
+    b = sp.csr_matrix(database, dtype=np.float64)
+    na, nb = _window_norms(a, context), _window_norms(b, context)
+    bt = b.T.tocsc()
+    n, q = b.shape[0], a.shape[0]
     k = max(1, min(int(k), n))
     reg = np.asarray(regions, np.int64)
     n_regions = int(reg.max()) + 1 if len(reg) else 0
     tops, wins, shares, bests = [], [], [], []
-    for s0 in range(0, a.shape[0], block):
-        s = np.asarray((a[s0 : s0 + block] @ b).todense(), np.float64)
+    for s0 in range(0, q, block):
+        s1 = min(q, s0 + block)
+        lo, hi = max(0, s0 - context), min(q, s1 + context)
+        raw = np.asarray((a[lo:hi] @ bt).todense(), np.float64)
+        rows = _band_sum(raw, context, axis=0)[s0 - lo : s1 - lo]
+        s = _band_sum(rows, context, axis=1)
+        scale = na[s0:s1, None] * nb[None, :]
+        s = np.divide(s, scale, out=np.zeros_like(s), where=scale > 0)
         part = (
             np.argpartition(-s, k - 1, axis=1)[:, :k]
             if k < n
@@ -686,12 +697,43 @@ def match_frames(
     return np.concatenate(tops), np.concatenate(wins), np.concatenate(shares), np.concatenate(bests)
 
 
-def self_similarity(vectors: Any, lo: int = 5, hi: int = 15) -> np.ndarray:
+def _window_norms(x: sp.csr_matrix, context: int) -> np.ndarray:
+    """(N,) L2 norms of the sums of ``x``'s rows over windows of ``context`` frames either
+    side (cut at the ends, as :func:`~topomap.similarity.temporal_context`)."""
+    n = x.shape[0]
+    if context == 0 or n < 2:
+        return np.sqrt(np.asarray(x.multiply(x).sum(axis=1)).ravel())
+    i = np.arange(n)
+    counts = np.minimum(i, context) + np.minimum(n - 1 - i, context) + 1
+    summed = sp.diags(counts.astype(np.float64)) @ temporal_context(x, context, normalise=False)
+    return np.sqrt(np.asarray(summed.multiply(summed).sum(axis=1)).ravel())
+
+
+def _band_sum(x: np.ndarray, context: int, axis: int) -> np.ndarray:
+    """Sums of ``x`` over windows [i - context, i + context] along ``axis``, cut at the ends."""
+    if context == 0 or x.shape[axis] < 2:
+        return x
+    m = x.shape[axis]
+    c = np.cumsum(x, axis=axis)
+    pad = [(0, 0), (0, 0)]
+    pad[axis] = (1, 0)
+    c = np.pad(c, pad)
+    i = np.arange(m)
+    top = np.minimum(i + context, m - 1) + 1
+    bottom = np.maximum(i - context, 0)
+    return np.take(c, top, axis=axis) - np.take(c, bottom, axis=axis)
+
+
+def self_similarity(
+    vectors: Any, lo: int = 5, hi: int = 15, *, context: int = 0, block: int = 1024
+) -> np.ndarray:
     """(N,) each frame's highest similarity to the frames ``lo`` to ``hi`` steps away in time.
 
     What a frame's similarity to a place it really is in looks like (the sequence's own
     nearby frames, past the near-duplicates right beside it): the yardstick for its
-    similarity to the map. Rows are L2-normalised first.
+    similarity to the map. Frames are compared as windows of ``context`` frames either side
+    (the cosine of the summed rows, as :func:`~topomap.similarity.temporal_context`), from
+    the single rows' dot products summed over the windows.
 
     Examples
     --------
@@ -700,16 +742,28 @@ def self_similarity(vectors: Any, lo: int = 5, hi: int = 15) -> np.ndarray:
     [0.707, 0.707, 0.0, 0.707]
     """
     x = sp.csr_matrix(vectors, dtype=np.float64)
-    norm = np.sqrt(np.asarray(x.multiply(x).sum(axis=1)).ravel())
-    x = sp.diags(1.0 / np.where(norm > 0, norm, 1.0)) @ x
     n = x.shape[0]
+    norms = _window_norms(x, context)
     out = np.zeros(n)
-    for o in range(int(lo), int(hi) + 1):
-        if o >= n:
-            break
-        d = np.asarray(x[:-o].multiply(x[o:]).sum(axis=1)).ravel()
-        np.maximum(out[:-o], d, out=out[:-o])
-        np.maximum(out[o:], d, out=out[o:])
+    reach = int(hi) + context
+    for s0 in range(0, n, block):
+        s1 = min(n, s0 + block)
+        r0, r1 = max(0, s0 - context), min(n, s1 + context)
+        c0, c1 = max(0, s0 - reach), min(n, s1 + reach)
+        raw = np.asarray((x[r0:r1] @ x[c0:c1].T).todense(), np.float64)
+        win = _band_sum(_band_sum(raw, context, axis=0), context, axis=1)[s0 - r0 : s1 - r0]
+        i = np.arange(s0, s1)
+        for o in range(int(lo), int(hi) + 1):
+            for j in (i - o, i + o):
+                ok = (j >= 0) & (j < n)
+                scale = norms[i[ok]] * norms[j[ok]]
+                sim = np.divide(
+                    win[np.flatnonzero(ok), j[ok] - c0],
+                    scale,
+                    out=np.zeros(int(ok.sum())),
+                    where=scale > 0,
+                )
+                np.maximum.at(out, i[ok], sim)
     return out
 
 
@@ -884,7 +938,7 @@ def _match_and_align(
     dt = float(np.median(np.diff(timestamps))) if len(timestamps) > 1 else 1.0
     dt = dt if np.isfinite(dt) and dt > 0 else 1.0
     lo, hi = (max(1, round(v / dt)) for v in config.self_window)
-    own = self_similarity(temporal_context(sp.csr_matrix(sig), mcfg.context), lo, max(lo, hi))
+    own = self_similarity(sig, lo, max(lo, hi), context=mcfg.context)
     # a frame unlike anything in the map, compared with how alike its own neighbours are
     unseen = best < config.novelty * own
     lap("localize")

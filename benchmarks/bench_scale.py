@@ -1,0 +1,337 @@
+"""Scale: how the map build grows with the number of frames (stage seconds, memory, map size, ARI).
+
+Two series of ``freiburg`` runs (ORB f = 300, ``MapConfig()`` defaults):
+
+* ``traverses``: traverses 0, 1, ..., k-1 of the 1600-frame route joined into one sequence,
+  N = 1600 k frames (a size is rounded to the nearest multiple of 1600). Traverse k's
+  timestamps are k days later and every traverse's odometry starts at the same true pose, so
+  the joined odometry is one frame. ``--conditions`` is cycled over the traverses (default
+  ``cloudy`` for all: the size is the only thing that changes).
+* ``rate``: one traverse (traverse 0, the first condition) rendered at N frames, a higher
+  frame rate of the same route (1600 frames: about 5 Hz; 8000: 25 Hz).
+
+Per size: the frames; the wall seconds of each mapping stage (vocabulary+bow, graph,
+communities, temporal, merge, region_vocabularies) with the features given; the extraction
+seconds (the first, uncached extraction of the sequences, recorded in ``WORK/extraction.json``
+so a re-run that reads the feature cache still reports it); the mapping stages' total and its
+ratio to extraction; the peak resident memory of the build's own process (a fresh spawned
+process per build: features read from the cache, the build, the map written); the map file's
+size; the ARI of the regions against the place labels; regions against places. Where N <=
+``--dense-max``, also the ARI (and seconds, memory) of a build on the complete graph
+(``graph="dense"``): ``--dense bow`` (default) is the ``bow`` preset (bag-of-words
+communities, resolution 1.0, one run of the NumPy ``dense`` Louvain); ``--dense dense`` is
+``MapConfig(graph="dense")`` with every other setting the default's (its colour-histogram
+weights at resolution 0.2, chosen for the kNN graph, give one region). Then the growth
+exponent of every stage, of the mapping total, of the peak memory and of the map size: the
+slope of log(value) against log(frames) over the measured sizes (``numpy.polyfit``; 1 is
+linear, 2 quadratic).
+
+Usage (from the project root)::
+
+    python benchmarks/bench_scale.py [--sizes 1600 3200 8000 16000]
+        [--series traverses rate] [--rate-sizes 1600 3200 8000] [--conditions cloudy]
+        [--dense-max 8000] [--dense bow|dense] [--work /tmp/scale] [--cache WORK/fcache] [--json]
+
+Builds run one after another (one build at a time: the peaks stay the build's own). The
+simulated sequences are cached in ``--work`` (about 150 MB of PNGs per 1600 frames) and the
+features in ``--cache``, so a re-run costs the mapping stages only. Sizes beyond 16000 are
+accepted (``--sizes 48000``) but need about 7.5 GB of PNGs for 50k frames and extraction
+of several minutes per 10k frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROUTE = 1600  # frames of one traverse in the traverses series
+STAGES = (
+    "vocabulary+bow",
+    "graph",
+    "communities",
+    "temporal",
+    "merge",
+    "region_vocabularies",
+)
+SHORT = {
+    "vocabulary+bow": "voc+bow",
+    "graph": "graph",
+    "communities": "comm",
+    "temporal": "temp",
+    "merge": "merge",
+    "region_vocabularies": "reg voc",
+}
+
+
+def sim(work: Path, frames: int, traverse: int, condition: str) -> Path:
+    """The folder of one simulated traverse, rendered on first use."""
+    from topomap.sim import simulate
+
+    out = work / f"fr_{condition}_t{traverse}_f{frames}"
+    if not (out / "manifest.json").is_file():
+        t = time.perf_counter()
+        simulate(
+            out, frames=frames, traverse=traverse, condition=condition, overwrite=True, quiet=True
+        )
+        print(f"rendered {out.name} in {time.perf_counter() - t:.0f} s", file=sys.stderr)
+    return out
+
+
+def extraction_seconds(folder: Path, cache: Path, record: Path) -> float:
+    """Seconds of the first (uncached) extraction of ``folder``'s features; fills the cache."""
+    from topomap.features import FeatureConfig, extract_features
+    from topomap.io.sequences import read_sequence
+
+    times: dict[str, float] = json.loads(record.read_text()) if record.is_file() else {}
+    seq = read_sequence(folder)
+    t = time.perf_counter()
+    extract_features(seq, FeatureConfig(), cache_dir=cache, quiet=True)
+    dt = time.perf_counter() - t
+    if folder.name not in times:
+        times[folder.name] = dt
+        record.write_text(json.dumps(times, indent=1) + "\n")
+        print(f"extracted {folder.name} in {dt:.0f} s", file=sys.stderr)
+    return times[folder.name]
+
+
+def _joined(parts: list[Any]) -> Any:
+    """One Sequence of consecutive traverses (frame names prefixed by their traverse)."""
+    from topomap.types import Sequence
+
+    if len(parts) == 1:
+        return parts[0]
+    for p in parts:
+        assert p.positions is not None and p.headings is not None and p.labels is not None
+    return Sequence(
+        names=tuple(f"t{i}_{n}" for i, p in enumerate(parts) for n in p.names),
+        image_paths=tuple(x for p in parts for x in p.image_paths),
+        timestamps=np.concatenate([p.timestamps for p in parts]),
+        positions=np.concatenate([p.positions for p in parts]),
+        headings=np.concatenate([p.headings for p in parts]),
+        labels=tuple(x for p in parts for x in p.labels),
+        source="+".join(Path(p.source).name for p in parts),
+    )
+
+
+def config_of(variant: str) -> Any:
+    """``default`` (kNN graph), ``bow`` (the ``bow`` preset: bag-of-words communities on the
+    complete graph) or ``dense`` (the default with ``graph="dense"``, all else unchanged)."""
+    from topomap.mapping import PRESETS, MapConfig
+
+    if variant == "dense":
+        return replace(MapConfig(), graph="dense")
+    return PRESETS[variant]
+
+
+def build_worker(folders: list[str], cache: str, variant: str, out: str) -> dict[str, Any]:
+    """Build one map in this (fresh) process: features from the cache, build, save, score."""
+    from topomap.evaluation import clustering_report
+    from topomap.features import FeatureConfig, concatenate, extract_features
+    from topomap.io.mapfile import save_map
+    from topomap.io.sequences import read_sequence
+    from topomap.mapping import build_map_timed
+    from topomap.timing import peak_rss_bytes
+
+    t = time.perf_counter()
+    parts = [read_sequence(Path(f)) for f in folders]
+    feats = [extract_features(p, FeatureConfig(), cache_dir=Path(cache), quiet=True) for p in parts]
+    seq = _joined(parts)
+    features = concatenate(feats) if len(feats) > 1 else feats[0]
+    load_s = time.perf_counter() - t
+    del feats
+    res = build_map_timed(seq, config_of(variant), features=features, quiet=True)
+    del features
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    t = time.perf_counter()
+    save_map(res.map, path)
+    save_s = time.perf_counter() - t
+    labels = list(seq.labels or ())
+    return {
+        "frames": len(seq),
+        "stages": {k: res.timings.get(k, 0.0) for k in STAGES},
+        "cpu_stages": {k: res.cpu_timings.get(k, 0.0) for k in STAGES},
+        "mapping_s": sum(res.timings.get(k, 0.0) for k in STAGES),
+        "load_s": load_s,
+        "save_s": save_s,
+        "descriptors": res.stats["descriptors"],
+        "edges": res.stats["edges"],
+        "build_peak_rss_bytes": res.stats["peak_rss_bytes"],
+        "peak_rss_bytes": peak_rss_bytes(),
+        "map_bytes": path.stat().st_size,
+        "ari": clustering_report(res.map.regions, labels).ari,
+        "regions": res.map.n_regions,
+        "places": len(set(labels)),
+    }
+
+
+_DONE: dict[tuple[str, ...], dict[str, Any]] = {}
+
+
+def run_build(folders: list[Path], cache: Path, variant: str, out: Path) -> dict[str, Any]:
+    """:func:`build_worker` in a spawned process of its own (its peak memory is the build's);
+    a build both series share runs once."""
+    key = (variant, *map(str, folders))
+    if key not in _DONE:
+        _DONE[key] = _spawned(folders, cache, variant, out)
+    return dict(_DONE[key])
+
+
+def _spawned(folders: list[Path], cache: Path, variant: str, out: Path) -> dict[str, Any]:
+    with ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn")) as pool:
+        fut = pool.submit(build_worker, [str(f) for f in folders], str(cache), variant, str(out))
+        return fut.result()
+
+
+def exponent(frames: list[int], values: list[float]) -> float:
+    """Slope of log(value) against log(frames); NaN with fewer than two sizes."""
+    if len(frames) < 2:
+        return float("nan")
+    v = np.maximum(np.asarray(values, dtype=float), 1e-6)
+    return float(np.polyfit(np.log(frames), np.log(v), 1)[0])
+
+
+def series_rows(
+    name: str, sizes: list[int], conditions: list[str], args: argparse.Namespace
+) -> list[dict[str, Any]]:
+    work: Path = args.work
+    cache: Path = args.cache
+    record = work / "extraction.json"
+    rows = []
+    for size in sizes:
+        if name == "traverses":
+            k = max(1, round(size / ROUTE))
+            folders = [sim(work, ROUTE, i, conditions[i % len(conditions)]) for i in range(k)]
+        else:
+            folders = [sim(work, size, 0, conditions[0])]
+        extraction = sum(extraction_seconds(f, cache, record) for f in folders)
+        tag = f"{name}_{len(folders)}x{folders[0].name}"
+        row: dict[str, Any] = {"series": name, "extraction_s": extraction}
+        t = time.perf_counter()
+        row.update(run_build(folders, cache, "default", work / "maps" / f"{tag}.topomap"))
+        row["ratio"] = row["mapping_s"] / extraction
+        print(
+            f"{name} {row['frames']}: mapping {row['mapping_s']:.1f} s, ARI {row['ari']:.3f} "
+            f"({time.perf_counter() - t:.0f} s)",
+            file=sys.stderr,
+        )
+        if row["frames"] <= args.dense_max:
+            t = time.perf_counter()
+            dense = run_build(
+                folders, cache, args.dense, work / "maps" / f"{tag}_{args.dense}.topomap"
+            )
+            row["dense"] = {
+                k: dense[k] for k in ("ari", "regions", "mapping_s", "peak_rss_bytes", "stages")
+            }
+            print(
+                f"{name} {row['frames']} {args.dense}: mapping {dense['mapping_s']:.1f} s, "
+                f"ARI {dense['ari']:.3f} ({time.perf_counter() - t:.0f} s)",
+                file=sys.stderr,
+            )
+        rows.append(row)
+        if args.json_out is not None:
+            args.json_out.write_text(json.dumps(results_so_far(args, rows), indent=1) + "\n")
+    return rows
+
+
+def results_so_far(args: argparse.Namespace, rows: list[dict[str, Any]]) -> dict[str, Any]:
+    return {"partial": rows, "args": {k: str(v) for k, v in vars(args).items()}}
+
+
+def exponents(rows: list[dict[str, Any]]) -> dict[str, float]:
+    frames = [r["frames"] for r in rows]
+    out = {k: exponent(frames, [r["stages"][k] for r in rows]) for k in STAGES}
+    out["mapping"] = exponent(frames, [r["mapping_s"] for r in rows])
+    out["extraction"] = exponent(frames, [r["extraction_s"] for r in rows])
+    out["peak_rss"] = exponent(frames, [r["peak_rss_bytes"] for r in rows])
+    out["map_bytes"] = exponent(frames, [r["map_bytes"] for r in rows])
+    dense = [r for r in rows if "dense" in r]
+    out["dense_mapping"] = exponent(
+        [r["frames"] for r in dense], [r["dense"]["mapping_s"] for r in dense]
+    )
+    return out
+
+
+def print_table(name: str, rows: list[dict[str, Any]], ex: dict[str, float]) -> None:
+    print(f"\nseries {name}")
+    head = (
+        f"{'frames':>6} {'extract':>7} "
+        + " ".join(f"{SHORT[k]:>7}" for k in STAGES)
+        + f" {'mapping':>7} {'/extr':>5} {'peak MB':>7} {'map MB':>6} {'ARI':>5} {'reg/pl':>6}"
+        + f" {'dense':>5} {'d reg':>5} {'d s':>6} {'d MB':>6}"
+    )
+    print(head)
+    for r in rows:
+        line = (
+            f"{r['frames']:>6} {r['extraction_s']:7.1f} "
+            + " ".join(f"{r['stages'][k]:7.2f}" for k in STAGES)
+            + f" {r['mapping_s']:7.1f} {r['ratio']:5.2f} {r['peak_rss_bytes'] / 2**20:7.0f}"
+            + f" {r['map_bytes'] / 2**20:6.1f} {r['ari']:5.3f} "
+            + f"{r['regions']:>3}/{r['places']:<2}"
+        )
+        if "dense" in r:
+            d = r["dense"]
+            line += (
+                f" {d['ari']:5.3f} {d['regions']:>5} {d['mapping_s']:6.1f}"
+                f" {d['peak_rss_bytes'] / 2**20:6.0f}"
+            )
+        print(line)
+    print(
+        "exponent        "
+        + " ".join(f"{ex[k]:7.2f}" for k in STAGES)
+        + f" {ex['mapping']:7.2f}       {ex['peak_rss']:7.2f} {ex['map_bytes']:6.2f}"
+        + f"   (extraction {ex['extraction']:.2f}, dense mapping {ex['dense_mapping']:.2f})"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1600, 3200, 8000, 16000])
+    ap.add_argument("--series", nargs="+", choices=("traverses", "rate"), default=["traverses"])
+    ap.add_argument(
+        "--rate-sizes", type=int, nargs="+", default=[1600, 3200, 8000], help="rate series"
+    )
+    ap.add_argument(
+        "--conditions", default="cloudy", help="cycled over traverses: cloudy,sunny,night"
+    )
+    ap.add_argument("--dense-max", type=int, default=8000, help="complete graph up to N frames")
+    ap.add_argument(
+        "--dense",
+        choices=("bow", "dense"),
+        default="bow",
+        help="complete-graph build: the bow preset, or the default with graph='dense'",
+    )
+    ap.add_argument("--work", type=Path, default=Path("/tmp/scale"))
+    ap.add_argument("--cache", type=Path, default=None, help="feature cache (WORK/fcache)")
+    ap.add_argument("--json", action="store_true", help="print JSON instead of the tables")
+    ap.add_argument("--json-out", type=Path, default=None, help="also write the JSON here")
+    args = ap.parse_args()
+    args.work.mkdir(parents=True, exist_ok=True)
+    if args.cache is None:
+        args.cache = args.work / "fcache"
+    conditions = args.conditions.split(",")
+    result: dict[str, Any] = {"conditions": conditions, "series": {}}
+    for name in args.series:
+        sizes = args.sizes if name == "traverses" else args.rate_sizes
+        rows = series_rows(name, sizes, conditions, args)
+        result["series"][name] = {"rows": rows, "exponents": exponents(rows)}
+    if args.json_out is not None:
+        args.json_out.write_text(json.dumps(result, indent=1) + "\n")
+    if args.json:
+        print(json.dumps(result, indent=1))
+        return
+    for name, s in result["series"].items():
+        print_table(name, s["rows"], s["exponents"])
+
+
+if __name__ == "__main__":
+    main()

@@ -238,13 +238,9 @@ def series_rows(
                 file=sys.stderr,
             )
         rows.append(row)
-        if args.json_out is not None:
-            args.json_out.write_text(json.dumps(results_so_far(args, rows), indent=1) + "\n")
+        if args.json_out is not None:  # what is done so far, should a later size fail
+            args.json_out.write_text(json.dumps({"partial": {name: rows}}, indent=1) + "\n")
     return rows
-
-
-def results_so_far(args: argparse.Namespace, rows: list[dict[str, Any]]) -> dict[str, Any]:
-    return {"partial": rows, "args": {k: str(v) for k, v in vars(args).items()}}
 
 
 def exponents(rows: list[dict[str, Any]]) -> dict[str, float]:
@@ -315,11 +311,18 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="print JSON instead of the tables")
     ap.add_argument("--json-out", type=Path, default=None, help="also write the JSON here")
     args = ap.parse_args()
+    from topomap.mapping import library_versions
+
     args.work.mkdir(parents=True, exist_ok=True)
     if args.cache is None:
         args.cache = args.work / "fcache"
     conditions = args.conditions.split(",")
-    result: dict[str, Any] = {"conditions": conditions, "series": {}}
+    result: dict[str, Any] = {
+        "conditions": conditions,
+        "dense": args.dense,
+        "versions": library_versions(),
+        "series": {},
+    }
     for name in args.series:
         sizes = args.sizes if name == "traverses" else args.rate_sizes
         rows = series_rows(name, sizes, conditions, args)

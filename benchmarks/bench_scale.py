@@ -292,7 +292,9 @@ def print_table(name: str, rows: list[dict[str, Any]], ex: dict[str, float]) -> 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[1600, 3200, 8000, 16000])
-    ap.add_argument("--series", nargs="+", choices=("traverses", "rate"), default=["traverses"])
+    ap.add_argument(
+        "--series", nargs="+", choices=("traverses", "rate"), default=["traverses", "rate"]
+    )
     ap.add_argument(
         "--rate-sizes", type=int, nargs="+", default=[1600, 3200, 8000], help="rate series"
     )

@@ -1,6 +1,7 @@
 """Scale: how the map build grows with the number of frames (stage seconds, memory, map size, ARI).
 
-Two series of ``freiburg`` runs (ORB f = 300, ``MapConfig()`` defaults):
+Two series of ``freiburg`` runs (ORB f = 300, ``MapConfig()`` defaults; ``--knn`` sets the
+k of the default's kNN graph):
 
 * ``traverses``: traverses 0, 1, ..., k-1 of the 1600-frame route joined into one sequence,
   N = 1600 k frames (a size is rounded to the nearest multiple of 1600). Traverse k's
@@ -30,7 +31,8 @@ Usage (from the project root)::
 
     python benchmarks/bench_scale.py [--sizes 1600 3200 8000 16000]
         [--series traverses rate] [--rate-sizes 1600 3200 8000] [--conditions cloudy]
-        [--dense-max 8000] [--dense bow|dense] [--work /tmp/scale] [--cache WORK/fcache] [--json]
+        [--knn 50] [--dense-max 8000] [--dense bow|dense]
+        [--work /tmp/scale] [--cache WORK/fcache] [--json] [--json-out FILE]
 
 Builds run one after another (one build at a time: the peaks stay the build's own). The
 simulated sequences are cached in ``--work`` (about 150 MB of PNGs per 1600 frames) and the
@@ -122,17 +124,22 @@ def _joined(parts: list[Any]) -> Any:
     )
 
 
-def config_of(variant: str) -> Any:
-    """``default`` (kNN graph), ``bow`` (the ``bow`` preset: bag-of-words communities on the
-    complete graph) or ``dense`` (the default with ``graph="dense"``, all else unchanged)."""
+def config_of(variant: str, knn: int = 0) -> Any:
+    """``default`` (kNN graph; ``knn`` > 0 overrides its k), ``bow`` (the ``bow`` preset:
+    bag-of-words communities on the complete graph) or ``dense`` (the default with
+    ``graph="dense"``, all else unchanged)."""
     from topomap.mapping import PRESETS, MapConfig
 
     if variant == "dense":
         return replace(MapConfig(), graph="dense")
+    if variant == "default" and knn > 0:
+        return replace(MapConfig(), knn=knn)
     return PRESETS[variant]
 
 
-def build_worker(folders: list[str], cache: str, variant: str, out: str) -> dict[str, Any]:
+def build_worker(
+    folders: list[str], cache: str, variant: str, out: str, knn: int = 0
+) -> dict[str, Any]:
     """Build one map in this (fresh) process: features from the cache, build, save, score."""
     from topomap.evaluation import clustering_report
     from topomap.features import FeatureConfig, concatenate, extract_features
@@ -148,7 +155,7 @@ def build_worker(folders: list[str], cache: str, variant: str, out: str) -> dict
     features = concatenate(feats) if len(feats) > 1 else feats[0]
     load_s = time.perf_counter() - t
     del feats
-    res = build_map_timed(seq, config_of(variant), features=features, quiet=True)
+    res = build_map_timed(seq, config_of(variant, knn), features=features, quiet=True)
     del features
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -177,18 +184,22 @@ def build_worker(folders: list[str], cache: str, variant: str, out: str) -> dict
 _DONE: dict[tuple[str, ...], dict[str, Any]] = {}
 
 
-def run_build(folders: list[Path], cache: Path, variant: str, out: Path) -> dict[str, Any]:
+def run_build(
+    folders: list[Path], cache: Path, variant: str, out: Path, knn: int = 0
+) -> dict[str, Any]:
     """:func:`build_worker` in a spawned process of its own (its peak memory is the build's);
     a build both series share runs once."""
-    key = (variant, *map(str, folders))
+    key = (variant, str(knn), *map(str, folders))
     if key not in _DONE:
-        _DONE[key] = _spawned(folders, cache, variant, out)
+        _DONE[key] = _spawned(folders, cache, variant, out, knn)
     return dict(_DONE[key])
 
 
-def _spawned(folders: list[Path], cache: Path, variant: str, out: Path) -> dict[str, Any]:
+def _spawned(folders: list[Path], cache: Path, variant: str, out: Path, knn: int) -> dict[str, Any]:
     with ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn")) as pool:
-        fut = pool.submit(build_worker, [str(f) for f in folders], str(cache), variant, str(out))
+        fut = pool.submit(
+            build_worker, [str(f) for f in folders], str(cache), variant, str(out), knn
+        )
         return fut.result()
 
 
@@ -217,7 +228,10 @@ def series_rows(
         tag = f"{name}_{len(folders)}x{folders[0].name}"
         row: dict[str, Any] = {"series": name, "extraction_s": extraction}
         t = time.perf_counter()
-        row.update(run_build(folders, cache, "default", work / "maps" / f"{tag}.topomap"))
+        knn = f"_k{args.knn}" if args.knn else ""
+        row.update(
+            run_build(folders, cache, "default", work / "maps" / f"{tag}{knn}.topomap", args.knn)
+        )
         row["ratio"] = row["mapping_s"] / extraction
         print(
             f"{name} {row['frames']}: mapping {row['mapping_s']:.1f} s, ARI {row['ari']:.3f} "
@@ -301,6 +315,7 @@ def main() -> None:
     ap.add_argument(
         "--conditions", default="cloudy", help="cycled over traverses: cloudy,sunny,night"
     )
+    ap.add_argument("--knn", type=int, default=0, help="k of the default's kNN graph (0: 50)")
     ap.add_argument("--dense-max", type=int, default=8000, help="complete graph up to N frames")
     ap.add_argument(
         "--dense",
@@ -322,6 +337,7 @@ def main() -> None:
     result: dict[str, Any] = {
         "conditions": conditions,
         "dense": args.dense,
+        "knn": args.knn or 50,
         "versions": library_versions(),
         "series": {},
     }

@@ -25,7 +25,7 @@ communities, resolution 1.0, one run of the NumPy ``dense`` Louvain); ``--dense 
 weights at resolution 0.2, chosen for the kNN graph, give one region). Then the growth
 exponent of every stage, of the mapping total, of the peak memory and of the map size: the
 slope of log(value) against log(frames) over the measured sizes (``numpy.polyfit``; 1 is
-linear, 2 quadratic).
+linear, 2 quadratic), and the same over the two largest sizes only (fixed costs weigh less).
 
 Usage (from the project root)::
 
@@ -35,10 +35,10 @@ Usage (from the project root)::
         [--work /tmp/scale] [--cache WORK/fcache] [--json] [--json-out FILE]
 
 Builds run one after another (one build at a time: the peaks stay the build's own). The
-simulated sequences are cached in ``--work`` (about 150 MB of PNGs per 1600 frames) and the
-features in ``--cache``, so a re-run costs the mapping stages only. Sizes beyond 16000 are
-accepted (``--sizes 48000``) but need about 7.5 GB of PNGs for 50k frames and extraction
-of several minutes per 10k frames.
+simulated sequences are cached in ``--work`` (about 245 MB of PNGs per 1600 frames: images,
+masks, depth) and the features in ``--cache``, so a re-run costs the mapping stages only.
+Larger sizes are accepted (``--sizes 49600``: 31 traverses) but need about 7.6 GB of PNGs,
+rendering at about 50 frames/s and a kNN graph stage that grows faster than N squared.
 """
 
 from __future__ import annotations
@@ -257,7 +257,10 @@ def series_rows(
     return rows
 
 
-def exponents(rows: list[dict[str, Any]]) -> dict[str, float]:
+def exponents(rows: list[dict[str, Any]], top: bool = False) -> dict[str, float]:
+    """Growth exponents over every size, or (``top``) over the two largest."""
+    if top:
+        rows = sorted(rows, key=lambda r: r["frames"])[-2:]
     frames = [r["frames"] for r in rows]
     out = {k: exponent(frames, [r["stages"][k] for r in rows]) for k in STAGES}
     out["mapping"] = exponent(frames, [r["mapping_s"] for r in rows])
@@ -271,7 +274,9 @@ def exponents(rows: list[dict[str, Any]]) -> dict[str, float]:
     return out
 
 
-def print_table(name: str, rows: list[dict[str, Any]], ex: dict[str, float]) -> None:
+def print_table(
+    name: str, rows: list[dict[str, Any]], ex: dict[str, float], top: dict[str, float]
+) -> None:
     print(f"\nseries {name}")
     head = (
         f"{'frames':>6} {'extract':>7} "
@@ -295,12 +300,13 @@ def print_table(name: str, rows: list[dict[str, Any]], ex: dict[str, float]) -> 
                 f" {d['peak_rss_bytes'] / 2**20:6.0f}"
             )
         print(line)
-    print(
-        "exponent        "
-        + " ".join(f"{ex[k]:7.2f}" for k in STAGES)
-        + f" {ex['mapping']:7.2f}       {ex['peak_rss']:7.2f} {ex['map_bytes']:6.2f}"
-        + f"   (extraction {ex['extraction']:.2f}, dense mapping {ex['dense_mapping']:.2f})"
-    )
+    for label, e in (("exponent", ex), ("two largest", top)):
+        print(
+            f"{label:<15} "
+            + " ".join(f"{e[k]:7.2f}" for k in STAGES)
+            + f" {e['mapping']:7.2f}       {e['peak_rss']:7.2f} {e['map_bytes']:6.2f}"
+            + f"   (extraction {e['extraction']:.2f}, dense mapping {e['dense_mapping']:.2f})"
+        )
 
 
 def main() -> None:
@@ -344,14 +350,18 @@ def main() -> None:
     for name in args.series:
         sizes = args.sizes if name == "traverses" else args.rate_sizes
         rows = series_rows(name, sizes, conditions, args)
-        result["series"][name] = {"rows": rows, "exponents": exponents(rows)}
+        result["series"][name] = {
+            "rows": rows,
+            "exponents": exponents(rows),
+            "exponents_two_largest": exponents(rows, top=True),
+        }
     if args.json_out is not None:
         args.json_out.write_text(json.dumps(result, indent=1) + "\n")
     if args.json:
         print(json.dumps(result, indent=1))
         return
     for name, s in result["series"].items():
-        print_table(name, s["rows"], s["exponents"])
+        print_table(name, s["rows"], s["exponents"], s["exponents_two_largest"])
 
 
 if __name__ == "__main__":

@@ -46,7 +46,7 @@ from topomap.errors import InputError
 from topomap.features import FeatureConfig, concatenate, extract_features
 from topomap.mapping import MapConfig, build_map_timed, region_keyframes, region_transitions
 from topomap.region_vocabularies import RegionVocabularies, fit_region_vocabularies
-from topomap.similarity import temporal_context
+from topomap.similarity import context_norms, window_sums
 from topomap.temporal import temporal_split
 from topomap.timing import StageTimer
 from topomap.types import FeatureSet, Sequence, TopoMap
@@ -661,7 +661,7 @@ def match_frames(
     # rows (freiburg, 1600 x 1600 frames, context 2: 0.68 -> 0.44 s, the same matches)
     a = sp.csr_matrix(queries, dtype=np.float64)
     b = sp.csr_matrix(database, dtype=np.float64)
-    na, nb = _window_norms(a, context), _window_norms(b, context)
+    na, nb = context_norms(a, context), context_norms(b, context)
     bt = b.T.tocsc()
     n, q = b.shape[0], a.shape[0]
     k = max(1, min(int(k), n))
@@ -672,8 +672,8 @@ def match_frames(
         s1 = min(q, s0 + block)
         lo, hi = max(0, s0 - context), min(q, s1 + context)
         raw = np.asarray((a[lo:hi] @ bt).todense(), np.float64)
-        rows = _band_sum(raw, context, axis=0)[s0 - lo : s1 - lo]
-        s = _band_sum(rows, context, axis=1)
+        rows = window_sums(raw, context, axis=0)[s0 - lo : s1 - lo]
+        s = window_sums(rows, context, axis=1)
         scale = na[s0:s1, None] * nb[None, :]
         s = np.divide(s, scale, out=np.zeros_like(s), where=scale > 0)
         part = (
@@ -697,33 +697,6 @@ def match_frames(
     return np.concatenate(tops), np.concatenate(wins), np.concatenate(shares), np.concatenate(bests)
 
 
-def _window_norms(x: sp.csr_matrix, context: int) -> np.ndarray:
-    """(N,) L2 norms of the sums of ``x``'s rows over windows of ``context`` frames either
-    side (cut at the ends, as :func:`~topomap.similarity.temporal_context`)."""
-    n = x.shape[0]
-    if context == 0 or n < 2:
-        return np.sqrt(np.asarray(x.multiply(x).sum(axis=1)).ravel())
-    i = np.arange(n)
-    counts = np.minimum(i, context) + np.minimum(n - 1 - i, context) + 1
-    summed = sp.diags(counts.astype(np.float64)) @ temporal_context(x, context, normalise=False)
-    return np.sqrt(np.asarray(summed.multiply(summed).sum(axis=1)).ravel())
-
-
-def _band_sum(x: np.ndarray, context: int, axis: int) -> np.ndarray:
-    """Sums of ``x`` over windows [i - context, i + context] along ``axis``, cut at the ends."""
-    if context == 0 or x.shape[axis] < 2:
-        return x
-    m = x.shape[axis]
-    c = np.cumsum(x, axis=axis)
-    pad = [(0, 0), (0, 0)]
-    pad[axis] = (1, 0)
-    c = np.pad(c, pad)
-    i = np.arange(m)
-    top = np.minimum(i + context, m - 1) + 1
-    bottom = np.maximum(i - context, 0)
-    return np.take(c, top, axis=axis) - np.take(c, bottom, axis=axis)
-
-
 def self_similarity(
     vectors: Any, lo: int = 5, hi: int = 15, *, context: int = 0, block: int = 1024
 ) -> np.ndarray:
@@ -743,7 +716,7 @@ def self_similarity(
     """
     x = sp.csr_matrix(vectors, dtype=np.float64)
     n = x.shape[0]
-    norms = _window_norms(x, context)
+    norms = context_norms(x, context)
     out = np.zeros(n)
     reach = int(hi) + context
     for s0 in range(0, n, block):
@@ -751,7 +724,7 @@ def self_similarity(
         r0, r1 = max(0, s0 - context), min(n, s1 + context)
         c0, c1 = max(0, s0 - reach), min(n, s1 + reach)
         raw = np.asarray((x[r0:r1] @ x[c0:c1].T).todense(), np.float64)
-        win = _band_sum(_band_sum(raw, context, axis=0), context, axis=1)[s0 - r0 : s1 - r0]
+        win = window_sums(window_sums(raw, context, axis=0), context, axis=1)[s0 - r0 : s1 - r0]
         i = np.arange(s0, s1)
         for o in range(int(lo), int(hi) + 1):
             for j in (i - o, i + o):

@@ -268,10 +268,20 @@ def dense_graph(similarity: np.ndarray) -> WeightedGraph:
     return WeightedGraph(n, np.stack([i[keep], j[keep]], axis=1).astype(np.int64), w[keep])
 
 
-def _context_norms(csr: sp.csr_matrix, frames: int) -> np.ndarray:
-    """L2 norms of the summed windows of :func:`temporal_context` (before normalising)."""
-    summed = sp.csr_matrix(_window_matrix(csr.shape[0], frames) @ csr.astype(np.float64))
-    return np.sqrt(np.asarray(summed.multiply(summed).sum(axis=1)).ravel())
+def context_norms(vectors: sp.csr_matrix | np.ndarray, frames: int) -> np.ndarray:
+    """(N,) float64 L2 norms of the summed windows of :func:`temporal_context` (before it
+    normalises them): with :func:`window_sums` of the frames' inner products, the windows'
+    cosines without the denser window vectors.
+
+    Examples
+    --------
+    >>> context_norms(np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 1.0]]), 1).round(3).tolist()
+    [1.414, 2.236, 2.0]
+    """
+    csr = sp.csr_matrix(vectors, dtype=np.float64)
+    if frames > 0 and csr.shape[0] > 1:
+        csr = sp.csr_matrix(_window_matrix(csr.shape[0], frames) @ csr)
+    return np.sqrt(np.asarray(csr.multiply(csr).sum(axis=1)).ravel())
 
 
 def knn_graph(
@@ -325,7 +335,7 @@ def knn_graph(
         else vectors.tocsr()
     )
     if context:
-        norm = _context_norms(csr, context)
+        norm = context_norms(csr, context)
         scale = np.divide(1.0, norm, out=np.zeros_like(norm), where=norm > 0)
     for start in range(0, n, block):
         stop = min(start + block, n)

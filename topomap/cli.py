@@ -320,6 +320,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         building=args.building,
         overwrite=args.overwrite,
         skip=tuple(args.skip),
+        camera=args.camera,
         quiet=args.quiet,
     )
     _say(f"wrote {out}")
@@ -697,7 +698,8 @@ def cmd_evaluate_retrieval(args: argparse.Namespace) -> int:
 #: An example command line for each command's ``--help``.
 EXAMPLES = {
     "simulate": "topomap simulate out/world --frames 1600\n"
-    "  topomap simulate out/sunny --condition sunny --traverse 1",
+    "  topomap simulate out/sunny --condition sunny --traverse 1\n"
+    "  topomap simulate out/pano --camera equirect",
     "build": "topomap build out/world -o out/world.topomap\n"
     "  topomap build out/world --print-config > run.toml   # edit, then:\n"
     "  topomap build out/world --config run.toml -o out/world.topomap\n"
@@ -770,8 +772,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="a room the run does not enter (repeatable; e.g. KT, the freiburg kitchen)",
     )
     s.add_argument("--seed", type=int, default=0, help="seed of the path and the noise")
-    s.add_argument("--width", type=int, default=320, help="image width (pixels)")
-    s.add_argument("--height", type=int, default=240, help="image height (pixels)")
+    s.add_argument(
+        "--camera",
+        choices=["perspective", "equirect"],
+        default="perspective",
+        help="a 60-degree pinhole camera looking ahead, or a 360 x 180 equirectangular panorama",
+    )
+    s.add_argument(
+        "--width", type=int, default=None, help="image width (pixels; default 320, equirect 640)"
+    )
+    s.add_argument(
+        "--height", type=int, default=None, help="image height (pixels; default 240, equirect 320)"
+    )
     s.add_argument(
         "--building",
         choices=["freiburg", "random"],

@@ -21,7 +21,7 @@ from topomap.errors import InputError
 from topomap.io.outputs import output_folder
 from topomap.progress import progress
 from topomap.sim.conditions import get_condition
-from topomap.sim.render import Camera, Renderer
+from topomap.sim.render import PROJECTIONS, Camera, Renderer
 from topomap.sim.textures import CLASSES
 from topomap.sim.trajectory import Motion, OdometryNoise, Trajectory, plan_trajectory
 from topomap.sim.world import BUILDINGS, World, build_world
@@ -114,8 +114,9 @@ def simulate(
     seed: int = 0,
     world_seed: int = 0,
     building: str = "freiburg",
-    width: int = 320,
-    height: int = 240,
+    width: int | None = None,
+    height: int | None = None,
+    camera: str = "perspective",
     motion: Motion | None = None,
     odometry: OdometryNoise | None = None,
     overwrite: bool = False,
@@ -139,8 +140,12 @@ def simulate(
         path deviations, timestamps one day later each).
     seed : int
         Seeds the run (path deviations, timing, odometry drift, sensor noise).
-    width, height : int
-        Image size in pixels.
+    width, height : int or None
+        Image size in pixels (default 320 x 240; ``camera="equirect"``: 640 x 320).
+    camera : str
+        ``"perspective"`` (a 60° pinhole camera looking ahead) or ``"equirect"`` (a 360° x
+        180° equirectangular panorama, the heading at the centre column; masks and depth in
+        the same projection, depth along each pixel's ray): :class:`topomap.sim.Camera`.
     world_seed : int
         For ``building="freiburg"``: seeds the textures (0 is the default world); for
         ``"random"``: seeds the whole building (floor plan, room styles, textures).
@@ -178,6 +183,11 @@ def simulate(
     ['classes.json', 'depth', 'gt_poses.csv', 'images', 'labels.txt', 'manifest.json',
      'masks', 'poses.csv']
     """
+    if camera not in PROJECTIONS:
+        raise InputError(None, f"--camera must be one of {', '.join(PROJECTIONS)}, got {camera!r}")
+    if width is None or height is None:
+        w0, h0 = (640, 320) if camera == "equirect" else (320, 240)
+        width, height = width or w0, height or h0
     if frames < 2:
         raise InputError(None, f"--frames must be at least 2, got {frames}")
     if frames > MAX_FRAMES:
@@ -203,8 +213,8 @@ def simulate(
     _check_target(out, overwrite)
 
     world = build_world(world_seed, building)
-    camera = Camera(width=width, height=height)
-    renderer = Renderer(world, camera)
+    cam = Camera(width=width, height=height, projection=camera)
+    renderer = Renderer(world, cam)
     try:
         traj = trajectory(
             world,
@@ -249,7 +259,7 @@ def simulate(
             "frames": frames,
             "generator": f"topomap.sim {__version__}",
             "params": {
-                "camera": camera.as_dict(),
+                "camera": cam.as_dict(),
                 "condition": cond.as_dict(),
                 "motion": motion.as_dict(),
                 "odometry_noise": odometry.as_dict(),

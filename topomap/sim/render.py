@@ -27,14 +27,14 @@ _KEY_LIGHT = np.array([-0.35, 0.94])  # daylight travels north from the south wi
 
 @dataclass(frozen=True)
 class Camera:
-    """A forward-looking pinhole camera on the robot.
+    """A forward-looking pinhole camera on the robot, or a 360° panoramic one.
 
     Attributes
     ----------
     width, height : int
         Image size in pixels.
     hfov_deg : float
-        Horizontal field of view.
+        Horizontal field of view (perspective).
     height_m : float
         Height of the optical centre above the floor (below every furniture top).
     max_depth : float
@@ -46,6 +46,12 @@ class Camera:
         (0: fixed gain, 1: full compensation); the gain also scales the sensor noise.
     exposure_target : float
         Mean grey level auto-exposure aims at.
+    projection : str
+        ``"perspective"`` (pinhole, ``hfov_deg``) or ``"equirect"``: the full sphere,
+        equirectangular (column = yaw, 360° over the width, the robot's heading at the
+        centre column and yaw increasing to the left; row = elevation, +90° at the top to
+        -90° at the bottom; width = 2 x height for square pixels). Depth is the distance along
+        each pixel's ray (perspective: along the optical axis).
     """
 
     width: int = 320
@@ -56,14 +62,27 @@ class Camera:
     optics_blur: float = 0.5
     auto_exposure: float = 0.6
     exposure_target: float = 120.0
+    projection: str = "perspective"
+
+    def __post_init__(self) -> None:
+        if self.projection not in PROJECTIONS:
+            raise ValueError(f"projection must be one of {PROJECTIONS}, got {self.projection!r}")
 
     @property
     def focal(self) -> float:
-        """Focal length in pixels."""
+        """Focal length in pixels (equirect: pixels per radian along the equator)."""
+        if self.projection == "equirect":
+            return self.width / (2 * np.pi)
         return self.width / 2 / np.tan(np.radians(self.hfov_deg) / 2)
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if self.projection == "perspective":  # the perspective camera's record stays as it was
+            del d["projection"]
+        return d
+
+
+PROJECTIONS = ("perspective", "equirect")
 
 
 class View(NamedTuple):
@@ -110,8 +129,20 @@ class Renderer:
             raise ValueError(f"image too small: {cam.width} x {cam.height}")
         self.layers = layers
         w, h, f = cam.width, cam.height, cam.focal
-        self._t = ((np.arange(w) + 0.5 - w / 2) / f).astype(np.float64)
-        self._yr = (np.arange(h) + 0.5 - h / 2).astype(np.float32)
+        self._equirect = cam.projection == "equirect"
+        if self._equirect:
+            # a column's yaw from the heading (left of centre: positive), a row's downward
+            # tangent; in these units (focal 1) the pinhole code below applies unchanged
+            self._yaw = (np.pi - 2 * np.pi * (np.arange(w) + 0.5) / w).astype(np.float64)
+            elev = np.pi / 2 - np.pi * (np.arange(h) + 0.5) / h
+            self._yr = np.clip(-np.tan(elev), -1e4, 1e4).astype(np.float32)
+            self._ray = np.sqrt(1.0 + self._yr.astype(np.float64) ** 2).astype(np.float32)
+            f_proj = 1.0
+        else:
+            self._t = ((np.arange(w) + 0.5 - w / 2) / f).astype(np.float64)
+            self._yr = (np.arange(h) + 0.5 - h / 2).astype(np.float32)
+            f_proj = f
+        # f: pixels per unit of the image plane (mip levels); f_proj: the projection's own
         ceil = world.plan.ceiling_height
         ch = cam.height_m
         # segments
@@ -123,8 +154,8 @@ class Renderer:
         self._len_tex = length * world.tpm
         self._full = np.flatnonzero(world.seg_full)
         self._part = np.flatnonzero(~world.seg_full)
-        self._lo = ((ch - world.seg_z[:, 1]) * f).astype(np.float32)  # / s -> first covered row
-        self._hi = ((ch - world.seg_z[:, 0]) * f).astype(np.float32)
+        self._lo = ((ch - world.seg_z[:, 1]) * f_proj).astype(np.float32)  # / s -> first row
+        self._hi = ((ch - world.seg_z[:, 0]) * f_proj).astype(np.float32)
         self._A0 = np.float32((ceil - ch) * world.tpm)
         self._vmax = np.float32(world.atlas_levels[0][2] - 1)
         self._lvl_off = np.array([o for o, _, _ in world.atlas_levels], np.int64)
@@ -132,10 +163,12 @@ class Renderer:
         # floor / ceiling rows: distance, texture plane, mip level
         yr = self._yr.astype(np.float64)
         plane_h = np.where(yr > 0, ch, ceil - ch)
-        dist = np.minimum(plane_h * f / np.abs(yr), 1e3)
+        dist = np.minimum(plane_h * f_proj / np.maximum(np.abs(yr), 1e-6), 1e3)
         self._row_dist = dist.astype(np.float32)
         tpm_flat = FLAT_TEXELS / FLAT_PERIOD
-        foot = tpm_flat * dist / f * np.sqrt(np.maximum(dist / plane_h, 1.0))
+        # texels per pixel: a panorama's pixel spans 2 pi / width radians along its ray
+        ray_len = dist * np.sqrt(1.0 + yr**2) if self._equirect else dist
+        foot = tpm_flat * ray_len / f * np.sqrt(np.maximum(dist / plane_h, 1.0))
         lvl = np.clip(np.floor(np.log2(np.maximum(foot, 1e-6)) + 0.3), 0, MIP_LEVELS - 1).astype(
             np.int64
         )
@@ -199,8 +232,13 @@ class Renderer:
         f = cam.focal
         px, py, th = (float(v) for v in pose)
         c, s = np.cos(th), np.sin(th)
-        dx = c + self._t * s  # ray directions (forward component 1: ray length = depth)
-        dy = s - self._t * c
+        if self._equirect:  # unit rays all round: the ray length is the horizontal range
+            dx, dy = np.cos(th + self._yaw), np.sin(th + self._yaw)
+            f_proj = 1.0
+        else:
+            dx = c + self._t * s  # ray directions (forward component 1: ray length = depth)
+            dy = s - self._t * c
+            f_proj = f
 
         # ---- ray / segment intersections, (W, S)
         apx, apy = self._ax - px, self._ay - py
@@ -243,7 +281,7 @@ class Renderer:
         ut = np.where(live, ut, 0).astype(np.int64) + w.seg_u0[seg]
         base = self._lvl_off[lvl] + (ut >> lvl)
         stride = self._lvl_w[lvl]
-        bscale = (sd_safe * w.tpm / f).astype(np.float32)
+        bscale = (sd_safe * w.tpm / f_proj).astype(np.float32)
         hx = px + (sd_safe - 0.03) * dx
         hy = py + (sd_safe - 0.03) * dy
         cell = self._cell(hx, hy)
@@ -279,6 +317,8 @@ class Renderer:
         )
         light = np.where(is_wall, wall_light.ravel()[ti], field[fcell] * self._row_light)
         depth = np.where(is_wall, sd_safe.ravel()[ti].astype(np.float32), rd)
+        if self._equirect:
+            depth = depth * self._ray[:, None]  # the distance along each pixel's ray
 
         # ---- shading and sensor
         t8 = texel.view(np.uint8).reshape(H, W, 4)

@@ -16,7 +16,7 @@ Usage (from the project root)::
 
     python benchmarks/bench_buildings.py --buildings 30 --first-seed 1000 [--frames 1600]
         [--condition cloudy] [--traverse 0] [--seed 0] [--work /tmp/buildings]
-        [--set key=value ...] [--dump DIR] [--json]
+        [--set key=value ...] [--dump DIR] [--camera perspective|equirect] [--json]
 
 With ``--localize K``, each map is also used to localize every K-th frame of a later run
 (traverse ``--traverse + 1`` under ``--query-condition``, night by default) by feature voting
@@ -69,6 +69,8 @@ def simulated(
     condition = condition or args.condition
     traverse = args.traverse if traverse is None else traverse
     out = work / f"world{world_seed}_{condition}_t{traverse}_s{args.seed}_f{args.frames}"
+    if args.camera != "perspective":
+        out = out.with_name(out.name + f"_{args.camera}")
     manifest = out / "manifest.json"
     if manifest.is_file():
         m = json.loads(manifest.read_text())
@@ -81,6 +83,7 @@ def simulated(
             == json.loads(json.dumps({k: asdict(v) for k, v in world.styles.items()}))
             and m["params"]["route"] == list(run.route)
             and m["params"]["duration_s"] == round(run.duration, 6)
+            and m["params"]["camera"].get("projection", "perspective") == args.camera
         )
         if same:  # the same building, run and simulator: reuse it
             return out
@@ -92,6 +95,7 @@ def simulated(
         seed=args.seed,
         world_seed=world_seed,
         building="random",
+        camera=args.camera,
         overwrite=True,
         quiet=True,
     )
@@ -230,6 +234,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--dump", help="write each build's stages to DIR/world<S>.npz")
     ap.add_argument("--localize", type=int, metavar="K", help="localize every K-th later frame")
     ap.add_argument("--query-condition", default="night", help="condition of the later run")
+    ap.add_argument(
+        "--camera",
+        choices=["perspective", "equirect"],
+        default="perspective",
+        help="the simulated camera (equirect: 640 x 320 panoramas)",
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON document")
     args = ap.parse_args(argv)
     config = config_from(args.set, args.seed)

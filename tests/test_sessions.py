@@ -308,6 +308,8 @@ def test_cli_vocabulary_extend_round_trip(world, tmp_path, capsys):
     assert main(["vocabulary", "train", str(world.root / "a"), "-o", str(voc2), "--levels", "2",
                  "-q", "--no-cache"]) == 0  # fmt: skip
     assert read_vocabulary(voc2).levels == 2
+    with pytest.raises(MapFileError, match="is a folder, not a vocabulary or map file"):
+        read_vocabulary(world.root / "a")
 
 
 def test_tampered_sessions_are_refused(world, tmp_path):

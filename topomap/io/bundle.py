@@ -301,6 +301,8 @@ def load_bundle(
     """
     path = Path(path)
     limits = BundleLimits() if limits is None else limits
+    if path.is_dir():
+        raise MapFileError(path, f"is a folder, not a {kind} file")
     if not path.is_file():
         raise MapFileError(path, "no such file")
     try:

@@ -559,6 +559,8 @@ def read_vocabulary(path: str | Path, *, limits: BundleLimits | None = None) -> 
         node descriptor is not tfidf-bow).
     """
     path = Path(path)
+    if path.is_dir():
+        raise MapFileError(path, "is a folder, not a vocabulary or map file")
     try:
         return load_vocabulary(path, limits=limits)
     except MapFileError as exc:

@@ -54,6 +54,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from benchcommon import join_sequences
 
 ROUTE = 1600  # frames of one traverse in the traverses series
 STAGES = (
@@ -107,21 +108,9 @@ def extraction_seconds(folder: Path, cache: Path, record: Path) -> float:
 
 def _joined(parts: list[Any]) -> Any:
     """One Sequence of consecutive traverses (frame names prefixed by their traverse)."""
-    from topomap.types import Sequence
-
     if len(parts) == 1:
         return parts[0]
-    for p in parts:
-        assert p.positions is not None and p.headings is not None and p.labels is not None
-    return Sequence(
-        names=tuple(f"t{i}_{n}" for i, p in enumerate(parts) for n in p.names),
-        image_paths=tuple(x for p in parts for x in p.image_paths),
-        timestamps=np.concatenate([p.timestamps for p in parts]),
-        positions=np.concatenate([p.positions for p in parts]),
-        headings=np.concatenate([p.headings for p in parts]),
-        labels=tuple(x for p in parts for x in p.labels),
-        source="+".join(Path(p.source).name for p in parts),
-    )
+    return join_sequences(parts, "+".join(Path(p.source).name for p in parts), prefix=True)
 
 
 def config_of(variant: str, knn: int = 0) -> Any:

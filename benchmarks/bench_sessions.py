@@ -39,6 +39,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from benchcommon import join_sequences
 
 from topomap.evaluation import clustering_report
 from topomap.features import FeatureConfig, concatenate, extract_features
@@ -69,21 +70,6 @@ def features(seq: Sequence, cache: Path) -> tuple[FeatureSet, float]:
     return f, time.perf_counter() - t
 
 
-def joined(a: Sequence, b: Sequence) -> Sequence:
-    assert a.positions is not None and b.positions is not None
-    assert a.headings is not None and b.headings is not None
-    assert a.labels is not None and b.labels is not None
-    return Sequence(
-        names=a.names + b.names,
-        image_paths=a.image_paths + b.image_paths,
-        timestamps=np.r_[a.timestamps, b.timestamps],
-        positions=np.r_[a.positions, b.positions],
-        headings=np.r_[a.headings, b.headings],
-        labels=a.labels + b.labels,
-        source="both",
-    )
-
-
 def moved(seq: Sequence) -> Sequence:
     assert seq.positions is not None
     pos, hd = MOVE.apply(seq.positions, seq.headings)
@@ -107,7 +93,7 @@ def extend_vs_batch(first: Sequence, second: Sequence, cache: Path) -> dict:
     t = time.perf_counter()
     res = extend_map(topo, new, features=f2, quiet=True)
     t_extend = time.perf_counter() - t
-    both = joined(first, second)
+    both = join_sequences([first, second], "both")
     t = time.perf_counter()
     batch = build_map_timed(both, MapConfig(), features=concatenate([f1, f2]), quiet=True).map
     t_batch = time.perf_counter() - t

@@ -1,8 +1,11 @@
-"""Options shared by the merge benchmarks (imported by the scripts in this folder)."""
+"""Helpers shared by the benchmarks (imported by the scripts in this folder)."""
 
 from __future__ import annotations
 
 import argparse
+from typing import Any
+
+import numpy as np
 
 from topomap.merge import ROBUST_CONTACT, ROBUST_DEFAULTS, ROBUST_SHARE
 
@@ -39,3 +42,21 @@ def add_robust_options(ap: argparse.ArgumentParser, note: str = "") -> None:
 def robust_params(items: list[str]) -> dict[str, float]:
     """The robust merge's parameters: the defaults with the ``--param`` items applied."""
     return {**ROBUST_DEFAULTS, **robust_overrides(items)}
+
+
+def join_sequences(parts: list[Any], source: str, *, prefix: bool = False) -> Any:
+    """One Sequence of consecutive runs with poses and labels (masks and depth left out);
+    ``prefix`` names frame n of run i ``t<i>_<n>`` (runs of one route reuse names)."""
+    from topomap.types import Sequence
+
+    for p in parts:
+        assert p.positions is not None and p.headings is not None and p.labels is not None
+    return Sequence(
+        names=tuple(f"t{i}_{n}" if prefix else n for i, p in enumerate(parts) for n in p.names),
+        image_paths=tuple(x for p in parts for x in p.image_paths),
+        timestamps=np.concatenate([p.timestamps for p in parts]),
+        positions=np.concatenate([p.positions for p in parts]),
+        headings=np.concatenate([p.headings for p in parts]),
+        labels=tuple(x for p in parts for x in p.labels),
+        source=source,
+    )

@@ -650,5 +650,5 @@ def test_sessions_are_separate_paths(topo: TopoMap, tmp_path: Path) -> None:
         strips = ents[f"/world/trajectory/session{k}"].static["LineStrips3D:strips"]
         points = np.concatenate([np.asarray(s, np.float64) for s in strips])
         assert len(points) == (b - a) + len(strips) - 1  # runs overlap by one frame, no more
-        # every point is a frame of this session: no strip crosses the gap between them
+        # every point is a frame of this traverse: no strip crosses the gap between traverses
         assert np.isin(points[:, 0].astype(np.float32), pos[a:b, 0].astype(np.float32)).all()

@@ -58,7 +58,7 @@ from topomap.io.formats.common import (
     match_times,
 )
 from topomap.io.images import imdecode
-from topomap.io.poses import heading_from_rotation, quaternion_to_rotation
+from topomap.io.poses import associate, heading_from_rotation, quaternion_to_rotation
 from topomap.types import Sequence
 
 __all__ = [
@@ -484,10 +484,8 @@ def compose_chain(
     rot = Rotation.identity(len(stamps))
     for samples in links:
         order = sorted(range(len(samples)), key=lambda i: samples[i][0])
-        st = np.array([samples[i][0] for i in order], np.int64)
-        k = np.clip(np.searchsorted(st, stamps), 0, len(st) - 1)
-        prev = np.clip(k - 1, 0, len(st) - 1)
-        near = np.where(np.abs(st[prev] - stamps) <= np.abs(st[k] - stamps), prev, k)
+        st = np.array([samples[i][0] for i in order], np.float64) / 1e9
+        near, _ = associate(np.asarray(stamps, np.float64) / 1e9, st, np.inf)
         pick = [order[i] for i in near]
         t = np.array([samples[i][1] for i in pick], np.float64)
         q = np.array([samples[i][2] for i in pick], np.float64)

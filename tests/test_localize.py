@@ -505,6 +505,63 @@ def test_grouped_kmeans_finds_the_majorities_of_separate_clusters():
     assert {w.tobytes() for w in words[2:]} == {m.tobytes() for m in majority[2:]}
 
 
+@pytest.mark.parametrize("binary", [True, False])
+def test_sorted_kmeans_ends_at_a_lloyd_fixed_point_whatever_the_threads(binary):
+    # three groups of 3 tight clusters each; 5 centres per group, 50 steps: converged
+    rng = np.random.default_rng(22)
+    x, cluster, _ = clustered(rng, 9, 40, binary, 8 if binary else 4)
+    group = (cluster - 1) // 30  # region ids 1, 11, 21, ...: groups 0, 0, 0, 1, ...
+    q = NN.prep_queries(x, binary)
+    fits = [
+        KM.sorted_kmeans(q, group, 3, 5, binary, np.random.default_rng(0), 50, workers=w)
+        for w in (1, 3)
+    ]
+    centres, labels = fits[0]
+    np.testing.assert_array_equal(fits[1][0], centres)
+    np.testing.assert_array_equal(fits[1][1], labels)
+    assert centres.shape == (5, 3, q.shape[1]) and labels.dtype == np.intp
+    for g in range(3):
+        rows = np.flatnonzero(group == g)
+        c = centres[:, g]
+        words = c.view(np.uint8)[:, :8] if binary else c
+        d = brute_force(x[rows], words, binary)
+        if binary:  # every row at its nearest centre, ties to the lowest slot
+            np.testing.assert_array_equal(labels[rows], d.argmin(axis=1))
+        else:
+            np.testing.assert_allclose(d[np.arange(len(rows)), labels[rows]], d.min(axis=1))
+        for j in np.unique(labels[rows]):  # every centre the mean / majority of its members
+            members = x[rows[labels[rows] == j]]
+            if binary:
+                major = np.packbits(np.unpackbits(members, axis=1).sum(0) * 2 >= len(members))
+                np.testing.assert_array_equal(words[j], major)
+            else:
+                np.testing.assert_allclose(words[j], members.mean(axis=0), rtol=1e-5)
+
+
+def test_lloyd_stops_each_group_on_its_own():
+    # one-dimensional 2-means: group 0 converges at once, group 1 needs a few steps
+    x = np.array([0.0, 1.0, 9.0, 10.0, 0.0, 1.0, 2.0, 3.0, 20.0])
+    group = np.array([0, 0, 0, 0, 1, 1, 1, 1, 1])
+    centres = np.array([[0.5, 9.5], [0.0, 1.0]])
+    visits = []
+
+    def assign(rows):
+        visits.append(sorted(set(group[rows].tolist())))
+        return np.abs(x[rows, None] - centres[group[rows]]).argmin(axis=1)
+
+    def update(rows, labels):
+        for g, j in set(zip(group[rows].tolist(), labels.tolist(), strict=True)):
+            centres[g, j] = x[rows][(group[rows] == g) & (labels == j)].mean()
+
+    labels = KM.lloyd(assign, update, group, 10)
+    assert labels.tolist() == [0, 0, 1, 1, 0, 0, 0, 0, 1]
+    np.testing.assert_allclose(centres, [[0.5, 9.5], [1.5, 20.0]])
+    assert visits[:2] == [[0, 1], [0, 1]] and all(v == [1] for v in visits[2:])
+    visits.clear()
+    KM.lloyd(assign, update, group, 1, final_labels=False)  # one update, no search after it
+    assert len(visits) == 1
+
+
 def test_k_majority_centres_are_bitwise_majorities():
     # two tight groups of 3 far apart; alpha = 1/3 gives one word per group
     g1 = np.stack([with_bits(0), with_bits(2), with_bits(4)])  # majority: bits 0-1 set

@@ -29,19 +29,24 @@ from __future__ import annotations
 
 import itertools
 import os
-from collections.abc import Callable, Iterable, Mapping
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, TypeVar, overload
+from typing import TYPE_CHECKING, Any, Literal, overload
 
 import numpy as np
 import scipy.sparse as sp
 
 from topomap.errors import InputError, MapFileError
 from topomap.io.checks import Shaped, check_finite, check_range, check_shape, meta_int
-from topomap.kernels.kmeans import cluster_centres
-from topomap.kernels.nn import hamming_rows, popsum, sqdist_rows
+from topomap.kernels.kmeans import cluster_centres, sorted_kmeans
+from topomap.kernels.nn import (
+    in_threads,
+    nearest_slot_binary,
+    nearest_slot_float,
+    slot_chunk,
+    slot_key_dtype,
+)
 from topomap.progress import progress
 
 if TYPE_CHECKING:
@@ -49,7 +54,6 @@ if TYPE_CHECKING:
 
 __all__ = ["VocabularyTree", "flat_words"]
 
-_T = TypeVar("_T")
 _META_KEYS = frozenset(
     (
         "branching",
@@ -68,11 +72,6 @@ _MAX_LEVELS = 64  # a stored tree deeper than this is not one this library wrote
 # a stored tree's descent tables may be this many times its centres (padding), or this big
 _MAX_PADDING = 16
 _SMALL_TABLES = 256 << 20
-# Descriptors per block in the descent. Measured on bow_bench (ORB, K = 10): 1024-4096 are
-# within 15% of each other; 2048 keeps the (K, n, 4) uint64 block (~1.3 MB) in L2 cache.
-_BINARY_CHUNK = 2048
-# Float blocks are (K, n, D) float32: size n so one block is about 2 MB.
-_FLOAT_BLOCK_BYTES = 1 << 21
 
 
 # --------------------------------------------------------------------------------------------
@@ -154,233 +153,19 @@ def _word_counts(words: np.ndarray, off: np.ndarray, n_words: int) -> _WordCount
 
 
 # --------------------------------------------------------------------------------------------
-# distance kernels (shared by training and descent, so both break ties the same way)
-
-
-def _key_dtype(width: int, n_ids: int) -> tuple[type[np.unsignedinteger], int]:
-    """Key dtype and shift for ``distance << shift | id`` with ids < n_ids, 8·width-bit words."""
-    shift = max(1, (n_ids - 1).bit_length())
-    bits = (8 * width).bit_length() + shift
-    if bits > 64:
-        raise InputError(None, f"too many nodes ({n_ids}) for a {width}-byte descriptor tree")
-    return (np.uint32 if bits <= 32 else np.uint64), shift
-
-
-def _nearest_binary(
-    x: np.ndarray, node: np.ndarray, blocks: np.ndarray, ids: np.ndarray, shift: int
-) -> np.ndarray:
-    """``ids`` of the nearest of the K centres ``blocks[:, node[i]]`` for every row ``i``.
-
-    ``x`` (n, W) uint64, ``blocks`` (K, P, W) uint64, ``ids`` (K, 1) or (K, n) unsigned: the
-    slot numbers when training, the children's node ids when descending. Distance and id are
-    packed in one key (``dist << shift | id``), so a single vectorised minimum over the K rows
-    gives the answer with ties going to the smallest id (an argmin over a short last axis is
-    ~5x slower in NumPy, and returning ids saves the child-table lookup).
-    """
-    if blocks.shape[1] == 1:
-        c = np.bitwise_xor(blocks, x[None])  # one parent (the root): broadcast, no gather
-    else:
-        c = blocks.take(node, axis=1)  # the method: np.take's wrapper costs ~1 µs a call
-        np.bitwise_xor(c, x, out=c)
-    key = popsum(np.bitwise_count(c)).astype(ids.dtype)
-    key <<= shift
-    key |= ids
-    return np.minimum.reduce(key, axis=0) & ((1 << shift) - 1)
-
-
-def _nearest_float(x: np.ndarray, node: np.ndarray, blocks: np.ndarray) -> np.ndarray:
-    """As :func:`_nearest_binary` for float32 ``x`` (n, D) and ``blocks`` (K, P, D), in L2.
-
-    Squared distances are computed from differences, not ``|c|² - 2x·c``, so near-equal
-    distances are not swamped by cancellation (and match a brute-force check exactly).
-    """
-    if blocks.shape[1] == 1:
-        d = blocks - x[None]
-    else:
-        d = blocks.take(node, axis=1)
-        np.subtract(d, x, out=d)
-    return np.einsum("knd,knd->kn", d, d).argmin(axis=0)
-
-
-def _in_threads(
-    fn: Callable[[int, int], _T], spans: Iterable[tuple[int, int]], workers: int
-) -> list[_T]:
-    """``[fn(a, b) for a, b in spans]`` in up to ``workers`` threads (numpy frees the GIL)."""
-    spans = list(spans)
-    if workers <= 1 or len(spans) <= 1:
-        return [fn(a, b) for a, b in spans]
-    with ThreadPoolExecutor(max_workers=min(workers, len(spans))) as pool:
-        return list(pool.map(lambda ab: fn(*ab), spans))
-
-
-class _Kernel:
-    """Nearest-slot search among each group's K centres, chunked over descriptors (training)."""
-
-    def __init__(self, binary: bool, k: int, width: int, workers: int = 1) -> None:
-        self.binary = binary
-        self.k = k
-        self.workers = workers
-        dtype, self.shift = _key_dtype(width, k)
-        self.slots = np.arange(k, dtype=dtype)[:, None]
-        self.chunk = _BINARY_CHUNK if binary else max(16, _FLOAT_BLOCK_BYTES // (4 * k * width))
-
-    def assign_all(self, x: np.ndarray, group: np.ndarray, blocks: np.ndarray) -> np.ndarray:
-        """:meth:`assign` with the rows shared out to the threads (rows are independent)."""
-        cuts = np.linspace(0, len(x), self.workers + 1).astype(np.intp).tolist()
-        parts = _in_threads(
-            lambda a, b: self.assign(x[a:b], group[a:b], blocks),
-            itertools.pairwise(cuts),
-            self.workers,
-        )
-        return np.concatenate(parts) if parts else np.empty(0, np.intp)
-
-    def assign(self, x: np.ndarray, group: np.ndarray, blocks: np.ndarray) -> np.ndarray:
-        """(n,) intp nearest slot of every row of ``x`` among its group's K centres."""
-        out = np.empty(len(x), np.intp)
-        for s in range(0, len(x), self.chunk):
-            e = s + self.chunk
-            if self.binary:
-                out[s:e] = _nearest_binary(x[s:e], group[s:e], blocks, self.slots, self.shift)
-            else:
-                out[s:e] = _nearest_float(x[s:e], group[s:e], blocks)
-        return out
-
-
-# --------------------------------------------------------------------------------------------
 # training
-
-
-def _kmeans_level(
-    x: np.ndarray,
-    group: np.ndarray,
-    n_groups: int,
-    kernel: _Kernel,
-    n_iter: int,
-    rng: np.random.Generator,
-    node_sample: int | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Cluster the rows of every group into up to K clusters, all groups at once.
-
-    ``x`` (n, W) uint64 or (n, D) float32 with ``group`` (n,) sorted. The centres of a group
-    with more than ``node_sample`` rows are fitted on a seeded sample of that many of its rows,
-    then every row goes to its nearest centre. Returns ``centres`` (K, G, W|D) in canonical
-    order (by earliest member) with unused slots holding the first centre, ``n_children`` (G,)
-    non-empty clusters per group, and ``labels`` (n,) slots.
-    """
-    k = kernel.k
-    sizes = np.bincount(group, minlength=n_groups)
-    if node_sample is not None and sizes.max() > node_sample:
-        # rank of every row in a random order within its group; a group's first node_sample
-        # rows in that order are its sample (kept in row order, so group stays sorted)
-        order = np.lexsort((rng.random(len(x)), group))
-        rank = np.empty(len(x), np.intp)
-        rank[order] = np.arange(len(x)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
-        fit = np.flatnonzero(rank < node_sample)
-        centres = _lloyd(x[fit], group[fit], n_groups, kernel, n_iter, rng)[0]
-        labels = kernel.assign_all(x, group, centres)  # sampled rows keep their labels
-    else:
-        centres, labels = _lloyd(x, group, n_groups, kernel, n_iter, rng)
-    return _canonical(centres, labels, group, n_groups, k)
-
-
-def _lloyd(
-    x: np.ndarray,
-    group: np.ndarray,
-    n_groups: int,
-    kernel: _Kernel,
-    n_iter: int,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray]:
-    """k-means++ seeds and Lloyd steps for every group: (centres (K, G, ·), labels (n,))."""
-    k = kernel.k
-    sizes = np.bincount(group, minlength=n_groups)
-    ends = np.cumsum(sizes)
-    starts = ends - sizes
-    dist = hamming_rows if kernel.binary else sqdist_rows
-
-    # k-means++ seeding, each round for all groups at once: the next seed of a group is drawn
-    # with probability proportional to the distance to its nearest seed so far (D for Hamming,
-    # the k-medians analogue DBoW2 uses too; D² for L2). A group whose remaining weight is 0
-    # has no distinct descriptor left: it keeps fewer seeds (copies of its first fill the slots).
-    chosen = np.empty((k, n_groups), np.intp)
-    chosen[0] = starts + np.minimum((rng.random(n_groups) * sizes).astype(np.intp), sizes - 1)
-    mind = dist(x, x[chosen[0]][group])
-    n_seeds = np.ones(n_groups, np.intp)
-    for r in range(1, k):
-        cs = np.cumsum(mind)
-        base = np.where(starts > 0, cs[np.maximum(starts - 1, 0)], 0.0)
-        total = cs[ends - 1] - base
-        live = total > 0
-        # one draw per group every round, live or not: the stream does not depend on the data
-        target = base + rng.random(n_groups) * total
-        pick = np.clip(np.searchsorted(cs, target, side="right"), starts, ends - 1)
-        chosen[r] = np.where(live, pick, chosen[0])
-        n_seeds += live
-        mind = np.minimum(mind, dist(x, x[chosen[r]][group]))
-
-    centres = x[chosen]  # (K, G, ·)
-    pad = np.arange(k)[:, None] >= n_seeds[None, :]
-    # Lloyd steps draw nothing at random and a group's steps do not depend on the others',
-    # so groups are refined in parts (contiguous rows), in threads: same result for any split
-    n_parts = min(n_groups, 2 * kernel.workers) if kernel.workers > 1 else 1
-    cuts = np.unique(np.searchsorted(ends, np.linspace(0, len(x), n_parts + 1)[1:-1], "right"))
-    bounds = np.r_[0, cuts[(cuts > 0) & (cuts < n_groups)], n_groups]
-
-    def part(g0: int, g1: int) -> tuple[np.ndarray, np.ndarray]:
-        r0, r1 = starts[g0], ends[g1 - 1]
-        return _lloyd_steps(
-            x[r0:r1],
-            group[r0:r1] - g0,
-            np.ascontiguousarray(centres[:, g0:g1]),
-            pad[:, g0:g1],
-            kernel,
-            n_iter,
-        )
-
-    labels = np.empty(len(x), np.intp)
-    spans = list(itertools.pairwise(bounds.tolist()))
-    for (g0, g1), (c, lab) in zip(spans, _in_threads(part, spans, kernel.workers), strict=True):
-        centres[:, g0:g1] = c
-        labels[starts[g0] : ends[g1 - 1]] = lab
-    return centres, labels
-
-
-def _lloyd_steps(
-    x: np.ndarray,
-    group: np.ndarray,
-    centres: np.ndarray,
-    pad: np.ndarray,
-    kernel: _Kernel,
-    n_iter: int,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Lloyd iterations from seeded ``centres`` (K, G, ·), padding slots ``pad`` (K, G)."""
-    k, n_groups = pad.shape
-    flat = centres.reshape(k * n_groups, -1)
-    # A group none of whose labels changed has converged for good (same members -> same
-    # centres), so later iterations only revisit the groups still moving.
-    labels = kernel.assign(x, group, centres)
-    rows = np.arange(len(x))
-    values = x if kernel.binary else x.astype(np.float64)  # float means accumulate in float64
-    for _ in range(n_iter):
-        key = labels[rows] * n_groups + group[rows]
-        present, c = cluster_centres(values, rows, key, kernel.binary)
-        flat[present] = c  # empty clusters keep their previous centre
-        centres[pad] = np.broadcast_to(centres[0], centres.shape)[pad]
-        new = kernel.assign(x[rows], group[rows], centres)
-        changed = new != labels[rows]
-        labels[rows] = new
-        if not changed.any():
-            break
-        moving = np.zeros(n_groups, bool)
-        moving[group[rows][changed]] = True
-        rows = rows[moving[group[rows]]]
-    return centres, labels
 
 
 def _canonical(
     centres: np.ndarray, labels: np.ndarray, group: np.ndarray, n_groups: int, k: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`_kmeans_level`'s outputs from Lloyd's centres and labels of all rows."""
+    """A level's children from :func:`~topomap.kernels.kmeans.sorted_kmeans`' centres
+    (K, G, W|D) and labels of all rows.
+
+    Returns ``centres`` in canonical order (by earliest member) with unused slots holding
+    the first centre, ``n_children`` (G,) non-empty clusters per group, and ``labels`` (n,)
+    slots in that order.
+    """
     n = len(labels)
     # canonical order: children sorted by their earliest member (rows are in training order
     # within each group); empty clusters sort last and are dropped
@@ -401,18 +186,22 @@ def _canonical(
 
 def _build_tree(
     x: np.ndarray,
-    kernel: _Kernel,
+    binary: bool,
+    k: int,
     levels: int,
     n_iter: int,
     rng: np.random.Generator,
     quiet: bool,
     node_sample: int | None = None,
+    workers: int = 1,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Hierarchical k-means, one level at a time over all nodes of the level.
 
-    Returns per level the node centres (n_l, W|D) and the child tables (n_{l-1}, K) int32.
+    ``x``: (n, W) uint64 words or (n, D) float32. Every level clusters the rows of all the
+    nodes that split at once (:func:`~topomap.kernels.kmeans.sorted_kmeans`, whose
+    :func:`~topomap.kernels.kmeans.nearest_slots` is the descent's kernel too). Returns per
+    level the node centres (n_l, W|D) and the child tables (n_{l-1}, K) int32.
     """
-    k = kernel.k
     rows = np.arange(len(x))  # training rows still in nodes that may split
     node = np.zeros(len(x), np.intp)  # their node at the previous level
     n_prev = 1
@@ -431,9 +220,18 @@ def _build_tree(
         groups = np.flatnonzero(split)
         group = np.searchsorted(groups, node)
         if len(groups):
-            c, n_children, labels = _kmeans_level(
-                x[rows], group, len(groups), kernel, n_iter, rng, node_sample
+            fitted = sorted_kmeans(
+                x[rows],
+                group,
+                len(groups),
+                k,
+                binary,
+                rng,
+                n_iter,
+                sample=node_sample,
+                workers=workers,
             )
+            c, n_children, labels = _canonical(*fitted, group, len(groups), k)
         else:
             c = np.empty((k, 0, x.shape[1]), x.dtype)
             n_children = labels = np.empty(0, np.intp)
@@ -451,9 +249,9 @@ def _build_tree(
         if centres_prev is None:  # level 1: a pass-through root needs a centre of its own
             centres_prev = np.empty((1, x.shape[1]), x.dtype)
             if through[0]:
-                values = x if kernel.binary else x.astype(np.float64)
+                values = x if binary else x.astype(np.float64)
                 _, centres_prev = cluster_centres(
-                    values, np.arange(len(x)), np.zeros(len(x), np.intp), kernel.binary
+                    values, np.arange(len(x)), np.zeros(len(x), np.intp), binary
                 )
         centres[first[through]] = centres_prev[through]
         g_real = np.flatnonzero(real)
@@ -644,14 +442,21 @@ class VocabularyTree:
             train = x[np.sort(rng.choice(m, int(self.max_descriptors), replace=False))]
         else:
             train = x.copy()  # a private copy: training never touches the caller's array
-        kernel = _Kernel(binary, k, d, self._n_workers())
         if binary:
             width = -(-d // 8) * 8
             data = _padded_words(train, width)
         else:
             data = np.ascontiguousarray(train)
         centres, children = _build_tree(
-            data, kernel, int(self.levels), int(self.n_iter), rng, self.quiet, self.node_sample
+            data,
+            binary,
+            k,
+            int(self.levels),
+            int(self.n_iter),
+            rng,
+            self.quiet,
+            self.node_sample,
+            self._n_workers(),
         )
         if binary:  # stored as the caller's bytes, unpadded
             centres = [np.ascontiguousarray(c.view(np.uint8)[:, :d]) for c in centres]
@@ -718,7 +523,7 @@ class VocabularyTree:
         """
         k = int(self.branching)
         d = self.n_features_in_
-        self.descent_chunk = _Kernel(self.binary_, k, d).chunk
+        self.descent_chunk = slot_chunk(self.binary_, k, d)
         width = -(-d // 8) * 8
         self._levels = []
         for c, ch in zip(self.level_centres_, self.level_children_, strict=True):
@@ -726,7 +531,7 @@ class VocabularyTree:
             if self.binary_:
                 p = blocks.shape[1]
                 blocks = _padded_words(blocks.reshape(k * p, -1), width).reshape(k, p, -1)
-                dtype, shift = _key_dtype(width, len(c))
+                dtype, shift = slot_key_dtype(width, len(c))
                 self._levels.append((blocks, np.ascontiguousarray(ch.T, dtype=dtype), shift))
             else:
                 self._levels.append((blocks, ch.ravel().astype(np.intp), 0))
@@ -834,7 +639,7 @@ class VocabularyTree:
             * self.descent_chunk
         )
         spans = [(a, min(b, len(x))) for a, b in itertools.pairwise(cuts.tolist())]
-        _in_threads(lambda a, b: self._descend_rows(x, out, a, b), spans, n_parts)
+        in_threads(lambda a, b: self._descend_rows(x, out, a, b), spans, n_parts)
         return out
 
     def _descend_rows(self, x: np.ndarray, out: np.ndarray, start: int, stop: int) -> None:
@@ -846,9 +651,9 @@ class VocabularyTree:
             for blocks, child, shift in self._levels:
                 if self.binary_:
                     ids = child if child.shape[1] == 1 else child.take(node, axis=1)
-                    node = _nearest_binary(xc, node, blocks, ids, shift)
+                    node = nearest_slot_binary(xc, node, blocks, ids, shift)
                 else:
-                    node = child.take(node * k + _nearest_float(xc, node, blocks))
+                    node = child.take(node * k + nearest_slot_float(xc, node, blocks))
             out[s : s + len(xc)] = node
 
     def transform(self, descriptors: np.ndarray, offsets: np.ndarray) -> sp.csr_matrix:

@@ -1,17 +1,32 @@
 """k-means (L2) and k-majority (Hamming) with k-means++ seeding, alone or in many groups.
 
-:func:`kmeans` clusters one set of rows; :func:`grouped_kmeans` clusters many groups of rows
-at once (groups of similar sizes padded into one ``(L, n, .)`` array, so seeding and every
-Lloyd step are a few whole-array operations instead of thousands of small k-means).
-:func:`cluster_centres` (means, or bitwise majorities as DBoW2: a bit is set when at least
-half of the members have it) is shared with the vocabulary tree's training.
+Every clustering here runs the same Lloyd loop, :func:`lloyd` (assign, update the centres,
+stop a group once its labels are stable); centres are means accumulated in float64, or
+bitwise majorities as DBoW2 (a bit is set when at least half of the members have it;
+:func:`cluster_centres`, :func:`centre_update`). What differs is the layout of the rows, the
+seeding rule and the nearest-centre arithmetic, each of which decides the words a model
+ends with:
+
+* :func:`kmeans`: one set of rows (the cells of an inverted-file index).
+* :func:`grouped_kmeans`: many small groups at once, given as lists of rows (the per-region
+  vocabularies): groups of similar sizes are padded into one ``(L, n, .)`` array, so seeding
+  (:func:`grouped_plusplus`) and every Lloyd step are a few whole-array operations instead
+  of thousands of small k-means; distances are the BLAS ``|c|^2 - 2x·c`` of
+  :mod:`topomap.kernels.nn`, as their later searches.
+* :func:`sorted_kmeans`: a few large groups of rows sorted by group (the nodes of one level
+  of a vocabulary tree), seeded all at once (:func:`sorted_plusplus`), with the exact
+  distances (:func:`nearest_slots`) the tree's descent uses, in threads.
 
 Seeding is k-means++ with probability D^2 (squared Hamming or squared L2 distance to the
-nearest seed so far). The vocabulary tree seeds binary nodes with D instead (DBoW2's rule);
-the same rule here was measured worse for the per-region vocabularies (1600-frame synthetic
-map, 134 sunny / night queries, three seeds: query descriptors voting as their exact nearest
-map descriptor 78.3 / 74.3 % with D against 78.8 / 74.6 % with D^2, mean distance to the
-nearest own-region word 24.05 against 23.48 bits), so each keeps its own.
+nearest seed so far), except for the binary nodes of a vocabulary tree, seeded with D
+(DBoW2's rule, :func:`sorted_plusplus`); D was measured worse for the per-region
+vocabularies (1600-frame synthetic map, 134 sunny / night queries, three seeds: query
+descriptors voting as their exact nearest map descriptor 78.3 / 74.3 % with D against
+78.8 / 74.6 % with D^2, mean distance to the nearest own-region word 24.05 against 23.48
+bits), so each keeps its own. The two group seeders also draw their random numbers in a
+different order (one draw per group and round over all groups, or per batch of padded
+groups): every stored tree and map depends on that order, so neither is expressed through
+the other.
 
 Examples
 --------
@@ -30,10 +45,26 @@ Examples
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Callable
+
 import numpy as np
 from scipy import sparse
 
-from topomap.kernels.nn import Rows, assign, distances, prep_queries, to_words
+from topomap.kernels.nn import (
+    Rows,
+    assign,
+    distances,
+    hamming_rows,
+    in_threads,
+    nearest_slot_binary,
+    nearest_slot_float,
+    prep_queries,
+    slot_chunk,
+    slot_key_dtype,
+    sqdist_rows,
+    to_words,
+)
 
 __all__ = [
     "BINARY_SEED_POWER",
@@ -46,10 +77,14 @@ __all__ = [
     "grouped_nearest",
     "grouped_plusplus",
     "kmeans",
+    "lloyd",
+    "nearest_slots",
     "padded",
     "padded_centres",
     "plusplus_seeds",
     "size_batches",
+    "sorted_kmeans",
+    "sorted_plusplus",
 ]
 
 #: Exponent p of the seeding weights D^p of binary rows (module docstring; 1 is DBoW2's rule,
@@ -195,6 +230,79 @@ def centre_update(
     return new
 
 
+def lloyd(
+    assign: Callable[[np.ndarray], np.ndarray],
+    update: Callable[[np.ndarray, np.ndarray], None],
+    group: np.ndarray,
+    n_iter: int,
+    *,
+    final_labels: bool = True,
+) -> np.ndarray:
+    """Lloyd iterations over groups of rows: the one loop behind every k-means here.
+
+    Starts from ``assign`` of every row, then at most ``n_iter`` times: ``update`` the centres
+    from the labels, ``assign`` again. A group whose labels did not change has converged for
+    good (same members, same centres), so later steps only revisit the groups still moving:
+    each group ends as if it had been clustered alone, whatever the others do. ``assign`` and
+    ``update`` are the caller's, so each model keeps the distance arithmetic it is later
+    searched with.
+
+    Parameters
+    ----------
+    assign : callable (rows) -> labels
+        The nearest centre of each of ``rows`` (a sorted subset of ``arange(n)`` made of
+        whole groups), in the caller's numbering of centres.
+    update : callable (rows, labels) -> None
+        Recompute, in place, the centres of the clusters of ``rows`` (whole groups) from
+        their ``labels``; a cluster without members keeps its centre.
+    group : (n,) int
+        The group of every row (>= 0); groups share no centre.
+    n_iter : int
+        Centre updates at most.
+    final_labels : bool
+        Assign the rows once more after the last update (the labels returned are then those
+        of the final centres); False skips that last search when only the centres matter.
+
+    Returns
+    -------
+    (n,) labels
+        The last labels ``assign`` gave.
+
+    Examples
+    --------
+    One-dimensional 2-means in two groups, centres stored per group:
+
+    >>> import numpy as np
+    >>> x = np.array([0.0, 1.0, 9.0, 10.0, 0.0, 2.0, 3.0])
+    >>> group = np.array([0, 0, 0, 0, 1, 1, 1])
+    >>> centres = np.array([[0.0, 1.0], [0.0, 2.0]])  # (group, slot)
+    >>> def assign(rows):
+    ...     return np.abs(x[rows, None] - centres[group[rows]]).argmin(axis=1)
+    >>> def update(rows, labels):
+    ...     for g, j in set(zip(group[rows].tolist(), labels.tolist())):
+    ...         centres[g, j] = x[rows][(group[rows] == g) & (labels == j)].mean()
+    >>> lloyd(assign, update, group, 10).tolist()
+    [0, 0, 1, 1, 0, 1, 1]
+    >>> centres.tolist()
+    [[0.5, 9.5], [0.0, 2.5]]
+    """
+    rows = np.arange(len(group))
+    labels = assign(rows)
+    for step in range(n_iter):
+        update(rows, labels[rows])
+        if step == n_iter - 1 and not final_labels:
+            break
+        new = assign(rows)
+        changed = new != labels[rows]
+        labels[rows] = new
+        if not changed.any():
+            break
+        moving = np.zeros(int(group.max()) + 1, bool)
+        moving[group[rows][changed]] = True
+        rows = rows[moving[group[rows]]]
+    return labels
+
+
 def kmeans(
     data: np.ndarray,
     k: int,
@@ -218,14 +326,263 @@ def kmeans(
         start = np.sort(rng.choice(n, k, replace=False))
     centres = data[start].copy()
     q = prep_queries(data, binary)
-    labels = None
-    for _ in range(n_iter):
-        new_labels = assign(q, Rows(centres, binary))
-        if labels is not None and np.array_equal(new_labels, labels):
-            break
-        labels = new_labels
+
+    def update(rows: np.ndarray, labels: np.ndarray) -> None:  # one group: rows are all rows
+        nonlocal centres
         centres = centre_update(data, labels, centres, binary)
+
+    lloyd(
+        lambda rows: assign(q, Rows(centres, binary)),
+        update,
+        np.zeros(n, np.intp),
+        n_iter,
+        final_labels=False,
+    )
     return centres
+
+
+def nearest_slots(
+    x: np.ndarray, group: np.ndarray, centres: np.ndarray, binary: bool, *, workers: int = 1
+) -> np.ndarray:
+    """Each row's nearest of its group's K centres, by exact distances (lowest slot on ties).
+
+    The kernel of :func:`sorted_kmeans`; a vocabulary tree descends with the same
+    :func:`~topomap.kernels.nn.nearest_slot_binary` and
+    :func:`~topomap.kernels.nn.nearest_slot_float`, so training and descent break ties alike.
+
+    Parameters
+    ----------
+    x : (n, W) uint64 or (n, D) float32
+        Prepared rows (:func:`~topomap.kernels.nn.prep_queries`).
+    group : (n,) int
+        Group of every row: a column of ``centres``.
+    centres : (K, G, W) uint64 or (K, G, D) float32
+        K centres per group (slot-major).
+    binary : bool
+    workers : int
+        Threads sharing the rows; the result does not depend on it.
+
+    Returns
+    -------
+    (n,) intp
+        Slots in ``[0, K)``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> centres = np.array([[[0.0], [10.0]], [[4.0], [20.0]]], np.float32)  # (K=2, G=2, D=1)
+    >>> x = np.array([[3.0], [1.0], [14.0], [16.0]], np.float32)
+    >>> nearest_slots(x, np.array([0, 0, 1, 1]), centres, False).tolist()
+    [1, 0, 0, 1]
+    """
+    k = centres.shape[0]
+    if binary:
+        dtype, shift = slot_key_dtype(8 * x.shape[1], k)
+        slots = np.arange(k, dtype=dtype)[:, None]
+    chunk = slot_chunk(binary, k, x.shape[1])
+
+    def rows(a: int, b: int) -> np.ndarray:
+        out = np.empty(b - a, np.intp)
+        for s in range(a, b, chunk):
+            e = min(s + chunk, b)
+            if binary:
+                out[s - a : e - a] = nearest_slot_binary(x[s:e], group[s:e], centres, slots, shift)
+            else:
+                out[s - a : e - a] = nearest_slot_float(x[s:e], group[s:e], centres)
+        return out
+
+    cuts = np.linspace(0, len(x), workers + 1).astype(np.intp).tolist()
+    parts = in_threads(rows, itertools.pairwise(cuts), workers)
+    return np.concatenate(parts) if parts else np.empty(0, np.intp)
+
+
+def sorted_plusplus(
+    x: np.ndarray, group: np.ndarray, n_groups: int, k: int, binary: bool, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """k-means++ seeds in every group of rows sorted by group, all groups each round.
+
+    The next seed of a group is drawn with probability proportional to the distance to its
+    nearest seed so far: D for Hamming (the k-medians analogue DBoW2 uses), D² for L2; one
+    draw per group every round, so the stream does not depend on the data. A group whose
+    remaining weight is 0 has no distinct row left and keeps fewer seeds. The layout suits a
+    few large groups (the nodes of a vocabulary tree level); :func:`grouped_plusplus` pads
+    many small ones into one array.
+
+    Parameters
+    ----------
+    x : (n, W) uint64 or (n, D) float32
+        Prepared rows, sorted by group.
+    group : (n,) int
+        Non-decreasing group ids in ``[0, n_groups)``, every group non-empty.
+    n_groups : int
+    k : int
+        Seeds wanted per group.
+    binary : bool
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    chosen : (k, n_groups) intp
+        Row indices; slots past a group's seeds repeat its first seed.
+    n_seeds : (n_groups,) intp
+        Distinct seeds per group.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> x = np.array([[0.0], [0.0], [1.0], [7.0], [7.0], [8.0]], np.float32)
+    >>> chosen, n_seeds = sorted_plusplus(x, np.array([0, 0, 0, 1, 1, 1]), 2, 3, False,
+    ...                                   np.random.default_rng(0))
+    >>> n_seeds.tolist(), sorted(x[chosen[:2, 1], 0].tolist())
+    ([2, 2], [7.0, 8.0])
+    """
+    sizes = np.bincount(group, minlength=n_groups)
+    ends = np.cumsum(sizes)
+    starts = ends - sizes
+    dist = hamming_rows if binary else sqdist_rows
+    chosen = np.empty((k, n_groups), np.intp)
+    chosen[0] = starts + np.minimum((rng.random(n_groups) * sizes).astype(np.intp), sizes - 1)
+    mind = dist(x, x[chosen[0]][group])
+    n_seeds = np.ones(n_groups, np.intp)
+    for r in range(1, k):
+        cs = np.cumsum(mind)
+        base = np.where(starts > 0, cs[np.maximum(starts - 1, 0)], 0.0)
+        total = cs[ends - 1] - base
+        live = total > 0
+        # one draw per group every round, live or not: the stream does not depend on the data
+        target = base + rng.random(n_groups) * total
+        pick = np.clip(np.searchsorted(cs, target, side="right"), starts, ends - 1)
+        chosen[r] = np.where(live, pick, chosen[0])
+        n_seeds += live
+        mind = np.minimum(mind, dist(x, x[chosen[r]][group]))
+    return chosen, n_seeds
+
+
+def sorted_kmeans(
+    x: np.ndarray,
+    group: np.ndarray,
+    n_groups: int,
+    k: int,
+    binary: bool,
+    rng: np.random.Generator,
+    n_iter: int,
+    *,
+    sample: int | None = None,
+    workers: int = 1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """k-means / k-majority with up to ``k`` centres in every group of rows sorted by group.
+
+    :func:`sorted_plusplus` seeds, then :func:`lloyd` with :func:`nearest_slots` and
+    :func:`cluster_centres` (float means accumulated in float64); a vocabulary tree fits one
+    level with it. Groups are refined in parts of contiguous rows, in threads: no random
+    draw happens there and groups are independent, so the result does not depend on
+    ``workers``.
+
+    Parameters
+    ----------
+    x : (n, W) uint64 or (n, D) float32
+        Prepared rows, sorted by group.
+    group : (n,) int
+        Non-decreasing group ids in ``[0, n_groups)``, every group with at least ``k`` rows.
+    n_groups, k : int
+    binary : bool
+    rng : numpy.random.Generator
+    n_iter : int
+        Centre updates at most (a group stops once its labels are stable).
+    sample : int or None
+        A group with more rows fits its centres on a seeded sample of this many of them
+        (>= ``k``), then every row goes to its nearest centre.
+    workers : int
+
+    Returns
+    -------
+    centres : (k, n_groups, W|D)
+        Slot-major; slots past a group's distinct seeds hold its first centre.
+    labels : (n,) intp
+        Every row's slot (nearest of its group's final centres).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> x = np.array([[0.0], [0.2], [5.0], [5.2], [1.0], [1.1], [9.0]], np.float32)
+    >>> centres, labels = sorted_kmeans(x, np.array([0, 0, 0, 0, 1, 1, 1]), 2, 2, False,
+    ...                                 np.random.default_rng(0), 10)
+    >>> sorted(centres[:, 0, 0].round(1).tolist())
+    [0.1, 5.1]
+    >>> bool(labels[0] == labels[1] != labels[2] == labels[3])
+    True
+    """
+    sizes = np.bincount(group, minlength=n_groups)
+    if sample is not None and sizes.max() > sample:
+        # rank of every row in a random order within its group; a group's first ``sample``
+        # rows in that order are its sample (kept in row order, so group stays sorted)
+        order = np.lexsort((rng.random(len(x)), group))
+        rank = np.empty(len(x), np.intp)
+        rank[order] = np.arange(len(x)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+        fit = np.flatnonzero(rank < sample)
+        centres = _sorted_fit(x[fit], group[fit], n_groups, k, binary, rng, n_iter, workers)[0]
+        return centres, nearest_slots(x, group, centres, binary, workers=workers)
+    return _sorted_fit(x, group, n_groups, k, binary, rng, n_iter, workers)
+
+
+def _sorted_fit(
+    x: np.ndarray,
+    group: np.ndarray,
+    n_groups: int,
+    k: int,
+    binary: bool,
+    rng: np.random.Generator,
+    n_iter: int,
+    workers: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`sorted_kmeans` on all of the rows given."""
+    chosen, n_seeds = sorted_plusplus(x, group, n_groups, k, binary, rng)
+    centres = x[chosen]  # (K, G, .)
+    pad = np.arange(k)[:, None] >= n_seeds[None, :]
+    sizes = np.bincount(group, minlength=n_groups)
+    ends = np.cumsum(sizes)
+    starts = ends - sizes
+    n_parts = min(n_groups, 2 * workers) if workers > 1 else 1
+    cuts = np.unique(np.searchsorted(ends, np.linspace(0, len(x), n_parts + 1)[1:-1], "right"))
+    bounds = np.r_[0, cuts[(cuts > 0) & (cuts < n_groups)], n_groups]
+
+    def part(g0: int, g1: int) -> tuple[np.ndarray, np.ndarray]:
+        r0, r1 = starts[g0], ends[g1 - 1]
+        c = np.ascontiguousarray(centres[:, g0:g1])
+        return c, _sorted_lloyd(x[r0:r1], group[r0:r1] - g0, c, pad[:, g0:g1], binary, n_iter)
+
+    labels = np.empty(len(x), np.intp)
+    spans = list(itertools.pairwise(bounds.tolist()))
+    for (g0, g1), (c, lab) in zip(spans, in_threads(part, spans, workers), strict=True):
+        centres[:, g0:g1] = c
+        labels[starts[g0] : ends[g1 - 1]] = lab
+    return centres, labels
+
+
+def _sorted_lloyd(
+    x: np.ndarray,
+    group: np.ndarray,
+    centres: np.ndarray,
+    pad: np.ndarray,
+    binary: bool,
+    n_iter: int,
+) -> np.ndarray:
+    """:func:`lloyd` on ``centres`` (K, G, .) in place, padding slots ``pad`` (K, G): labels."""
+    k, n_groups = pad.shape
+    flat = centres.reshape(k * n_groups, -1)
+    values = x if binary else x.astype(np.float64)  # float means accumulate in float64
+
+    def assign(rows: np.ndarray) -> np.ndarray:
+        if len(rows) == len(x):
+            return nearest_slots(x, group, centres, binary)
+        return nearest_slots(x[rows], group[rows], centres, binary)
+
+    def update(rows: np.ndarray, labels: np.ndarray) -> None:
+        present, c = cluster_centres(values, rows, labels * n_groups + group[rows], binary)
+        flat[present] = c  # empty clusters keep their previous centre
+        centres[pad] = np.broadcast_to(centres[0], centres.shape)[pad]
+
+    return lloyd(assign, update, group, n_iter)
 
 
 def group_distances(x: np.ndarray, c: np.ndarray, binary: bool) -> np.ndarray:
@@ -385,9 +742,9 @@ def grouped_kmeans(
     """``ks[g]`` centres for every group of rows of ``data``, concatenated in group order.
 
     Like :func:`kmeans` in each group (k-means++ or distinct random rows as start, at most
-    ``n_iter`` Lloyd steps, stopping once the batch is stable), but groups of similar sizes
-    are padded into one (L, n, .) array, so seeding and every Lloyd step are a few
-    whole-array operations instead of thousands of small k-means.
+    ``n_iter`` Lloyd steps of :func:`lloyd`, a group stopping once its labels are stable),
+    but groups of similar sizes are padded into one (L, n, .) array, so seeding and every
+    Lloyd step are a few whole-array operations instead of thousands of small k-means.
     """
     q = prep_queries(data, binary)
     sizes = np.array([len(g) for g in groups])
@@ -407,20 +764,52 @@ def grouped_kmeans(
     for batch in size_batches(sizes, ks):
         kb = ks[batch]
         pos, valid = padded([groups[i] for i in batch])
-        x = q[pos]
-        centres = data[np.concatenate([seeds[g] for g in batch])]
-        rows = data[pos[valid]]
-        values = None if binary else rows.astype(np.float64)
-        offsets = np.r_[0, np.cumsum(kb)[:-1]]
-        labels = None
-        for _ in range(n_iter):
-            c, penalty = padded_centres(centres, kb, binary)
-            nearest = (group_distances(x, c, binary) + penalty).argmin(axis=2)
-            new = (nearest + offsets[:, None])[valid]
-            if labels is not None and np.array_equal(new, labels):
-                break
-            labels = new
-            centres = centre_update(rows, labels, centres, binary, values)
-        for i, c in zip(batch, np.split(centres, np.cumsum(kb)[:-1]), strict=True):
+        out_batch = _padded_lloyd(
+            q[pos],
+            valid,
+            data[pos[valid]],
+            data[np.concatenate([seeds[g] for g in batch])],
+            kb,
+            binary,
+            n_iter,
+        )
+        for i, c in zip(batch, np.split(out_batch, np.cumsum(kb)[:-1]), strict=True):
             out[i] = c
     return np.concatenate(out)
+
+
+def _padded_lloyd(
+    x: np.ndarray,
+    valid: np.ndarray,
+    rows: np.ndarray,
+    centres: np.ndarray,
+    kb: np.ndarray,
+    binary: bool,
+    n_iter: int,
+) -> np.ndarray:
+    """:func:`lloyd` on one batch of padded groups: ``x`` (L, n, .) prepared rows, ``valid``
+    (L, n), ``rows`` the real rows in group order, ``centres`` (sum kb, D) seeds: centres."""
+    values = None if binary else rows.astype(np.float64)
+    offsets = np.r_[0, np.cumsum(kb)[:-1]]
+    group = np.repeat(np.arange(len(kb)), valid.sum(axis=1))
+
+    def assign(sel: np.ndarray) -> np.ndarray:
+        c, penalty = padded_centres(centres, kb, binary)
+        if len(sel) == len(group):
+            xs, vs, offs = x, valid, offsets
+        else:  # the groups still moving, at the batch's padded sizes
+            gs = np.unique(group[sel])
+            xs, c, penalty, vs, offs = x[gs], c[gs], penalty[gs], valid[gs], offsets[gs]
+        nearest = (group_distances(xs, c, binary) + penalty).argmin(axis=2)
+        return (nearest + offs[:, None])[vs]
+
+    def update(sel: np.ndarray, labels: np.ndarray) -> None:
+        nonlocal centres
+        if len(sel) == len(group):
+            centres = centre_update(rows, labels, centres, binary, values)
+        else:
+            part = None if values is None else values[sel]
+            centres = centre_update(rows[sel], labels, centres, binary, part)
+
+    lloyd(assign, update, group, n_iter, final_labels=False)
+    return centres

@@ -6,6 +6,11 @@ and random 128-D data, one core (``benchmarks/bench_localize.py``), they beat
 ``cv2.BFMatcher``: ~4-6 vs ~5-8 ns per Hamming distance, ~5 vs ~30 ns per L2 distance; they
 also find the second neighbour for free and have no 2^18-row limit.
 
+:func:`nearest_slot_binary` and :func:`nearest_slot_float` find each row's nearest of K
+candidate centres of its own (a vocabulary tree node's children) with exact distances and
+ties to the lowest slot; a tree trains (:func:`topomap.kernels.kmeans.sorted_kmeans`) and
+descends with them, so both break ties the same way.
+
 Examples
 --------
 >>> import numpy as np
@@ -19,9 +24,14 @@ Examples
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
+
+from topomap.errors import InputError
 
 __all__ = [
     "BLOCK",
@@ -31,15 +41,26 @@ __all__ = [
     "distances",
     "group_update",
     "hamming_rows",
+    "in_threads",
+    "nearest_slot_binary",
+    "nearest_slot_float",
     "popsum",
     "prep_queries",
+    "slot_chunk",
+    "slot_key_dtype",
     "sqdist_rows",
     "to_words",
     "top_k_mask",
 ]
 
+_T = TypeVar("_T")
 # Elements of one distance block (rows x columns): ~2 MB of uint64 temporaries, inside L2.
 BLOCK = 1 << 18
+# Rows per block of the nearest-slot kernels. Measured on bow_bench (ORB, K = 10): 1024-4096
+# are within 15% of each other; 2048 keeps the (K, n, 4) uint64 block (~1.3 MB) in L2 cache.
+_BINARY_CHUNK = 2048
+# Float blocks are (K, n, D) float32: size n so one block is about 2 MB.
+_FLOAT_BLOCK_BYTES = 1 << 21
 
 
 def to_words(x: np.ndarray) -> np.ndarray:
@@ -191,6 +212,165 @@ def sqdist_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise squared L2 distances of two (n, D) float32 arrays, as float64."""
     d = a - b
     return np.einsum("nd,nd->n", d, d).astype(np.float64)
+
+
+def in_threads(
+    fn: Callable[[int, int], _T], spans: Iterable[tuple[int, int]], workers: int
+) -> list[_T]:
+    """``[fn(a, b) for a, b in spans]`` in up to ``workers`` threads (numpy frees the GIL).
+
+    Parameters
+    ----------
+    fn : callable (a, b) -> T
+        Work on one span, e.g. rows ``a:b``; spans must not depend on each other.
+    spans : iterable of (int, int)
+    workers : int
+        Threads at most; 1 (or a single span) runs in the calling thread.
+
+    Returns
+    -------
+    list of T
+        In the order of ``spans``, whatever the scheduling.
+
+    Examples
+    --------
+    >>> in_threads(lambda a, b: b - a, [(0, 3), (3, 10)], 2)
+    [3, 7]
+    """
+    spans = list(spans)
+    if workers <= 1 or len(spans) <= 1:
+        return [fn(a, b) for a, b in spans]
+    with ThreadPoolExecutor(max_workers=min(workers, len(spans))) as pool:
+        return list(pool.map(lambda ab: fn(*ab), spans))
+
+
+def slot_key_dtype(width: int, n_ids: int) -> tuple[type[np.unsignedinteger], int]:
+    """Key dtype and shift of :func:`nearest_slot_binary` for ids < ``n_ids``.
+
+    Keys are ``distance << shift | id`` with Hamming distances of ``8 * width``-bit rows.
+
+    Parameters
+    ----------
+    width : int
+        Bytes per row.
+    n_ids : int
+        Ids are in ``[0, n_ids)``.
+
+    Returns
+    -------
+    (dtype, shift)
+        ``np.uint32`` when the keys fit in 32 bits, else ``np.uint64``; the bits of an id.
+
+    Raises
+    ------
+    InputError
+        When the keys do not fit in 64 bits.
+
+    Examples
+    --------
+    >>> slot_key_dtype(32, 10)
+    (<class 'numpy.uint32'>, 4)
+    """
+    shift = max(1, (n_ids - 1).bit_length())
+    bits = (8 * width).bit_length() + shift
+    if bits > 64:
+        raise InputError(None, f"too many nodes ({n_ids}) for a {width}-byte descriptor tree")
+    return (np.uint32 if bits <= 32 else np.uint64), shift
+
+
+def slot_chunk(binary: bool, k: int, width: int) -> int:
+    """Rows per block for the nearest-slot kernels, K = ``k`` slots of ``width`` values.
+
+    Blocks keep the (K, n, .) temporaries of :func:`nearest_slot_binary` or
+    :func:`nearest_slot_float` at about 2 MB; the results do not depend on the block size.
+
+    Examples
+    --------
+    >>> slot_chunk(True, 10, 32), slot_chunk(False, 10, 128)
+    (2048, 409)
+    """
+    return _BINARY_CHUNK if binary else max(16, _FLOAT_BLOCK_BYTES // (4 * k * width))
+
+
+def nearest_slot_binary(
+    x: np.ndarray, node: np.ndarray, blocks: np.ndarray, ids: np.ndarray, shift: int
+) -> np.ndarray:
+    """``ids`` of the nearest of the K centres ``blocks[:, node[i]]`` for every row ``i``.
+
+    Distance and id are packed in one key (``dist << shift | id``), so a single vectorised
+    minimum over the K rows gives the answer with ties going to the smallest id (an argmin
+    over a short last axis is ~5x slower in NumPy, and returning ids saves a table lookup).
+
+    Parameters
+    ----------
+    x : (n, W) uint64
+        Rows as words (:func:`to_words`).
+    node : (n,) int
+        The set of K centres of each row: a column of ``blocks``.
+    blocks : (K, P, W) uint64
+        K centres for each of P sets (a vocabulary tree: a parent's children).
+    ids : (K, 1) or (K, n) unsigned, of the dtype of :func:`slot_key_dtype`
+        What to return for each centre: the slot numbers, or per row the centres' own ids.
+    shift : int
+        Of :func:`slot_key_dtype`.
+
+    Returns
+    -------
+    (n,) ids
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> blocks = to_words(np.array([[0], [0b1111], [0b0011]], np.uint8)).reshape(3, 1, 1)
+    >>> dtype, shift = slot_key_dtype(8, 3)
+    >>> ids = np.arange(3, dtype=dtype)[:, None]
+    >>> x = to_words(np.array([[0b0111], [0b0001]], np.uint8))
+    >>> nearest_slot_binary(x, np.zeros(2, np.intp), blocks, ids, shift).tolist()
+    [1, 0]
+    """
+    if blocks.shape[1] == 1:
+        c = np.bitwise_xor(blocks, x[None])  # one set (a tree's root): broadcast, no gather
+    else:
+        c = blocks.take(node, axis=1)  # the method: np.take's wrapper costs ~1 µs a call
+        np.bitwise_xor(c, x, out=c)
+    key = popsum(np.bitwise_count(c)).astype(ids.dtype)
+    key <<= shift
+    key |= ids
+    return np.minimum.reduce(key, axis=0) & ((1 << shift) - 1)
+
+
+def nearest_slot_float(x: np.ndarray, node: np.ndarray, blocks: np.ndarray) -> np.ndarray:
+    """As :func:`nearest_slot_binary` for float32 rows in L2: the slot (0 … K-1) of each row.
+
+    Squared distances are computed from differences, not ``|c|² - 2x·c``, so near-equal
+    distances are not swamped by cancellation (and match a brute-force check exactly).
+
+    Parameters
+    ----------
+    x : (n, D) float32
+    node : (n,) int
+        The set of K centres of each row: a column of ``blocks``.
+    blocks : (K, P, D) float32
+
+    Returns
+    -------
+    (n,) intp
+        Lowest slot on ties.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> blocks = np.array([[[0.0]], [[1.0]], [[5.0]]], np.float32)
+    >>> nearest_slot_float(np.array([[0.9], [4.0]], np.float32), np.zeros(2, np.intp),
+    ...                    blocks).tolist()
+    [1, 2]
+    """
+    if blocks.shape[1] == 1:
+        d = blocks - x[None]
+    else:
+        d = blocks.take(node, axis=1)
+        np.subtract(d, x, out=d)
+    return np.einsum("knd,knd->kn", d, d).argmin(axis=0)
 
 
 def top_k_mask(s: np.ndarray, k: int) -> np.ndarray:

@@ -224,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
         t = time.perf_counter()
         bow = fitted["bow exact"]
         assert isinstance(bow, RegionBowLocalizer)
-        default = RegionBowLocalizer.from_arrays(bow.to_arrays(), seed=args.seed).build_index()
+        default = RegionBowLocalizer.from_arrays(*bow.to_arrays(), seed=args.seed).build_index()
         fitted[f"bow {default.search} (default)"] = default
         fit_s[f"bow {default.search} (default)"] = fit_s["bow exact"] + time.perf_counter() - t
         print(

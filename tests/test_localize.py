@@ -621,14 +621,15 @@ def test_to_arrays_round_trip(binary, search):
     rng = np.random.default_rng(8)
     x, regions, _ = clustered(rng, 3, 120, binary, 32 if binary else 8)
     bow = RegionBowLocalizer(seed=3, search=search).fit(x, regions, binary)
-    arrays = bow.to_arrays()
-    # plain arrays: they survive an npz round trip without pickle
+    meta, arrays = bow.to_arrays()
+    # JSON parameters and plain arrays: they survive JSON and npz without pickle
+    meta = json.loads(json.dumps(meta))
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     buf.seek(0)
     with np.load(buf, allow_pickle=False) as z:
         loaded = {k: z[k] for k in z.files}
-    again = RegionBowLocalizer.from_arrays(loaded, seed=3, search=search)
+    again = RegionBowLocalizer.from_arrays(meta, loaded, seed=3, search=search)
     np.testing.assert_array_equal(again.words_, bow.words_)
     np.testing.assert_array_equal(again.word_regions_, bow.word_regions_)
     q = x[rng.choice(len(x), 90, replace=False)]
@@ -636,21 +637,56 @@ def test_to_arrays_round_trip(binary, search):
     assert again.localize_many(fs) == bow.localize_many(fs)
 
 
+def test_region_vocabularies_state_exact_case_and_round_trip():
+    rv = RV.RegionVocabularies(
+        words=np.array([[0b1010], [0b0110], [0b1111]], np.uint8),
+        word_regions=np.array([2, 2, 5]),
+        region_ids=np.array([2, 5]),
+        region_sizes=np.array([7, 1]),
+        binary=True,
+    )
+    meta, arrays = rv.to_arrays()
+    assert meta == {"binary": True}
+    assert {k: (v.dtype.str, v.shape) for k, v in arrays.items()} == {
+        "words": ("|u1", (3, 1)),
+        "word_regions": ("<i8", (3,)),
+        "region_ids": ("<i8", (2,)),
+        "region_sizes": ("<i8", (2,)),
+    }
+    assert arrays["words"].ravel().tolist() == [10, 6, 15]
+    assert arrays["words"] is not rv.words  # the state is a copy
+    back = RV.RegionVocabularies.from_arrays(json.loads(json.dumps(meta)), arrays)
+    for name in ("words", "word_regions", "region_ids", "region_sizes"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(rv, name))
+        assert getattr(back, name).dtype == getattr(rv, name).dtype
+    assert back.binary is True
+    meta2, arrays2 = back.to_arrays()
+    assert meta2 == meta and all(np.array_equal(arrays2[k], arrays[k]) for k in arrays)
+    # the words answer as before: the query 0b1110 is nearest to word 1 (region 2)
+    loc = RegionBowLocalizer.from_arrays(meta, arrays, search="exact")
+    assert loc.localize(np.array([[0b1110]], np.uint8)).region == 2
+
+
 def test_from_arrays_errors():
     x, regions = two_region_binary_map()
-    arrays = RegionBowLocalizer().fit(x, regions, True).to_arrays()
+    meta, arrays = RegionBowLocalizer().fit(x, regions, True).to_arrays()
     with pytest.raises(InputError, match="no per-region vocabularies"):
-        RegionBowLocalizer.from_arrays({})
+        RegionBowLocalizer.from_arrays(meta, {})
     with pytest.raises(InputError, match="missing words"):
-        RegionBowLocalizer.from_arrays({k: v for k, v in arrays.items() if k != "words"})
+        RegionBowLocalizer.from_arrays(meta, {k: v for k, v in arrays.items() if k != "words"})
     bad = dict(arrays, word_regions=arrays["word_regions"][::-1].copy())
     with pytest.raises(InputError, match="sorted"):
-        RegionBowLocalizer.from_arrays(bad)
+        RegionBowLocalizer.from_arrays(meta, bad)
     bad = dict(arrays, words=arrays["words"].astype(np.float32))
     with pytest.raises(InputError, match="dtype"):
-        RegionBowLocalizer.from_arrays(bad)
+        RegionBowLocalizer.from_arrays(meta, bad)
+    with pytest.raises(InputError, match="does not match binary=False"):
+        RegionBowLocalizer.from_arrays({"binary": False}, arrays)
+    for bad_meta in ({}, {"binary": 1}, {"binary": True, "extra": 0}):
+        with pytest.raises(InputError, match=r"bad per-region vocabularies: (parameters|binary)"):
+            RegionBowLocalizer.from_arrays(bad_meta, arrays)
     with pytest.raises(InputError, match="alpha"):
-        RegionBowLocalizer.from_arrays(arrays, alpha=0)
+        RegionBowLocalizer.from_arrays(meta, arrays, alpha=0)
 
 
 @pytest.mark.parametrize("binary", [True, False])

@@ -38,6 +38,10 @@ def test_round_trip(small_map, tmp_path):
     assert (back.signatures != topo.signatures).nnz == 0
     assert np.array_equal(back.features.descriptors, topo.features.descriptors)
     assert back.vocabulary.n_words_ == topo.vocabulary.n_words_
+    rv, rv_back = topo.region_vocabularies, back.region_vocabularies
+    assert rv_back.binary == rv.binary
+    for key in ("words", "word_regions", "region_ids", "region_sizes"):
+        assert np.array_equal(getattr(rv_back, key), getattr(rv, key)), key
     # saving the loaded map gives the same bytes
     save_map(back, tmp_path / "again.topomap")
     assert (tmp_path / "again.topomap").read_bytes() == p.read_bytes()
@@ -192,6 +196,9 @@ def test_resigned_index_past_the_shape_is_refused_not_a_crash(small_map, tmp_pat
         ("rv_region_ids", lambda a: a + 1000, "region_ids do not match"),
         ("rv_words", lambda a: a[:, :5].copy(), "do not match the map's descriptors"),
         ("rv_binary", lambda a: a.astype(np.int8), "binary: dtype int8, booleans needed"),
+        ("rv_binary", lambda a: np.r_[a, a], "binary must be one value"),
+        ("rv_binary", None, r"no per-region vocabularies stored \(missing binary\)"),
+        ("rv_words", lambda a: a.view(np.int8), "words dtype int8"),
         ("timestamps", lambda a: a.astype(np.complex128), "complex128 is not allowed"),
         ("timestamps", None, "array 'timestamps' is missing"),
     ],

@@ -194,7 +194,7 @@ def _exercise(topo, tmp: Path) -> None:
     if f is not None and topo.vocabulary is not None:
         topo.vocabulary.transform(f.descriptors, f.offsets)
     if topo.region_vocabularies is not None and f is not None:
-        loc = RegionBowLocalizer.from_arrays(topo.region_vocabularies, search="exact")
+        loc = RegionBowLocalizer.from_vocabularies(topo.region_vocabularies, search="exact")
         few = FeatureSet(
             keypoints=f.keypoints[: f.offsets[3]],
             responses=f.responses[: f.offsets[3]],

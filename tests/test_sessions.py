@@ -188,7 +188,7 @@ def test_extend_aligns_and_keeps_the_map(world):
     assert [(s["start"], s["frames"]) for s in sessions] == [(0, 240), (240, 240)]
     assert sessions[1]["alignment"]["inliers"] == res.alignment.inliers
     # per-region vocabularies cover every descriptor, old and new
-    assert int(m.region_vocabularies["region_sizes"].sum()) == len(m.features.descriptors)
+    assert int(m.region_vocabularies.region_sizes.sum()) == len(m.features.descriptors)
 
 
 def test_extend_is_deterministic_and_round_trips(world, tmp_path):
@@ -360,7 +360,7 @@ def test_merge_maps_keeps_both_maps_regions(world, tmp_path, capsys):
     est = res.alignment.apply_xy(world.moved.positions[:, :2])
     ideal = back.apply_xy(world.moved.positions[:, :2])
     assert np.sqrt(np.mean(np.sum((est - ideal) ** 2, axis=1))) < 1.0
-    assert int(m.region_vocabularies["region_sizes"].sum()) == len(m.features.descriptors)
+    assert int(m.region_vocabularies.region_sizes.sum()) == len(m.features.descriptors)
     # the CLI; a map of other features is refused
     a, b = save_map(world.topo, tmp_path / "a.topomap"), save_map(other, tmp_path / "b.topomap")
     out = tmp_path / "c.topomap"

@@ -580,7 +580,7 @@ def build_map_timed(
             alpha=config.region_vocabulary_alpha,
             seed=config.seed,
             paths=paths,
-        ).to_arrays()
+        )
     lap("region_vocabularies")
 
     topo = TopoMap(

@@ -60,6 +60,7 @@ import os
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -84,8 +85,9 @@ __all__ = [
     "word_count",
 ]
 
-# what RegionVocabularies.to_arrays stores (a map keeps them as rv_<name>)
-ARRAY_NAMES = ("words", "word_regions", "region_ids", "region_sizes", "binary")
+# what RegionVocabularies.to_arrays gives: its parameters (meta) and its arrays
+META_KEYS = ("binary",)
+ARRAY_NAMES = ("words", "word_regions", "region_ids", "region_sizes")
 # Regions are cut into leaves of at most _LEAF descriptors (_BRANCHING children per tree
 # node), with >= _MIN_LEAF_WORDS words each.
 _LEAF = 256
@@ -99,6 +101,10 @@ _SPLIT_ITER = 4
 class RegionVocabularies:
     """The words of every region of a map.
 
+    Saved as every fitted object is (docs/ARCHITECTURE.md, "Saved state"): :meth:`to_arrays`
+    gives ``(meta, arrays)``, a JSON-ready dictionary and plain arrays, :meth:`from_arrays`
+    checks and restores them; only :mod:`topomap.io` turns them into bytes.
+
     Attributes
     ----------
     words : (K, D) uint8 (packed bits) or float32
@@ -111,6 +117,19 @@ class RegionVocabularies:
         ``N_r``, map descriptors per region.
     binary : bool
         Hamming (packed bits) or L2 words.
+
+    Examples
+    --------
+    >>> import json
+    >>> import numpy as np
+    >>> rv = RegionVocabularies(np.array([[1], [2], [3]], np.uint8), np.array([0, 0, 4]),
+    ...                         np.array([0, 4]), np.array([6, 1]), True)
+    >>> meta, arrays = rv.to_arrays()
+    >>> meta, sorted(arrays)
+    ({'binary': True}, ['region_ids', 'region_sizes', 'word_regions', 'words'])
+    >>> back = RegionVocabularies.from_arrays(json.loads(json.dumps(meta)), arrays)
+    >>> back.binary, back.words.ravel().tolist(), back.word_regions.tolist()
+    (True, [1, 2, 3], [0, 0, 4])
     """
 
     words: np.ndarray
@@ -119,44 +138,50 @@ class RegionVocabularies:
     region_sizes: np.ndarray
     binary: bool
 
-    def to_arrays(self) -> dict[str, np.ndarray]:
-        """Plain arrays for the map file (no pickle).
+    def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """The vocabularies as JSON-ready ``meta`` and plain arrays (no pickle).
 
-        Keys: ``words`` (K, D), ``word_regions`` (K,) int64, ``region_ids`` (R,) int64,
-        ``region_sizes`` (R,) int64, ``binary`` () bool.
+        ``meta``: ``{"binary": bool}``. Arrays (copies): ``words`` (K, D), ``word_regions``
+        (K,) int64, ``region_ids`` (R,) int64, ``region_sizes`` (R,) int64.
         """
-        return {
+        meta: dict[str, Any] = {"binary": bool(self.binary)}
+        arrays = {
             "words": self.words.copy(),
             "word_regions": self.word_regions.copy(),
             "region_ids": self.region_ids.copy(),
             "region_sizes": self.region_sizes.copy(),
-            "binary": np.array(self.binary),
         }
+        return meta, arrays
 
     @classmethod
-    def from_arrays(cls, arrays: Mapping[str, np.ndarray]) -> RegionVocabularies:
+    def from_arrays(
+        cls, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]
+    ) -> RegionVocabularies:
         """Vocabularies from :meth:`to_arrays` output, after :meth:`check_arrays`.
+
+        The arrays are used as given (ids as int64), not copied.
 
         Raises
         ------
         InputError
-            When arrays are missing or inconsistent.
+            When ``meta`` or the arrays are missing or inconsistent.
         """
-        cls.check_arrays(arrays)
+        cls.check_arrays(meta, arrays)
         return cls(
-            words=np.asarray(arrays["words"]).copy(),
-            word_regions=np.asarray(arrays["word_regions"]).astype(np.int64),
-            region_ids=np.asarray(arrays["region_ids"]).astype(np.int64),
-            region_sizes=np.asarray(arrays["region_sizes"]).astype(np.int64),
-            binary=bool(np.asarray(arrays["binary"])),
+            words=np.asarray(arrays["words"]),
+            word_regions=np.asarray(arrays["word_regions"]).astype(np.int64, copy=False),
+            region_ids=np.asarray(arrays["region_ids"]).astype(np.int64, copy=False),
+            region_sizes=np.asarray(arrays["region_sizes"]).astype(np.int64, copy=False),
+            binary=bool(meta["binary"]),
         )
 
     @staticmethod
     def check_layout(arrays: Mapping[str, Shaped]) -> None:
-        """Refuse :meth:`to_arrays` output whose names, shapes or dtypes are wrong.
+        """Refuse :meth:`to_arrays` arrays whose names, shapes or dtypes are wrong.
 
         ``arrays`` may hold arrays or :class:`~topomap.io.bundle.ArrayHeader` objects (a map
-        file's headers, checked before its data is read).
+        file's headers, checked before its data is read); ``meta`` needs no data and is
+        checked by :meth:`check_arrays`.
 
         Raises
         ------
@@ -180,40 +205,44 @@ class RegionVocabularies:
             check_shape(arrays["word_regions"], "word_regions", "int", (words.shape[0],))
             check_shape(arrays["region_ids"], "region_ids", "int", (None,))
             check_shape(arrays["region_sizes"], "region_sizes", "int", arrays["region_ids"].shape)
-            check_shape(arrays["binary"], "binary", "bool")
-            if tuple(arrays["binary"].shape) not in ((), (1,)):  # files hold (1,)
-                raise InputError(None, f"binary must be one value, got {arrays['binary'].shape}")
         except InputError as exc:
             raise InputError(None, f"bad per-region vocabularies: {exc.problem}") from None
 
     @staticmethod
-    def check_arrays(arrays: Mapping[str, np.ndarray]) -> None:
+    def check_arrays(meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> None:
         """Refuse :meth:`to_arrays` output that is not one fit's.
 
-        Beyond :meth:`check_layout`: ``binary`` matches the words' dtype, words are grouped by
-        region (``word_regions`` sorted), ``region_ids`` are the distinct ``word_regions``
-        (all ``>= 0``), every region has ``1 <= words <= region_sizes`` descriptors, float
-        words are finite.
+        Beyond :meth:`check_layout`: ``meta`` is ``{"binary": true or false}`` and matches the
+        words' dtype, words are grouped by region (``word_regions`` sorted), ``region_ids`` are
+        the distinct ``word_regions`` (all ``>= 0``), every region has
+        ``1 <= words <= region_sizes`` descriptors, float words are finite.
 
         Examples
         --------
         >>> import numpy as np
         >>> x = np.random.default_rng(0).normal(size=(40, 8)).astype(np.float32)
-        >>> arrays = fit_region_vocabularies(x, np.repeat([2, 7], 20), False).to_arrays()
-        >>> RegionVocabularies.check_arrays(arrays)
+        >>> meta, arrays = fit_region_vocabularies(x, np.repeat([2, 7], 20), False).to_arrays()
+        >>> RegionVocabularies.check_arrays(meta, arrays)
         >>> arrays["region_sizes"][:] = 0
         >>> try:
-        ...     RegionVocabularies.check_arrays(arrays)
+        ...     RegionVocabularies.check_arrays(meta, arrays)
         ... except InputError as e:
         ...     print(e)
         bad per-region vocabularies: a region has more words than descriptors
         """
+        if not isinstance(meta, Mapping) or set(meta) != set(META_KEYS):
+            got = sorted(meta) if isinstance(meta, Mapping) else type(meta).__name__
+            raise InputError(
+                None, f"bad per-region vocabularies: parameters {got}, {list(META_KEYS)} needed"
+            )
+        if not isinstance(meta["binary"], (bool, np.bool_)):
+            raise InputError(None, "bad per-region vocabularies: binary must be true or false")
         RegionVocabularies.check_layout(arrays)
         words = np.asarray(arrays["words"])
         owners = np.asarray(arrays["word_regions"])
         ids = np.asarray(arrays["region_ids"])
         sizes = np.asarray(arrays["region_sizes"])
-        binary = bool(np.asarray(arrays["binary"]))
+        binary = bool(meta["binary"])
         problems = []
         if binary != (words.dtype == np.uint8):
             problems.append(f"words dtype {words.dtype} does not match binary={binary}")

@@ -1051,7 +1051,6 @@ def _compose(
         paths=topo.vocabulary.ancestors(matched.words),
         quiet=quiet,
     )
-    old_rv = RegionVocabularies.from_arrays(topo.region_vocabularies)
     comm = communities.copy()
     unset = comm < 0  # frames of new regions without a community of their own: one per region
     base = int(max(topo.communities.max(), comm.max())) + 1
@@ -1078,7 +1077,7 @@ def _compose(
         signatures=signatures,
         features=all_features,
         vocabulary=topo.vocabulary,
-        region_vocabularies=add_words(old_rv, added).to_arrays(),
+        region_vocabularies=add_words(topo.region_vocabularies, added),
         modularity=topo.modularity,
         config=dict(topo.config),
         versions=dict(topo.versions),

@@ -12,6 +12,7 @@ import numpy as np
 from topomap.errors import InputError
 
 if TYPE_CHECKING:
+    from topomap.region_vocabularies import RegionVocabularies
     from topomap.vocabulary import VocabularyTree
 
 
@@ -259,8 +260,9 @@ class TopoMap:
         Map local features, for feature-voting localization.
     vocabulary : VocabularyTree or None
         The BoW vocabulary the signatures were made with.
-    region_vocabularies : dict of str -> ndarray, or None
-        Per-region vocabularies for BoW-voting localization (``RegionBowLocalizer.to_arrays``).
+    region_vocabularies : RegionVocabularies or None
+        Per-region vocabularies for BoW-voting localization
+        (:class:`~topomap.region_vocabularies.RegionVocabularies`).
     modularity : float
         Of the chosen Louvain level.
     config : dict
@@ -296,7 +298,7 @@ class TopoMap:
     signatures: object
     features: FeatureSet | None
     vocabulary: VocabularyTree | None
-    region_vocabularies: dict[str, np.ndarray] | None
+    region_vocabularies: RegionVocabularies | None
     modularity: float
     config: dict
     versions: dict

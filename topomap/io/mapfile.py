@@ -36,7 +36,7 @@ from topomap.io.checks import (
     meta_int,
 )
 from topomap.io.outputs import write_output
-from topomap.region_vocabularies import RegionVocabularies
+from topomap.region_vocabularies import ARRAY_NAMES, RegionVocabularies
 from topomap.types import FeatureSet, TopoMap
 from topomap.vocabulary import VocabularyTree
 
@@ -123,7 +123,7 @@ def save_map(topo: TopoMap, path: str | Path) -> Path:
         vocab_meta, vocab_arrays = topo.vocabulary.to_arrays()
         arrays.update({f"vocab_{k}": v for k, v in vocab_arrays.items()})
     if topo.region_vocabularies is not None:
-        arrays.update({f"rv_{k}": v for k, v in topo.region_vocabularies.items()})
+        arrays.update(_rv_file_arrays(*topo.region_vocabularies.to_arrays()))
     state_meta = None
     if topo.signature_state is not None:
         state_meta, state_arrays = topo.signature_state
@@ -364,7 +364,7 @@ def _check_layout(meta: dict[str, Any], a: Mapping[str, Shaped]) -> None:
     elif g["vocab"]:
         raise InputError(None, "vocabulary arrays without vocabulary parameters")
     if g["rv"]:
-        rv = {k: a[v] for k, v in g["rv"].items()}
+        _, rv = _rv_state({k: a[v] for k, v in g["rv"].items()})
         RegionVocabularies.check_layout(rv)
         map_desc = a.get("feat_descriptors")
         if map_desc is not None and (
@@ -445,11 +445,11 @@ def _assemble(path: Path, meta: dict[str, Any], a: dict[str, np.ndarray]) -> Top
 
     region_vocabularies = None
     if g["rv"]:
-        region_vocabularies = {k: a[v] for k, v in g["rv"].items()}
-        RegionVocabularies.check_arrays(region_vocabularies)
-        ids = region_vocabularies["region_ids"]
+        rv_meta, rv = _rv_state({k: a[v] for k, v in g["rv"].items()})
+        region_vocabularies = RegionVocabularies.from_arrays(rv_meta, rv)
+        ids = region_vocabularies.region_ids
         check_range(ids, "per-region vocabulary region ids", 0, n_regions)
-        total = int(region_vocabularies["region_sizes"].sum())
+        total = int(region_vocabularies.region_sizes.sum())
         if features is not None and total != len(features.descriptors):
             raise InputError(None, "per-region vocabularies do not cover the map's descriptors")
 
@@ -485,6 +485,39 @@ def _assemble(path: Path, meta: dict[str, Any], a: dict[str, np.ndarray]) -> Top
         image_size=None if size is None else (int(size[0]), int(size[1])),
         sessions=tuple(dict(x) for x in meta.get("sessions") or ()),
     )
+
+
+# A map keeps the per-region vocabularies' one parameter, ``binary``, as the array
+# ``rv_binary`` beside their arrays (the layout of format 1), not in the manifest.
+
+
+def _rv_file_arrays(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The map file's ``rv_`` arrays of the vocabularies' state ``(meta, arrays)``."""
+    out = {f"rv_{k}": v for k, v in arrays.items()}
+    out["rv_binary"] = np.array(bool(meta["binary"]))
+    return out
+
+
+def _rv_state(stored: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The vocabularies' ``(meta, arrays)`` from a map file's ``rv_`` arrays (prefix removed).
+
+    ``stored`` holds arrays, or headers (before the data is read: the flag's dtype and shape
+    are checked, ``meta`` is then empty).
+    """
+    arrays = dict(stored)
+    flag = arrays.pop("binary", None)
+    if flag is None:
+        missing = [k for k in (*ARRAY_NAMES, "binary") if k not in stored]
+        raise InputError(None, f"no per-region vocabularies stored (missing {', '.join(missing)})")
+    try:
+        check_shape(flag, "binary", "bool")
+        if tuple(flag.shape) not in ((), (1,)):  # files hold (1,)
+            raise InputError(None, f"binary must be one value, got {flag.shape}")
+    except InputError as exc:
+        raise InputError(None, f"bad per-region vocabularies: {exc.problem}") from None
+    if not isinstance(flag, np.ndarray):
+        return {}, arrays
+    return {"binary": bool(flag.reshape(-1)[0])}, arrays
 
 
 def _check_signature_state(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:

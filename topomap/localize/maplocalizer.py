@@ -119,7 +119,7 @@ class MapLocalizer:
                     "region_vocabulary_alpha=0): BoW voting needs them; rebuild the map with "
                     "--region-vocabulary-alpha 0.3, or use --method feature",
                 )
-            self._localizer = RegionBowLocalizer.from_arrays(
+            self._localizer = RegionBowLocalizer.from_vocabularies(
                 topo.region_vocabularies,
                 min_confidence=min_confidence,
                 seed=seed,

@@ -486,8 +486,8 @@ class RegionBowLocalizer(_VotingLocalizer):
         self._check_bow_params()
         return self._use(vocabularies)
 
-    def to_arrays(self) -> dict[str, np.ndarray]:
-        """The learned vocabularies as plain arrays (:meth:`RegionVocabularies.to_arrays`)."""
+    def to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """The learned vocabularies' ``(meta, arrays)`` (:meth:`RegionVocabularies.to_arrays`)."""
         self._check_fitted()
         return self.vocabularies_.to_arrays()
 
@@ -497,22 +497,23 @@ class RegionBowLocalizer(_VotingLocalizer):
         RegionVocabularies.check_layout(arrays)
 
     @staticmethod
-    def check_arrays(arrays: Mapping[str, np.ndarray]) -> None:
+    def check_arrays(meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> None:
         """:meth:`RegionVocabularies.check_arrays`."""
-        RegionVocabularies.check_arrays(arrays)
+        RegionVocabularies.check_arrays(meta, arrays)
 
     @classmethod
-    def from_arrays(cls, arrays: Mapping[str, np.ndarray], **params: Any) -> RegionBowLocalizer:
+    def from_arrays(
+        cls, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray], **params: Any
+    ) -> RegionBowLocalizer:
         """A fitted localizer from :meth:`to_arrays` output; ``params`` go to ``__init__``.
 
         Raises
         ------
         InputError
-            When arrays are missing or inconsistent (e.g. a map stored without
-            per-region vocabularies; :meth:`RegionVocabularies.check_arrays` lists the
-            checks).
+            When ``meta`` or the arrays are missing or inconsistent
+            (:meth:`RegionVocabularies.check_arrays` lists the checks).
         """
         RegionVocabularies.check_layout(arrays)
         self = cls(**params)
         self._check_bow_params()
-        return self._use(RegionVocabularies.from_arrays(arrays))
+        return self._use(RegionVocabularies.from_arrays(meta, arrays))

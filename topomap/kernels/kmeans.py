@@ -520,26 +520,13 @@ def sorted_kmeans(
         rank = np.empty(len(x), np.intp)
         rank[order] = np.arange(len(x)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
         fit = np.flatnonzero(rank < sample)
-        centres = _sorted_fit(x[fit], group[fit], n_groups, k, binary, rng, n_iter, workers)[0]
+        centres = sorted_kmeans(
+            x[fit], group[fit], n_groups, k, binary, rng, n_iter, workers=workers
+        )[0]
         return centres, nearest_slots(x, group, centres, binary, workers=workers)
-    return _sorted_fit(x, group, n_groups, k, binary, rng, n_iter, workers)
-
-
-def _sorted_fit(
-    x: np.ndarray,
-    group: np.ndarray,
-    n_groups: int,
-    k: int,
-    binary: bool,
-    rng: np.random.Generator,
-    n_iter: int,
-    workers: int,
-) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`sorted_kmeans` on all of the rows given."""
     chosen, n_seeds = sorted_plusplus(x, group, n_groups, k, binary, rng)
     centres = x[chosen]  # (K, G, .)
     pad = np.arange(k)[:, None] >= n_seeds[None, :]
-    sizes = np.bincount(group, minlength=n_groups)
     ends = np.cumsum(sizes)
     starts = ends - sizes
     n_parts = min(n_groups, 2 * workers) if workers > 1 else 1

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from topomap.errors import InputError
 from topomap.io.outputs import write_output
+from topomap.io.tables import read_text_lines
 
 #: File suffixes read as images (lower case; matching is case-insensitive).
 IMAGE_SUFFIXES: frozenset[str] = frozenset(
@@ -51,18 +52,9 @@ def read_label_lines(path: Path, *, raw_names: bool = False) -> list[tuple[str, 
         Missing file, a line without a label, an empty file, or a frame listed twice.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "label file does not exist")
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(path, f"cannot read label file ({exc})") from None
     entries: list[tuple[str, str, int]] = []
     seen: dict[str, int] = {}
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
+    for line, lineno in read_text_lines(path, what="label file"):
         fields = line.rsplit(None, 1)
         if len(fields) != 2:
             raise InputError(path, f"line {lineno}: expected '<name> <label>', got {line!r}")

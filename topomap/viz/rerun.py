@@ -649,12 +649,12 @@ def _log_world(
 
 def _log_stage_series(rec: rr.RecordingStream, topo: TopoMap) -> None:
     for key, labels in stage_labels(topo).items():
-        rec.log(f"/labels/{key}", rr.SeriesLines(names=STAGES[key]), static=True)
-        rr.send_columns(
+        _send_series(
+            rec,
             f"/labels/{key}",
-            indexes=_frame_index(topo),
-            columns=rr.Scalars.columns(scalars=labels.astype(np.float64)),
-            recording=rec,
+            rr.SeriesLines(names=STAGES[key]),
+            _frame_index(topo),
+            labels.astype(np.float64),
         )
 
 
@@ -939,6 +939,20 @@ def _log_camera(rec: rr.RecordingStream, topo: TopoMap, seq: Sequence, every: in
     rec.reset_time()
 
 
+def _send_series(
+    rec: rr.RecordingStream,
+    path: str,
+    style: rr.SeriesLines | rr.SeriesPoints,
+    indexes: list[rr.TimeColumn],
+    scalars: np.ndarray,
+) -> None:
+    """A scalar time series at ``path``: its style once (static), then all its values."""
+    rec.log(path, style, static=True)
+    rr.send_columns(
+        path, indexes=indexes, columns=rr.Scalars.columns(scalars=scalars), recording=rec
+    )
+
+
 def _log_localization(
     rec: rr.RecordingStream,
     topo: TopoMap,
@@ -950,39 +964,27 @@ def _log_localization(
     idx = [rr.TimeColumn(QUERY_TIMELINE, sequence=np.arange(q))]
     if loc.timestamps is not None:
         idx.append(rr.TimeColumn("query_time", duration=loc.timestamps))
-    rec.log(
+    _send_series(
+        rec,
         "/localization/region/predicted",
         rr.SeriesPoints(names="predicted", colors=[[214, 39, 40]], markers="circle"),
-        static=True,
-    )
-    rr.send_columns(
-        "/localization/region/predicted",
-        indexes=idx,
-        columns=rr.Scalars.columns(scalars=_gaps(loc.predicted)),
-        recording=rec,
+        idx,
+        _gaps(loc.predicted),
     )
     if loc.true is not None:
-        rec.log(
+        _send_series(
+            rec,
             "/localization/region/true",
             rr.SeriesLines(names="true", colors=[[40, 40, 40]]),
-            static=True,
+            idx,
+            _gaps(loc.true),
         )
-        rr.send_columns(
-            "/localization/region/true",
-            indexes=idx,
-            columns=rr.Scalars.columns(scalars=_gaps(loc.true)),
-            recording=rec,
-        )
-    rec.log(
+    _send_series(
+        rec,
         "/localization/confidence",
         rr.SeriesLines(names="confidence", colors=[[31, 119, 180]]),
-        static=True,
-    )
-    rr.send_columns(
-        "/localization/confidence",
-        indexes=idx,
-        columns=rr.Scalars.columns(scalars=loc.confidence),
-        recording=rec,
+        idx,
+        loc.confidence,
     )
     rr.send_columns(
         "/localization/frame",

@@ -18,6 +18,7 @@ from topomap.io.formats.common import (
     read_located,
 )
 from topomap.io.labels import frame_name, read_label_lines
+from topomap.io.tables import first_text_line
 from topomap.types import Sequence
 
 _FLOAT = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
@@ -44,16 +45,11 @@ def parse_cold_name(name: str) -> tuple[float, float, float, float] | None:
 
 
 def looks_like_cold_list(path: Path) -> bool:
-    try:
-        with path.open(encoding="utf-8-sig") as fh:
-            for raw in fh:
-                line = raw.strip()
-                if line and not line.startswith("#"):
-                    fields = line.rsplit(None, 1)
-                    return len(fields) == 2 and parse_cold_name(fields[0]) is not None
-    except (OSError, UnicodeDecodeError):
+    line = first_text_line(path)
+    if line is None:
         return False
-    return False
+    fields = line.rsplit(None, 1)
+    return len(fields) == 2 and parse_cold_name(fields[0]) is not None
 
 
 def read_cold_folder(

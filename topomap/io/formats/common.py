@@ -7,7 +7,6 @@ format found (image paths, times, poses), with the sidecars of the sequence fold
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -23,6 +22,7 @@ from topomap.errors import InputError
 from topomap.io.images import cv_path, imdecode
 from topomap.io.labels import IMAGE_SUFFIXES, frame_name, labels_for
 from topomap.io.poses import associate
+from topomap.io.tables import first_text_line, read_json_object, read_text_lines
 from topomap.types import Sequence
 
 # Sub-folders that hold the frames in common layouts, in order of preference: topomap, KITTI
@@ -425,12 +425,7 @@ def _readable_image(path: Path) -> bool:
 
 
 def read_classes(path: Path) -> dict[int, str]:
-    try:
-        raw = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(path, f"not valid JSON ({exc})") from None
-    if not isinstance(raw, dict):
-        raise InputError(path, 'must be a JSON object {"<id>": "<class name>"}')
+    raw = read_json_object(path, expected='a JSON object {"<id>": "<class name>"}')
     classes: dict[int, str] = {}
     for key, value in raw.items():
         try:
@@ -504,18 +499,7 @@ def planar(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def data_lines(path: Path) -> list[tuple[list[str], int]]:
     """Whitespace- or comma-separated fields of every non-blank, non-``#`` line."""
-    if not path.is_file():
-        raise InputError(path, "file does not exist")
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(path, f"cannot read ({exc})") from None
-    out = []
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        line = raw.strip()
-        if line and not line.startswith("#"):
-            out.append((line.replace(",", " ").split(), lineno))
-    return out
+    return [(line.replace(",", " ").split(), n) for line, n in read_text_lines(path, what="file")]
 
 
 def numeric_rows(path: Path, width: int, what: str) -> tuple[np.ndarray, list[int]]:
@@ -534,17 +518,12 @@ def numeric_rows(path: Path, width: int, what: str) -> tuple[np.ndarray, list[in
 
 def first_row_width(path: Path) -> int | None:
     """Field count of the first data line when it is all numbers, else None (cheap sniff)."""
-    try:
-        with path.open(encoding="utf-8-sig") as fh:
-            for raw in fh:
-                line = raw.strip()
-                if line and not line.startswith("#"):
-                    fields = line.replace(",", " ").split()
-                    try:
-                        [float(f) for f in fields]
-                    except ValueError:
-                        return None
-                    return len(fields)
-    except (OSError, UnicodeDecodeError):
+    line = first_text_line(path)
+    if line is None:
         return None
-    return None
+    fields = line.replace(",", " ").split()
+    try:
+        [float(f) for f in fields]
+    except ValueError:
+        return None
+    return len(fields)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -19,18 +18,14 @@ from topomap.io.formats.csv_poses import (
     poses_by_name,
     read_pose_csv,
 )
+from topomap.io.tables import read_json_object
 from topomap.types import Sequence
 
 
 def _read_manifest(path: Path) -> dict:
     if not path.is_file():
         return {}
-    try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(path, f"not valid JSON ({exc})") from None
-    if not isinstance(meta, dict):
-        raise InputError(path, "must be a JSON object")
+    meta = read_json_object(path)
     if meta.get("format", "topomap-sequence") != "topomap-sequence":
         raise InputError(path, f"format is {meta['format']!r}, expected 'topomap-sequence'")
     version = meta.get("version", 1)

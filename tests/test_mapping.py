@@ -13,6 +13,7 @@ from topomap.evaluation import clustering_report
 from topomap.io.mapfile import save_map
 from topomap.io.sequences import read_sequence
 from topomap.mapping import PRESETS, MapConfig, build_map, region_transitions
+from topomap.temporal import delay_switches
 
 
 def _join(communities, pieces, piece_groups):
@@ -205,3 +206,27 @@ def test_integral_floats_from_json_become_ints():
     c = MapConfig(context=2.0, vocabulary_node_sample=10.0)
     assert type(c.context) is int and type(c.vocabulary_node_sample) is int
     assert c == MapConfig(context=2, vocabulary_node_sample=10)
+
+
+def test_camera_lead_and_back_merge_ties_are_config_fields():
+    # a map written before these fields existed ran neither: no lead, ties "any"
+    old = MapConfig().to_dict()
+    del old["lead"], old["back_merge_ties"]
+    restored = MapConfig.from_dict(old)
+    assert restored.lead == 0.0 and restored.back_merge_ties == "any"
+    assert MapConfig.from_dict(MapConfig().to_dict()) == MapConfig()
+    assert MapConfig().lead == 0.7 and PRESETS["paper"].lead == 0.0
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(InputError, match="lead"):
+            MapConfig(lead=bad)
+    with pytest.raises(InputError, match="back_merge_ties"):
+        MapConfig(back_merge_ties="most")
+
+
+def test_camera_lead_moves_the_community_switches(small_world):
+    """With a lead the refined communities switch later along the path, never earlier."""
+    seq = read_sequence(small_world)
+    none = build_map(seq, MapConfig(levels=3, lead=0.0, boundary=0.0), quiet=True)
+    lead = build_map(seq, MapConfig(levels=3, lead=1.0, boundary=0.0), quiet=True)
+    expected = delay_switches(none.communities, np.asarray(seq.positions), lead=1.0)
+    np.testing.assert_array_equal(lead.communities, expected)

@@ -494,6 +494,28 @@ def test_back_merge_share_properties(c: list[int], seed: int, share: float) -> N
     for k in np.unique(g):
         assert np.unique(r[np.isin(p, np.flatnonzero(g == k))]).size == 1
     assert len({(a, b) for a, b in zip(union.tolist(), r.tolist(), strict=True)}) == r.max() + 1
+    # tying groups to their largest community only refines "any" in turn
+    largest = back_merge(comm, p, g, share=share, ties="largest")
+    for k in np.unique(g):
+        assert np.unique(largest[np.isin(p, np.flatnonzero(g == k))]).size == 1
+    pairs = {(a, b) for a, b in zip(r.tolist(), largest.tolist(), strict=True)}
+    assert len(pairs) == largest.max() + 1
+
+
+def test_back_merge_largest_ties_keep_a_split_room_out_of_the_corridor() -> None:
+    # corridor = community 0 / group 0 (10 frames); room = group 1, its first 3 frames in the
+    # corridor's community, 5 in the offices' community 1; another office = group 2 (4 frames,
+    # community 1). "any": the room ties to both communities and joins everything; "largest":
+    # the room ties to community 1 only, and the corridor stays alone.
+    c = np.repeat([0, 0, 1, 1], [10, 3, 5, 4])
+    p = np.repeat([0, 1, 2, 3], [10, 3, 5, 4])
+    g = np.array([0, 1, 1, 2])
+    assert back_merge(c, p, g, share=0.25).tolist() == [0] * 22
+    assert back_merge(c, p, g, share=0.25, ties="largest").tolist() == [0] * 10 + [1] * 12
+    # share 0 is the union whatever the ties
+    assert back_merge(c, p, g, ties="largest").tolist() == [0] * 22
+    with pytest.raises(InputError, match="ties"):
+        back_merge(c, p, g, share=0.25, ties="most")
 
 
 # ------------------------------------------------------------- path gap (odometry drift)

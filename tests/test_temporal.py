@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from topomap.errors import InputError
-from topomap.temporal import refine_boundaries, temporal_split
+from topomap.temporal import delay_switches, refine_boundaries, temporal_split
 
 
 def test_paper_example() -> None:
@@ -190,3 +190,62 @@ def test_refine_later_passes_absorb_remnants() -> None:
     assert 0 < left.size < (c == 1).sum() and left.min() > 3.5 and left.max() < 6.5
     absorbed = refine_boundaries(c, positions, distance=1.25, passes=3)
     np.testing.assert_array_equal(absorbed, np.zeros(202))
+
+
+def test_delay_moves_early_switches_onto_the_door() -> None:
+    x, positions, truth = _in_and_out()
+    # Louvain switched 1 m early both ways (room seen from x = 4, corridor from x = 5.5)
+    louvain = np.r_[x[:21] >= 4, x[21:] >= 6].astype(np.int64)
+    np.testing.assert_array_equal(delay_switches(louvain, positions, lead=1.0), truth)
+    # half the lead: the switches move half way
+    half = delay_switches(louvain, positions, lead=0.5)
+    assert float(x[:21][half[:21] == 1].min()) == 4.5
+    assert float(x[21:][half[21:] == 1].min()) == 5.5
+
+
+def test_delay_keeps_the_community_while_turning_on_the_spot() -> None:
+    # the robot stops at x = 2 and turns (no path), Louvain switching while it turns; the turn
+    # keeps the community it arrived with, the first frames driven on after it take the new one
+    positions = np.column_stack([np.r_[0.0, 1, 2, 2, 2, 2, 3, 4], np.zeros(8)])
+    c = np.array([0, 0, 0, 0, 1, 1, 1, 1])
+    out = delay_switches(c, positions, lead=0.5)
+    np.testing.assert_array_equal(out, [0, 0, 0, 0, 0, 0, 1, 1])
+    np.testing.assert_array_equal(delay_switches(c, positions, lead=0.0), c)
+
+
+@pytest.mark.parametrize(
+    ("communities", "positions", "lead", "match"),
+    [
+        (np.zeros(3, int), np.zeros((4, 2)), 1.0, "positions must be"),
+        (np.zeros(3), np.zeros((3, 2)), 1.0, "integer"),
+        (np.zeros(3, int), np.array([[0, 0], [np.inf, 0], [1, 0]]), 1.0, "NaN"),
+        (np.zeros(3, int), np.zeros((3, 2)), -0.5, "lead"),
+        (np.zeros(3, int), np.zeros((3, 2)), float("nan"), "lead"),
+    ],
+)
+def test_delay_bad_input(communities, positions, lead, match) -> None:
+    with pytest.raises(InputError, match=match):
+        delay_switches(communities, positions, lead=lead)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    c=arrays(np.int64, st.integers(1, 80), elements=st.integers(0, 4)),
+    seed=st.integers(0, 2**16),
+    lead=st.floats(0.0, 3.0),
+)
+def test_delay_properties(c: np.ndarray, seed: int, lead: float) -> None:
+    rng = np.random.default_rng(seed)
+    positions = np.cumsum(rng.normal(0, 0.3, (c.size, 2)), axis=0)
+    out = delay_switches(c, positions, lead=lead)
+    assert out.shape == c.shape and out.dtype == np.int64
+    # every frame takes the community of a frame at most `lead` metres of path behind it
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(positions, axis=0), axis=1))]
+    assert set(out.tolist()) <= set(c.tolist()) and out[0] == c[0]
+    # a frame whose last `lead` metres of path lie in one community keeps it
+    for t in range(c.size):
+        behind = np.flatnonzero((s >= s[t] - lead) & (np.arange(c.size) <= t))
+        if np.all(c[behind] == c[t]):
+            assert out[t] == c[t]
+    # the number of switches never grows
+    assert np.count_nonzero(out[1:] != out[:-1]) <= np.count_nonzero(c[1:] != c[:-1])

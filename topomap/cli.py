@@ -41,6 +41,8 @@ _CONFIG_HELP = {
     "before the similarity (0 = paper)",
     "boundary": "metres of path around each community switch whose frames take the community "
     "of the nearest settled frame by odometry (0 = paper)",
+    "lead": "metres of path by which each community switch is first moved later: a forward "
+    "camera sees the next place before the robot crosses into it (0 = paper; 0 for panoramas)",
     "backend": "community backend: leiden, igraph, python-louvain, networkx, dense",
     "resolution": "Louvain resolution gamma",
     "temporal_tolerance": "interruptions of at most this many frames do not split a community",
@@ -50,6 +52,8 @@ _CONFIG_HELP = {
     "merge_distance": "distance cut in metres for --merge distance",
     "back_merge_share": "back-merge joins a community and a merge group only where they share "
     "at least this fraction of either (0 = the paper's plain union)",
+    "back_merge_ties": "any: a merge group ties to every community holding back_merge_share "
+    "of it; largest: to its largest community only",
     "region_vocabulary_alpha": "alpha of the per-region vocabularies k = alpha*N (0: none)",
     "keep_features": "store map features (feature-voting localization needs them)",
     "signature": "node descriptor: tfidf-bow or any registered signature",
@@ -129,10 +133,15 @@ def deprecated_alias(
 def _add_config_options(p: argparse.ArgumentParser) -> None:
     """One option per :class:`~topomap.mapping.MapConfig` field, its default the field's."""
     from topomap.mapping import MERGE_METHODS, PRESETS, MapConfig
-    from topomap.merge import LINKAGES
+    from topomap.merge import BACK_MERGE_TIES, LINKAGES
 
     # enumerated options (registries' names are checked when used: their error lists them)
-    choices = {"graph": ("knn", "dense"), "merge": MERGE_METHODS, "linkage": LINKAGES}
+    choices = {
+        "graph": ("knn", "dense"),
+        "merge": MERGE_METHODS,
+        "linkage": LINKAGES,
+        "back_merge_ties": BACK_MERGE_TIES,
+    }
 
     p.add_argument(
         "--preset", choices=sorted(PRESETS), default="default", help="start from a named preset"

@@ -19,7 +19,14 @@ import scipy.sparse as sp
 from topomap.communities import consensus_communities
 from topomap.errors import InputError, TopomapWarning
 from topomap.features import MAX_FEATURES, FeatureConfig, extract_features
-from topomap.merge import ROBUST_CONTACT, ROBUST_SHARE, back_merge, merge_pieces, split_regions
+from topomap.merge import (
+    BACK_MERGE_TIES,
+    ROBUST_CONTACT,
+    ROBUST_SHARE,
+    back_merge,
+    merge_pieces,
+    split_regions,
+)
 from topomap.region_vocabularies import fit_region_vocabularies
 from topomap.signatures import FrameData, create_signature
 from topomap.signatures.bow import TfidfBowSignature
@@ -30,7 +37,7 @@ from topomap.similarity import (
     positive_weights,
     temporal_context,
 )
-from topomap.temporal import refine_boundaries, temporal_split
+from topomap.temporal import delay_switches, refine_boundaries, temporal_split
 from topomap.timing import StageTimer, peak_rss_bytes
 from topomap.types import FeatureSet, Sequence, TopoMap
 from topomap.vocabulary import VocabularyTree
@@ -106,7 +113,17 @@ class MapConfig:
         Door-passage refinement (not in the paper; 0 = paper), metres of travelled path:
         frames this close to a community switch take the community of the nearest settled
         frame in odometry (``topomap.temporal.refine_boundaries``), so pieces stop straddling
-        doors. Needs poses; skipped with ``merge="none"``. Default 1.25.
+        doors. Needs poses; skipped with ``merge="none"``. Default 0.75 after the camera
+        ``lead`` (chosen with it on world seeds 0-39: lead 0.6 / 0.7 / 0.8 x boundary 0.5 /
+        0.75 / 1.0 gave mean ARI 0.831-0.854, best at 0.7 / 0.75 with the 10th percentile
+        0.701; without the lead 1.25 stays best).
+    lead : float
+        Camera lead (not in the paper; 0 = paper), metres of travelled path: every community
+        switch is first moved this far along the path (``topomap.temporal.delay_switches``),
+        because a camera looking ahead sees the next place before the robot crosses into it;
+        the boundary refinement then settles the rest. Needs poses; skipped with
+        ``merge="none"``. Default 0.7, the median lead of the Louvain switches measured on the
+        training buildings (world seeds 0-39); 0 for panoramic cameras.
     temporal_tolerance : int
         Interruptions of at most this many frames do not split a community (§5; 0 = paper).
     merge : str
@@ -125,6 +142,11 @@ class MapConfig:
         cannot join two rooms (``topomap.merge.back_merge``). Default 0.25
         (:data:`topomap.merge.ROBUST_SHARE`, chosen on random buildings); 0 is the paper's
         union of "same group" and "same community" (the ``paper`` preset).
+    back_merge_ties : str
+        ``any`` (default): a group ties to every community holding ``back_merge_share`` of
+        its frames, so a group split between two communities bridges them; ``largest``: to
+        the community holding most of its frames only, which keeps rooms apart but can cut a
+        corridor by direction of travel (``topomap.merge.back_merge`` has the figures).
     region_contact : float
         Metres: after the back-merge, a region is split into the parts whose frames neither
         come this close nor follow each other in time (``topomap.merge.split_regions``):
@@ -167,13 +189,15 @@ class MapConfig:
     context: int = 2
     backend: str = "leiden"
     resolution: float = 0.2
-    boundary: float = 1.25
+    boundary: float = 0.75
+    lead: float = 0.7
     temporal_tolerance: int = 0
     merge: str = "robust"
     threshold: float = 0.78
     linkage: str = "single"
     merge_distance: float = 2.0
     back_merge_share: float = ROBUST_SHARE
+    back_merge_ties: str = "any"
     region_contact: float = ROBUST_CONTACT
     region_vocabulary_alpha: float = 0.3
     keep_features: bool = True
@@ -202,6 +226,13 @@ class MapConfig:
         object.__setattr__(self, "context", int(self.context))  # 2.0 from JSON -> 2
         if not (np.isfinite(self.boundary) and self.boundary >= 0):
             raise InputError(None, f"boundary must be >= 0 metres, got {self.boundary}")
+        if not (np.isfinite(self.lead) and self.lead >= 0):
+            raise InputError(None, f"lead must be >= 0 metres, got {self.lead}")
+        if self.back_merge_ties not in BACK_MERGE_TIES:
+            raise InputError(
+                None,
+                f"back_merge_ties must be one of {BACK_MERGE_TIES}, got {self.back_merge_ties!r}",
+            )
         n = self.vocabulary_node_sample
         if not _whole(n) or n < 0 or 0 < n < self.branching:
             raise InputError(
@@ -241,6 +272,8 @@ class MapConfig:
         d.setdefault("community_signature", "")
         d.setdefault("consensus", 1)
         d.setdefault("region_contact", 0.0)
+        d.setdefault("lead", 0.0)
+        d.setdefault("back_merge_ties", "any")
         if "signature_params" in d:
             d["signature_params"] = tuple(tuple(p) for p in d["signature_params"])
         return cls(**d)
@@ -261,6 +294,7 @@ PRESETS: dict[str, MapConfig] = {
         backend="python-louvain",
         context=0,
         boundary=0.0,
+        lead=0.0,
         merge="paper",
         threshold=0.78,
         back_merge_share=0.0,
@@ -537,8 +571,11 @@ def build_map_timed(
         runs=config.consensus,
     )
     communities = comm.labels
-    if config.boundary > 0 and config.merge != "none" and seq.positions is not None:
-        communities = refine_boundaries(communities, seq.positions, distance=config.boundary)
+    if config.merge != "none" and seq.positions is not None:
+        if config.lead > 0:  # the camera sees the next place before the robot crosses
+            communities = delay_switches(communities, seq.positions, lead=config.lead)
+        if config.boundary > 0:
+            communities = refine_boundaries(communities, seq.positions, distance=config.boundary)
     lap("communities")
     pieces = temporal_split(communities, tolerance=config.temporal_tolerance)
     lap("temporal")
@@ -556,7 +593,13 @@ def build_map_timed(
             similarity=similarity,
         )
         piece_groups = np.asarray(merged.groups, dtype=np.int64)
-    regions = back_merge(communities, pieces, piece_groups, share=config.back_merge_share)
+    regions = back_merge(
+        communities,
+        pieces,
+        piece_groups,
+        share=config.back_merge_share,
+        ties=config.back_merge_ties,
+    )
     if config.merge == "robust" and config.region_contact > 0:
         assert seq.positions is not None
         # rooms that share a community only because they look alike come apart again

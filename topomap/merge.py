@@ -48,6 +48,7 @@ from topomap.communities import renumber
 from topomap.errors import InputError
 
 __all__ = [
+    "BACK_MERGE_TIES",
     "LINKAGES",
     "MERGE_METHODS",
     "ROBUST_CONTACT",
@@ -120,6 +121,7 @@ ROBUST_DEFAULTS: dict[str, float] = {
 }
 
 MERGE_METHODS = ("robust", "paper", "distance")
+BACK_MERGE_TIES = ("largest", "any")
 LINKAGES = ("single", "complete", "average", "weighted", "centroid", "median", "ward")
 # Stand-in for "never link" in a dissimilarity handed to scipy, which wants finite values.
 _FAR = 1e9
@@ -833,6 +835,7 @@ def back_merge(
     groups: np.ndarray,
     *,
     share: float = 0.0,
+    ties: str = "any",
 ) -> np.ndarray:
     """Final regions: pieces join when in one agglomerative group or one Louvain community.
 
@@ -857,6 +860,20 @@ def back_merge(
         of the community--group graph with those edges; every piece goes with its group, so
         "same group => same region" still holds, "same community => same region" only for
         edges kept. See Notes.
+    ties : {"any", "largest"}, default "any"
+        With ``share`` > 0, which communities a group ties to from its own side: ``"any"``
+        every community holding at least ``share`` of the group's frames, ``"largest"`` only
+        the community holding most of them (if at least ``share``). A community still ties to
+        every group holding at least ``share`` of the community. Under ``"any"`` a group that
+        is half one community and half another (a room whose frames Louvain gave partly to
+        the corridor's community) bridges the two communities and every place of both; under
+        ``"largest"`` it joins one side only, but a corridor cut by the merge into several
+        groups, each half one direction's community and half the other's, may then come
+        apart into one region per direction. Measured: random buildings (world seeds 0-39,
+        default build with ``"largest"``) mean ARI 0.834 -> 0.854, 10th percentile 0.566 ->
+        0.701; COLD with 5 % of frames in wrong runs (``benchmarks/bench_cold_merge.py``)
+        saarbruecken 1 / 2 fall from 0.92 / 0.97 to 0.33 / 0.74, so ``"any"`` stays the
+        default.
 
     Returns
     -------
@@ -900,6 +917,20 @@ def back_merge(
     [0, 0, 0, 0, 0, 0, 0, 0]
     >>> back_merge(communities, pieces, groups, share=0.3).tolist()
     [0, 0, 0, 0, 1, 1, 1, 1]
+
+    A room (group 1) whose first frames Louvain gave to the corridor's community 0: with
+    ``ties="any"`` it ties the corridor to the offices' community 1, with ``"largest"`` only
+    to community 1:
+
+    >>> communities = np.repeat([0, 0, 1, 1], [10, 3, 5, 4])
+    >>> pieces = np.repeat([0, 1, 2, 3], [10, 3, 5, 4])
+    >>> groups = np.array([0, 1, 1, 2])
+    >>> np.unique(back_merge(communities, pieces, groups, share=0.25)).tolist()
+    [0]
+    >>> back_merge(communities, pieces, groups, share=0.25, ties="largest").tolist() == (
+    ...     [0] * 10 + [1] * 12
+    ... )
+    True
     """
     c = as_labels(communities, "communities")
     p, n_pieces = _check_pieces(pieces)
@@ -908,6 +939,8 @@ def back_merge(
     g = as_labels(groups, "groups", n_pieces)
     if not (np.isfinite(share) and 0.0 <= share <= 1.0):
         raise InputError(None, f"share must be in [0, 1], got {share}")
+    if ties not in BACK_MERGE_TIES:
+        raise InputError(None, f"ties must be one of {BACK_MERGE_TIES}, got {ties!r}")
     if n_pieces == 0:
         return np.zeros(0, dtype=np.int64)
 
@@ -938,7 +971,10 @@ def back_merge(
         overlap = coo_matrix((frames, (ci, gi)), shape=(n_c, n_g)).toarray()
         of_comm = overlap.sum(axis=1, keepdims=True)
         of_group = overlap.sum(axis=0, keepdims=True)
-        keep = (overlap > 0) & ((overlap >= share * of_comm) | (overlap >= share * of_group))
+        of_group_side = overlap >= share * of_group
+        if ties == "largest":  # a group ties to its largest community only
+            of_group_side &= overlap == overlap.max(axis=0, keepdims=True)
+        keep = (overlap > 0) & ((overlap >= share * of_comm) | of_group_side)
         kc, kg = np.nonzero(keep)
         rows = np.r_[np.arange(n_pieces), n_pieces + kg]
         cols = np.r_[n_pieces + gi, n_pieces + n_g + kc]

@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 
 from topomap.errors import InputError
 
-__all__ = ["refine_boundaries", "temporal_split"]
+__all__ = ["delay_switches", "refine_boundaries", "temporal_split"]
 
 
 def temporal_split(communities: np.ndarray, *, tolerance: int = 0) -> np.ndarray:
@@ -84,6 +84,80 @@ def temporal_split(communities: np.ndarray, *, tolerance: int = 0) -> np.ndarray
     return pieces
 
 
+def delay_switches(
+    communities: np.ndarray, positions: np.ndarray, *, lead: float = 0.7
+) -> np.ndarray:
+    """Move every community switch ``lead`` metres of path later: the camera sees ahead.
+
+    A camera looking forward sees the next place before the robot reaches it: approaching a
+    door it already sees the room, leaving the room it already sees the corridor. Louvain
+    follows the appearance, so its switches lead the door crossings. Each frame takes the
+    community of the frame ``lead`` metres of travelled path before it (the first frame at or
+    beyond that point), which moves every switch forward by ``lead`` along the path and
+    leaves frames that turn on the spot with the community they had when they got there.
+    Not in the paper (``lead=0`` returns ``communities`` unchanged); with
+    :func:`refine_boundaries` after it the switches land on the crossings.
+
+    On random buildings (world seeds 0-39, 1600 frames, 60-degree camera, default build) the
+    raw Louvain switches within 3 m of a place change lead it by a median 0.69 m (10th-90th
+    percentile 0.22-1.10 m; 90 % of switches lead, 8 % lag), which gives the default 0.7 m. A
+    panorama sees behind as well as ahead: use 0 there.
+
+    Parameters
+    ----------
+    communities : (N,) integer array
+        Louvain community of each frame, in sequence order.
+    positions : (N, 2) or (N, 3) float
+        Odometry positions in metres.
+    lead : float, default 0.7
+        Metres of travelled path by which appearance leads the crossing.
+
+    Returns
+    -------
+    communities : (N,) int64
+        The delayed communities (a subset of the input ids).
+
+    Raises
+    ------
+    InputError
+        Shape mismatches, non-finite positions, negative ``lead``.
+
+    Examples
+    --------
+    A corridor (x < 5) and a room beyond a door at x = 5, 0.5 m steps; Louvain switched 1 m
+    early (at x = 4):
+
+    >>> import numpy as np
+    >>> x = np.linspace(0, 10, 21)
+    >>> positions = np.column_stack([x, np.zeros(21)])
+    >>> delayed = delay_switches((x >= 4).astype(int), positions, lead=1.0)
+    >>> float(x[delayed == 1].min())
+    5.0
+    """
+    c, x = _check_labels_positions(communities, positions)
+    if not (np.isfinite(lead) and lead >= 0):
+        raise InputError(None, f"lead must be a finite number >= 0 metres, got {lead}")
+    if lead == 0 or c.size < 2:
+        return c
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))]
+    return c[np.searchsorted(s, s - lead, side="left")]
+
+
+def _check_labels_positions(
+    communities: np.ndarray, positions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) int64 communities and (N, 2|3) finite float64 positions, or InputError."""
+    c = np.asarray(communities)
+    if c.ndim != 1 or (c.size and not np.issubdtype(c.dtype, np.integer)):
+        raise InputError(None, f"communities must be a 1-D integer array, got {c.dtype} {c.shape}")
+    x = np.asarray(positions, dtype=np.float64)
+    if x.ndim != 2 or x.shape[0] != c.size or x.shape[1] not in (2, 3):
+        raise InputError(None, f"positions must be (N, 2|3) with N = {c.size}, got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise InputError(None, "positions hold NaN or inf values")
+    return c.astype(np.int64), x
+
+
 def refine_boundaries(
     communities: np.ndarray, positions: np.ndarray, *, distance: float = 1.25, passes: int = 1
 ) -> np.ndarray:
@@ -138,19 +212,11 @@ def refine_boundaries(
     >>> float(x[:21][refined[:21] == 1].min()), float(x[21:][refined[21:] == 1].min())
     (5.0, 5.5)
     """
-    c = np.asarray(communities)
-    if c.ndim != 1 or (c.size and not np.issubdtype(c.dtype, np.integer)):
-        raise InputError(None, f"communities must be a 1-D integer array, got {c.dtype} {c.shape}")
-    x = np.asarray(positions, dtype=np.float64)
-    if x.ndim != 2 or x.shape[0] != c.size or x.shape[1] not in (2, 3):
-        raise InputError(None, f"positions must be (N, 2|3) with N = {c.size}, got {x.shape}")
-    if not np.all(np.isfinite(x)):
-        raise InputError(None, "positions hold NaN or inf values")
+    c, x = _check_labels_positions(communities, positions)
     if not (np.isfinite(distance) and distance >= 0):
         raise InputError(None, f"distance must be a finite number >= 0 metres, got {distance}")
     if isinstance(passes, bool) or not isinstance(passes, (int, np.integer)) or passes < 1:
         raise InputError(None, f"passes must be an integer >= 1, got {passes!r}")
-    c = c.astype(np.int64)
     if distance == 0 or c.size < 2:
         return c
     # travelled path length at each frame

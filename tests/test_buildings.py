@@ -319,9 +319,9 @@ def test_freiburg_building_unchanged(tmp_path) -> None:
 def test_random_buildings_end_to_end(tmp_path, world_seed, floor) -> None:
     """Two procedural buildings, simulated at 800 frames and mapped with the defaults.
 
-    Measured: world 3 (loop corridor, 6 places) ARI 0.839, 6 regions (multilevel Louvain:
-    0.819, 5 regions); world 5 (T corridor, 5 places) ARI 0.759, 3 regions (a room behind
-    another shares its region). The floors leave a margin of about 0.05 for float
+    Measured: world 3 (loop corridor, 6 places) ARI 0.901, 5 regions (without the camera
+    lead: 0.839, 6 regions); world 5 (T corridor, 5 places) ARI 0.759, 3 regions (a room
+    behind another shares its region). The floors leave a margin of about 0.05 for float
     differences between machines.
     """
     from topomap.evaluation import clustering_report

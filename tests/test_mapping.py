@@ -144,9 +144,9 @@ def test_default_world_end_to_end(tmp_path):
 
     Targets: ARI >= 0.8, mean mis-clustered <= 10 %, no place above 25 %. Measured on this
     world (colour-histogram communities on a 50-nearest-neighbour graph, consensus of 8
-    Leiden runs, boundary refinement, robust merge, back-merge share 0.25, region split):
-    ARI 0.923, mean mis-clustered 0.9 %, worst place 3.2 %, 6 regions for 7 places (with
-    multilevel Louvain 0.932). The ARI guard leaves a
+    Leiden runs, camera lead and boundary refinement, robust merge, back-merge share 0.25,
+    region split): ARI 0.927, mean mis-clustered 0.8 %, worst place 3.0 %, 6 regions for 7
+    places (without the camera lead 0.923). The ARI guard leaves a
     margin for float differences between machines.
     """
     from topomap.sim import simulate

@@ -20,8 +20,10 @@ import time
 import traceback
 import warnings
 from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -327,6 +329,29 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _engine(args: argparse.Namespace) -> AbstractContextManager[Any]:
+    """The Dask engine of ``--workers N`` / ``--scheduler ADDRESS`` (None without them)."""
+    workers, scheduler = getattr(args, "workers", None), getattr(args, "scheduler", None)
+    if workers is not None and scheduler is not None:
+        raise UsageError("give --workers (a local cluster) or --scheduler (a running one)")
+    if workers is None and scheduler is None:
+        return nullcontext(None)
+    from topomap.engine import dask_engine
+
+    return dask_engine(workers=workers, scheduler=scheduler)
+
+
+def _workers(text: str) -> int:
+    """``--workers``: a whole number >= 1 (argparse turns the error into a usage error)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a whole number >= 1 expected, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"a whole number >= 1 expected, got {n}")
+    return n
+
+
 def cmd_build(args: argparse.Namespace) -> int:
     from topomap.io.configfile import config_to_json, config_to_toml
     from topomap.io.mapfile import save_map
@@ -349,9 +374,15 @@ def cmd_build(args: argparse.Namespace) -> int:
         from topomap.io.mapfile import read_vocabulary
 
         vocabulary = read_vocabulary(args.vocabulary)
-    res = build_map_timed(
-        seq, config, cache_dir=_cache_dir(args), vocabulary=vocabulary, quiet=args.quiet
-    )
+    with _engine(args) as engine:
+        res = build_map_timed(
+            seq,
+            config,
+            cache_dir=_cache_dir(args),
+            vocabulary=vocabulary,
+            quiet=args.quiet,
+            engine=engine,
+        )
     save_map(res.map, args.output)
     if args.timings is not None:
         from topomap.io.outputs import write_output
@@ -704,7 +735,8 @@ EXAMPLES = {
     "  topomap build out/world --print-config > run.toml   # edit, then:\n"
     "  topomap build out/world --config run.toml -o out/world.topomap\n"
     "  topomap build run1.bag --image-topic /camera/image_raw --time-offset -0.03 "
-    "-o run1.topomap",
+    "-o run1.topomap\n"
+    "  topomap build out/world --workers 2 -o out/world.topomap   # on a local Dask cluster",
     "inspect": "topomap inspect run1.bag",
     "evaluate": "topomap evaluate out/world.topomap --labels out/world/labels.txt",
     "export": "topomap export out/world.topomap --format graphml -o out/world.graphml",
@@ -826,6 +858,20 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="use this trained vocabulary tree (a vocabulary file or a map) instead of "
         "training one: the same words and IDF",
+    )
+    b.add_argument(
+        "--workers",
+        type=_workers,
+        metavar="N",
+        help="build on a local Dask cluster of N single-threaded worker processes (features, "
+        "the vocabulary descent and the per-region vocabularies; the same map bytes); needs "
+        "dask[distributed]",
+    )
+    b.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="build on the running Dask cluster of this scheduler (e.g. tcp://10.0.0.5:8786); "
+        "its workers need this topomap version and the image paths",
     )
     add_reader_options(b)
     _add_config_options(b)

@@ -24,6 +24,11 @@ class InputError(TopomapError, ValueError):
         self.problem = problem
         super().__init__(problem if path is None else f"{path}: {problem}")
 
+    def __reduce__(self) -> tuple:
+        # rebuilt from (path, problem), so the error crosses process boundaries intact (a
+        # worker process of a distributed build raises it, the client re-raises it)
+        return (type(self), (self.path, self.problem))
+
 
 class UsageError(TopomapError, ValueError):
     """Options of a command that do not go together (the CLI exits with status 2, as argparse).

@@ -29,10 +29,11 @@ from typing import Protocol
 import cv2
 import numpy as np
 
+from topomap.engine import Engine
 from topomap.errors import InputError, TopomapWarning
 from topomap.io.featurecache import default_cache_dir as default_cache_dir  # re-exported
 from topomap.io.featurecache import load_feature_chunk, save_feature_chunk
-from topomap.io.frames import frame_source
+from topomap.io.frames import ImageFiles, VideoFrames
 from topomap.progress import progress
 from topomap.registry import Registry
 from topomap.types import FeatureSet, Sequence
@@ -378,6 +379,102 @@ def _check_size(image: np.ndarray, where: Path | None = None, frame: str = "") -
         )
 
 
+@dataclass(frozen=True)
+class FrameRange:
+    """Where frames ``start .. stop - 1`` of a sequence are read from: what a worker gets.
+
+    Attributes
+    ----------
+    image_paths : tuple of Path
+        The range's image files (empty for a video).
+    start, stop : int
+        The range in the sequence (for messages and video seeks).
+    video_path : Path or None
+        The sequence's video, read from ``start``.
+    n_frames : int
+        Frames of the whole video (0 for image files).
+    """
+
+    image_paths: tuple[Path, ...]
+    start: int
+    stop: int
+    video_path: Path | None = None
+    n_frames: int = 0
+
+    @classmethod
+    def of(cls, seq: Sequence, start: int, stop: int) -> FrameRange:
+        """Frames ``start .. stop - 1`` of ``seq``.
+
+        Examples
+        --------
+        >>> seq = Sequence(("a", "b", "c"), tuple(Path(f"{n}.png") for n in "abc"), np.arange(3.0))
+        >>> FrameRange.of(seq, 1, 3).image_paths
+        (PosixPath('b.png'), PosixPath('c.png'))
+        """
+        if seq.video_path is not None:
+            return cls((), start, stop, Path(seq.video_path), len(seq))
+        return cls(tuple(seq.image_paths[start:stop]), start, stop)
+
+    def images(self) -> list[np.ndarray]:
+        """The range's images, decoded, each checked to be large enough for features."""
+        if self.video_path is not None:
+            frames = VideoFrames(self.video_path, self.n_frames).iter_range(self.start, self.stop)
+        else:
+            frames = ImageFiles(self.image_paths).iter_range(0, len(self.image_paths))
+        images = list(frames)
+        for j, img in enumerate(images):
+            if self.video_path is not None:
+                _check_size(img, self.video_path, f"frame {self.start + j}: ")
+            else:
+                _check_size(img, self.image_paths[j])
+        return images
+
+
+def extract_range(
+    frames: FrameRange,
+    config: FeatureConfig,
+    *,
+    detectors: list[Detector] | None = None,
+    pool: ThreadPoolExecutor | None = None,
+) -> FeatureSet:
+    """Features of one range of frames (one chunk of :func:`extract_features`).
+
+    The images are read here, from ``frames``' files: a worker of a distributed build reads
+    them itself. ``detectors`` (one per thread of ``pool``) share the work of the range
+    out; without them one detector runs them in turn. Same result either way.
+
+    Examples
+    --------
+    >>> import tempfile, cv2
+    >>> d = Path(tempfile.mkdtemp())
+    >>> img = (np.random.default_rng(0).random((120, 160)) * 255).astype(np.uint8)
+    >>> _ = cv2.imwrite(str(d / "0.png"), img)
+    >>> fs = extract_range(FrameRange((d / "0.png",), 0, 1), FeatureConfig(n_features=50))
+    >>> len(fs), fs.descriptors.shape, fs.image_sizes.tolist()
+    (1, (50, 32), [[160, 120]])
+    """
+    if detectors is None:
+        detectors = [make_detector(config)]
+    det0 = detectors[0]
+    images = frames.images()
+    greys = [to_grey(img) for img in images]
+    # the colour histograms of the map's communities, while the images are decoded
+    hists = np.array([hsv_histogram(img) for img in images], np.float32)
+    sizes = np.array([(img.shape[1], img.shape[0]) for img in images], np.int64)
+    del images
+    if pool is not None and len(detectors) > 1:
+        results = _run_slotted(pool, detectors, greys)
+    else:
+        results = [det0.detect(g) for g in greys]
+    part = _stack(results, det0.binary, det0.descriptor_width, hists)
+    return _with_sizes(part, sizes.reshape(-1, 2))
+
+
+def _extract_task(frames: FrameRange, config: FeatureConfig) -> FeatureSet:
+    """:func:`extract_range` with a detector of its own (a task of a distributed build)."""
+    return extract_range(frames, config)
+
+
 def extract_features(
     seq: Sequence,
     config: FeatureConfig = FeatureConfig(),
@@ -385,6 +482,7 @@ def extract_features(
     cache_dir: Path | None = None,
     workers: int | None = None,
     quiet: bool = False,
+    engine: Engine | None = None,
 ) -> FeatureSet:
     """Features of every frame of ``seq``, in frame order.
 
@@ -398,11 +496,15 @@ def extract_features(
         Threads (default: CPU count).
     quiet : bool
         No progress bar.
+    engine : Engine or None
+        A distributed engine (:class:`topomap.engine.DaskEngine`) extracts the chunks the
+        cache does not hold on its workers, one task per chunk of frames; the workers read
+        the images from their paths. None (or a local engine): threads of this process.
 
     Returns
     -------
     FeatureSet
-        Same result whatever ``workers`` and whether it came from the cache.
+        Same result whatever ``workers`` or ``engine`` and whether it came from the cache.
 
     Examples
     --------
@@ -426,12 +528,14 @@ def extract_features(
     workers = workers or os.cpu_count() or 1
     if n == 0:
         return _stack([], det0.binary, det0.descriptor_width)
+    chunks = [(s, min(s + _CHUNK, n)) for s in range(0, n, _CHUNK)]
+    cache = _Cache(Path(cache_dir), det0) if cache_dir is not None else None
+    if engine is not None and engine.distributed:
+        return _extract_on(engine, seq, config, chunks, cache, quiet)
     # per-thread detectors: OpenCV Feature2D objects are not safe to share across threads
     detectors = [make_detector(config) for _ in range(workers)]
     parts: list[FeatureSet] = []
-    chunks = [(s, min(s + _CHUNK, n)) for s in range(0, n, _CHUNK)]
     bar = progress(chunks, desc=f"features ({config.detector})", total=len(chunks), quiet=quiet)
-    cache = _Cache(Path(cache_dir), det0) if cache_dir is not None else None
     with ThreadPoolExecutor(max_workers=workers) as pool:
         for start, stop in bar:
             key = None
@@ -441,27 +545,47 @@ def extract_features(
                 if cached is not None:
                     parts.append(cached)
                     continue
-            images = list(frame_source(seq).iter_range(start, stop))
-            for j, img in enumerate(images):
-                if seq.video_path is not None:
-                    _check_size(img, seq.video_path, f"frame {start + j}: ")
-                else:
-                    _check_size(img, seq.image_paths[start + j])
-            greys = [to_grey(img) for img in images]
-            # the colour histograms of the map's communities, while the images are decoded
-            hists = np.array([hsv_histogram(img) for img in images], np.float32)
-            sizes = np.array([(img.shape[1], img.shape[0]) for img in images], np.int64)
-            del images
-            if workers > 1:
-                results = _run_slotted(pool, detectors, greys)
-            else:
-                results = [detectors[0].detect(g) for g in greys]
-            part = _stack(results, det0.binary, det0.descriptor_width, hists)
-            part = _with_sizes(part, sizes.reshape(-1, 2))
+            part = extract_range(
+                FrameRange.of(seq, start, stop),
+                config,
+                detectors=detectors,
+                pool=pool if workers > 1 else None,
+            )
             if cache is not None and key is not None:
                 cache.save(key, part)
             parts.append(part)
     return concatenate(parts)
+
+
+def _extract_on(
+    engine: Engine,
+    seq: Sequence,
+    config: FeatureConfig,
+    chunks: list[tuple[int, int]],
+    cache: _Cache | None,
+    quiet: bool,
+) -> FeatureSet:
+    """:func:`extract_features` with the uncached chunks extracted by ``engine``'s workers."""
+    parts: list[FeatureSet | None] = [None] * len(chunks)
+    keys: list[str | None] = [None] * len(chunks)
+    for i, (start, stop) in enumerate(chunks):
+        if cache is not None and cache.enabled:
+            key = keys[i] = _chunk_key(seq, config, start, stop)
+            parts[i] = cache.load(key, stop - start)
+    todo = [i for i, p in enumerate(parts) if p is None]
+    done = engine.map(
+        _extract_task,
+        [FrameRange.of(seq, *chunks[i]) for i in todo],
+        shared={"config": config},
+        desc=f"features ({config.detector})",
+        quiet=quiet,
+    )
+    for i, part in zip(todo, done, strict=True):
+        saved = keys[i]
+        if cache is not None and saved is not None:
+            cache.save(saved, part)
+        parts[i] = part
+    return concatenate([p for p in parts if p is not None])
 
 
 def _with_sizes(fs: FeatureSet, sizes: np.ndarray) -> FeatureSet:

@@ -17,6 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from topomap.communities import consensus_communities
+from topomap.engine import Engine
 from topomap.errors import InputError, TopomapWarning
 from topomap.features import MAX_FEATURES, FeatureConfig, extract_features
 from topomap.merge import ROBUST_CONTACT, ROBUST_SHARE, back_merge, merge_pieces, split_regions
@@ -375,14 +376,19 @@ def _bow_signature(config: MapConfig, quiet: bool) -> TfidfBowSignature:
 
 
 def _plugin_signature(
-    seq: Sequence, features: FeatureSet, name: str, params: dict[str, Any], quiet: bool
+    seq: Sequence,
+    features: FeatureSet,
+    name: str,
+    params: dict[str, Any],
+    quiet: bool,
+    engine: Engine | None = None,
 ) -> tuple[Any, Any, tuple[dict, dict]]:
     """Fit a registered signature on the mapping frames: (vectors, score fn, stored state)."""
     from topomap.signatures import (
         FrameData,
         create_signature,
         signature_to_arrays,
-        transform_database,
+        transform_frames,
     )
 
     try:
@@ -391,7 +397,7 @@ def _plugin_signature(
         raise InputError(None, f"signature {name!r}: {exc}") from None
     data = FrameData(seq, features)
     sig.fit(data)
-    vectors = transform_database(sig, data)
+    vectors = transform_frames(sig, data, engine)
     return vectors, sig.similarity, signature_to_arrays(sig)
 
 
@@ -473,8 +479,10 @@ def build_map_timed(
     cache_dir: Path | None = None,
     vocabulary: VocabularyTree | None = None,
     quiet: bool = False,
+    engine: Engine | None = None,
 ) -> BuildResult:
-    """:func:`build_map` that also reports the seconds spent in each stage."""
+    """:func:`build_map` that also reports the seconds spent in each stage (wall seconds, and
+    the CPU seconds of this process: a distributed build's workers are not counted)."""
     _check_sequence(seq, config)
     if vocabulary is not None:
         config = _with_vocabulary(config, vocabulary)
@@ -490,7 +498,9 @@ def build_map_timed(
     lap = timer.lap
 
     if features is None:
-        features = extract_features(seq, config.feature_config, cache_dir=cache_dir, quiet=quiet)
+        features = extract_features(
+            seq, config.feature_config, cache_dir=cache_dir, quiet=quiet, engine=engine
+        )
     elif len(features) != len(seq):
         raise InputError(None, f"{len(features)} feature frames for {len(seq)} sequence frames")
     lap("features")
@@ -505,9 +515,9 @@ def build_map_timed(
         if vocabulary is not None:  # a given tree: its words and IDF, nothing trained
             _check_vocabulary_fits(vocabulary, features, seq)
             bow.vocabulary_ = vocabulary
-            signatures, words = bow.transform_words(FrameData(seq, features))
+            signatures, words = bow.transform_words(FrameData(seq, features), engine=engine)
         else:  # one descent of the tree serves the IDF and the vectors
-            signatures, words = bow.fit_transform_words(FrameData(seq, features))
+            signatures, words = bow.fit_transform_words(FrameData(seq, features), engine=engine)
         vocab = bow.vocabulary_
         lap("vocabulary+bow")
         if own_graph and config.graph == "dense":
@@ -518,14 +528,16 @@ def build_map_timed(
     else:
         params = dict(config.signature_params)
         signatures, score, signature_state = _plugin_signature(
-            seq, features, config.signature, params, quiet
+            seq, features, config.signature, params, quiet, engine
         )
         lap("signature")
         if own_graph:
             graph, similarity = _plugin_graph(signatures, score, config, config.signature)
     if not own_graph:
         # the communities come from a descriptor of their own (a place, not a view)
-        vectors, score, _ = _plugin_signature(seq, features, config.community_signature, {}, quiet)
+        vectors, score, _ = _plugin_signature(
+            seq, features, config.community_signature, {}, quiet, engine
+        )
         graph, similarity = _plugin_graph(vectors, score, config, config.community_signature)
     lap("graph")
 
@@ -580,6 +592,7 @@ def build_map_timed(
             alpha=config.region_vocabulary_alpha,
             seed=config.seed,
             paths=paths,
+            engine=engine,
         ).to_arrays()
     lap("region_vocabularies")
 
@@ -624,6 +637,7 @@ def build_map(
     cache_dir: Path | None = None,
     vocabulary: VocabularyTree | None = None,
     quiet: bool = False,
+    engine: Engine | None = None,
 ) -> TopoMap:
     """Build the topological map of ``seq``.
 
@@ -643,6 +657,14 @@ def build_map(
         detector the tree was trained with.
     quiet : bool
         No progress bars.
+    engine : Engine or None
+        Where the parallel stages run. None: threads of this process. A
+        :class:`topomap.engine.DaskEngine` (:func:`topomap.engine.dask_engine` starts a local
+        cluster or connects to a scheduler; ``DaskEngine(client)`` wraps a client of your
+        own) sends the feature extraction (chunks of frames, read by the workers from their
+        paths), the descent of the descriptors through the vocabulary tree, frame-local
+        signatures and the per-region vocabularies (one task per region) to its workers.
+        The map is the same, byte for byte, as a build without it.
 
     Returns
     -------
@@ -657,7 +679,13 @@ def build_map(
     True
     """
     return build_map_timed(
-        seq, config, features=features, cache_dir=cache_dir, vocabulary=vocabulary, quiet=quiet
+        seq,
+        config,
+        features=features,
+        cache_dir=cache_dir,
+        vocabulary=vocabulary,
+        quiet=quiet,
+        engine=engine,
     ).map
 
 

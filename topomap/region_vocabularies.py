@@ -58,17 +58,16 @@ from __future__ import annotations
 import itertools
 import os
 from collections.abc import Mapping
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from topomap.engine import Engine, LocalEngine
 from topomap.errors import InputError
 from topomap.io.checks import Shaped, check_shape
 from topomap.kernels.kmeans import grouped_kmeans, grouped_nearest
 from topomap.kernels.nn import prep_queries
-from topomap.progress import progress
 
 __all__ = [
     "RegionVocabularies",
@@ -242,6 +241,7 @@ def fit_region_vocabularies(
     paths: np.ndarray | None = None,
     workers: int | None = None,
     quiet: bool = True,
+    engine: Engine | None = None,
 ) -> RegionVocabularies:
     """Fit one vocabulary per region (module docstring: the method).
 
@@ -266,6 +266,12 @@ def fit_region_vocabularies(
         Threads fitting regions (default: CPU count); the words do not depend on it.
     quiet : bool
         No progress bar when True.
+    engine : Engine or None
+        Where the regions are fitted, one task per region, the largest first: threads of
+        this process (None: a :class:`~topomap.engine.LocalEngine` of ``workers`` threads)
+        or the workers of a :class:`~topomap.engine.DaskEngine`. Each region's random
+        stream is spawned here from ``seed``, in region order, and travels with its task, so
+        the words do not depend on the engine either.
 
     Returns
     -------
@@ -298,24 +304,37 @@ def fit_region_vocabularies(
             None if row_paths is None else row_paths[starts[i] : starts[i + 1]],
         )
 
-    # regions in threads (numpy releases the GIL in its loops), the largest first; each
-    # region has its own random stream, so the words do not depend on the scheduling
-    n_workers = max(1, min(int(workers or os.cpu_count() or 1), len(ids)))
+    # regions in threads (numpy releases the GIL in its loops) or on a cluster's workers,
+    # the largest first; each region has its own random stream, so the words do not depend
+    # on the scheduling
     by_size = np.argsort(-sizes, kind="stable").tolist()
     words: list[np.ndarray] = [np.empty(0)] * len(ids)
-    # float k-means runs thousands of small GEMMs: a threaded BLAS spends far longer
-    # waking its threads than computing (measured up to 100x slower on a busy machine);
-    # scikit-learn's KMeans limits BLAS the same way
-    with ThreadPoolExecutor(max_workers=n_workers) as pool, threadpool_limits(1, "blas"):
-        done = pool.map(one, by_size) if n_workers > 1 else map(one, by_size)
-        bar = progress(
-            zip(by_size, done, strict=True),
-            desc="region vocabularies",
-            total=len(ids),
-            quiet=quiet,
+    if engine is not None and engine.distributed:
+        # paths travel in the smallest integer type that holds them (ids < n_words)
+        small = None if row_paths is None else _compact(row_paths)
+        tasks = [
+            (
+                rows[starts[i] : starts[i + 1]],
+                word_count(alpha, int(sizes[i])),
+                rngs[i],
+                None if small is None else small[starts[i] : starts[i + 1]],
+            )
+            for i in by_size
+        ]
+        shared = {"alpha": float(alpha), "binary": bool(binary), "n_iter": int(n_iter)}
+        done = engine.map(
+            _region_task, tasks, shared=shared, desc="region vocabularies", quiet=quiet
         )
-        for i, w in bar:
-            words[i] = w
+    else:
+        n_workers = max(1, min(int(workers or os.cpu_count() or 1), len(ids)))
+        # float k-means runs thousands of small GEMMs: a threaded BLAS spends far longer
+        # waking its threads than computing (measured up to 100x slower on a busy machine);
+        # scikit-learn's KMeans limits BLAS the same way
+        with threadpool_limits(1, "blas"):
+            local = engine if engine is not None else LocalEngine(n_workers)
+            done = local.map(one, by_size, desc="region vocabularies", quiet=quiet)
+    for i, w in zip(by_size, done, strict=True):
+        words[i] = w
     owners = [np.full(len(w), rid, np.int64) for w, rid in zip(words, ids, strict=True)]
     return RegionVocabularies(
         words=np.concatenate(words),
@@ -324,6 +343,26 @@ def fit_region_vocabularies(
         region_sizes=sizes.astype(np.int64),
         binary=bool(binary),
     )
+
+
+def _compact(paths: np.ndarray) -> np.ndarray:
+    """Node ids (>= 0) in the smallest unsigned type that holds them."""
+    top = int(paths.max()) if paths.size else 0
+    return paths.astype(np.min_scalar_type(top), copy=False)
+
+
+def _region_task(
+    task: tuple[np.ndarray, int, np.random.Generator, np.ndarray | None],
+    alpha: float,
+    binary: bool,
+    n_iter: int,
+) -> np.ndarray:
+    """One region's words (a task of a distributed build): :func:`region_vocabulary`."""
+    data, k, rng, paths = task
+    with threadpool_limits(1, "blas"):
+        return region_vocabulary(
+            data, k, alpha, binary, rng, n_iter, None if paths is None else paths.astype(np.int64)
+        )
 
 
 def allocate(total: int, sizes: np.ndarray) -> np.ndarray:

@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING, Any, Literal, TypeVar, overload
 import numpy as np
 import scipy.sparse as sp
 
+from topomap.engine import Engine
 from topomap.errors import InputError, MapFileError
 from topomap.io.checks import Shaped, check_finite, check_range, check_shape, meta_int
 from topomap.kernels.kmeans import cluster_centres
@@ -73,6 +74,8 @@ _SMALL_TABLES = 256 << 20
 _BINARY_CHUNK = 2048
 # Float blocks are (K, n, D) float32: size n so one block is about 2 MB.
 _FLOAT_BLOCK_BYTES = 1 << 21
+# Fewest descent blocks in one task of a distributed descent.
+_DESCENT_TASK_CHUNKS = 8
 
 
 # --------------------------------------------------------------------------------------------
@@ -629,7 +632,9 @@ class VocabularyTree:
         self._fit(descriptors, offsets)
         return self
 
-    def _fit(self, descriptors: np.ndarray, offsets: np.ndarray) -> tuple[_WordCounts, np.ndarray]:
+    def _fit(
+        self, descriptors: np.ndarray, offsets: np.ndarray, engine: Engine | None = None
+    ) -> tuple[_WordCounts, np.ndarray]:
         """:meth:`fit`; returns the training images' word counts and every descriptor's word."""
         self._check_params()
         x, binary = _as_descriptors(descriptors)
@@ -665,7 +670,7 @@ class VocabularyTree:
 
         # IDF over every training descriptor, not only the subsample
         n_images = len(off) - 1
-        words = self._descend(x)
+        words = self._descend(x, engine)
         counts = _word_counts(words, off, self.n_words_)
         n_i = np.bincount(counts.words, minlength=self.n_words_)  # images holding each word
         idf = np.log(n_images / np.maximum(n_i, 1))
@@ -677,23 +682,40 @@ class VocabularyTree:
 
     @overload
     def fit_transform(
-        self, descriptors: np.ndarray, offsets: np.ndarray, *, return_words: Literal[False] = ...
+        self,
+        descriptors: np.ndarray,
+        offsets: np.ndarray,
+        *,
+        return_words: Literal[False] = ...,
+        engine: Engine | None = ...,
     ) -> sp.csr_matrix: ...
 
     @overload
     def fit_transform(
-        self, descriptors: np.ndarray, offsets: np.ndarray, *, return_words: Literal[True]
+        self,
+        descriptors: np.ndarray,
+        offsets: np.ndarray,
+        *,
+        return_words: Literal[True],
+        engine: Engine | None = ...,
     ) -> tuple[sp.csr_matrix, np.ndarray]: ...
 
     def fit_transform(
-        self, descriptors: np.ndarray, offsets: np.ndarray, *, return_words: bool = False
+        self,
+        descriptors: np.ndarray,
+        offsets: np.ndarray,
+        *,
+        return_words: bool = False,
+        engine: Engine | None = None,
     ) -> sp.csr_matrix | tuple[sp.csr_matrix, np.ndarray]:
         """:meth:`fit`, then :meth:`transform` of the same images, descending the tree once.
 
         The IDF already needs every descriptor's word, so the vectors come almost for free
         (3000 frames, 886k ORB descriptors: ~0.6 s less than ``fit`` + ``transform``).
         Same result as ``fit(d, o).transform(d, o)``, bit for bit. With ``return_words``
-        also returns every descriptor's word, ``(M,) int64`` (= :meth:`words`).
+        also returns every descriptor's word, ``(M,) int64`` (= :meth:`words`). A
+        distributed ``engine`` (:class:`topomap.engine.DaskEngine`) sends the descriptors
+        down the trained tree on its workers, in blocks of rows (the same words).
 
         Examples
         --------
@@ -706,7 +728,7 @@ class VocabularyTree:
         >>> bool((a != b).nnz == 0)
         True
         """
-        counts, words = self._fit(descriptors, offsets)
+        counts, words = self._fit(descriptors, offsets, engine)
         vectors = self._tfidf(counts)
         return (vectors, words) if return_words else vectors
 
@@ -822,8 +844,17 @@ class VocabularyTree:
     def _n_workers(self) -> int:
         return max(1, int(self.workers or os.cpu_count() or 1))
 
-    def _descend(self, x: np.ndarray) -> np.ndarray:
-        """:meth:`words` for checked descriptors (rows shared out to the threads)."""
+    def _descend(self, x: np.ndarray, engine: Engine | None = None) -> np.ndarray:
+        """:meth:`words` for checked descriptors (rows shared out to the threads, or to the
+        workers of a distributed ``engine``: every row descends on its own, so the words do
+        not depend on how the rows are cut)."""
+        if engine is not None and engine.distributed and len(x) > 0:
+            chunk = self.descent_chunk
+            n_blocks = -(-len(x) // chunk)
+            per_task = max(_DESCENT_TASK_CHUNKS, -(-n_blocks // (4 * engine.workers))) * chunk
+            blocks = [x[s : s + per_task] for s in range(0, len(x), per_task)]
+            words = engine.map(_descend_task, blocks, shared={"tree": self})
+            return np.concatenate(words)
         if self.binary_:
             x = _padded_words(x, self._levels[0][0].shape[2] * 8)
         out = np.empty(len(x), np.int64)
@@ -880,10 +911,10 @@ class VocabularyTree:
         return self._tfidf(_word_counts(self._descend(x), off, self.n_words_))
 
     def transform_words(
-        self, descriptors: np.ndarray, offsets: np.ndarray
+        self, descriptors: np.ndarray, offsets: np.ndarray, *, engine: Engine | None = None
     ) -> tuple[sp.csr_matrix, np.ndarray]:
         """:meth:`transform` and every descriptor's word ((M,) int64, = :meth:`words`), in one
-        descent of the tree.
+        descent of the tree (on the workers of a distributed ``engine``, in blocks of rows).
 
         Examples
         --------
@@ -896,7 +927,7 @@ class VocabularyTree:
         """
         x = self._check_query(descriptors)
         off = _as_offsets(offsets, len(x))
-        words = self._descend(x)
+        words = self._descend(x, engine)
         return self._tfidf(_word_counts(words, off, self.n_words_)), words
 
     def _tfidf(self, wc: _WordCounts) -> sp.csr_matrix:
@@ -1111,6 +1142,15 @@ class VocabularyTree:
             problem = exc.problem.removeprefix("vocabulary: ").removeprefix("vocabulary ")
             raise MapFileError(path, f"inconsistent vocabulary: {problem}") from None
         return voc
+
+
+def _descend_task(x: np.ndarray, tree: VocabularyTree) -> np.ndarray:
+    """Words of checked descriptors ``x`` in one thread (a task of a distributed descent)."""
+    if tree.binary_:
+        x = _padded_words(x, tree._levels[0][0].shape[2] * 8)
+    out = np.empty(len(x), np.int64)
+    tree._descend_rows(x, out, 0, len(x))
+    return out
 
 
 def _one_parent_each(children: np.ndarray, n_nodes: int) -> bool:

@@ -20,6 +20,7 @@ from topomap.signatures.state import (
     signature_from_arrays,
     signature_to_arrays,
     transform_database,
+    transform_frames,
 )
 
 __all__ = [
@@ -32,4 +33,5 @@ __all__ = [
     "signature_from_arrays",
     "signature_to_arrays",
     "transform_database",
+    "transform_frames",
 ]

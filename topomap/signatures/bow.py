@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 import scipy.sparse as sp
 
+from topomap.engine import Engine
 from topomap.errors import InputError
 from topomap.io.checks import check_shape
 from topomap.signatures.base import FrameData, cosine_similarity
@@ -169,24 +170,32 @@ class TfidfBowSignature:
         self.vocabulary_ = self._new_tree().fit(fs.descriptors, fs.offsets)
         return self
 
-    def fit_transform_words(self, data: FrameData) -> tuple[sp.csr_matrix, np.ndarray]:
+    def fit_transform_words(
+        self, data: FrameData, *, engine: Engine | None = None
+    ) -> tuple[sp.csr_matrix, np.ndarray]:
         """:meth:`fit` then :meth:`transform` of the same frames in one descent of the tree.
 
         Returns the (N, n_words) TF-IDF rows and every descriptor's word ((M,) int64), what
-        the map build uses (the words also cut the per-region vocabularies).
+        the map build uses (the words also cut the per-region vocabularies). A distributed
+        ``engine`` runs the descent on its workers (:meth:`VocabularyTree.fit_transform`).
         """
         fs = self._features(data)
         self._check_has_features(fs, data)
         tree = self._new_tree()
-        vectors, words = tree.fit_transform(fs.descriptors, fs.offsets, return_words=True)
+        vectors, words = tree.fit_transform(
+            fs.descriptors, fs.offsets, return_words=True, engine=engine
+        )
         self.vocabulary_ = tree
         return vectors, words
 
-    def transform_words(self, data: FrameData) -> tuple[sp.csr_matrix, np.ndarray]:
+    def transform_words(
+        self, data: FrameData, *, engine: Engine | None = None
+    ) -> tuple[sp.csr_matrix, np.ndarray]:
         """:meth:`transform` and every descriptor's word ((M,) int64), one descent of the tree
-        (what a map build with a given vocabulary uses)."""
+        (what a map build with a given vocabulary uses; on the workers of a distributed
+        ``engine``)."""
         fs = self._features(data)
-        return self._vocabulary().transform_words(fs.descriptors, fs.offsets)
+        return self._vocabulary().transform_words(fs.descriptors, fs.offsets, engine=engine)
 
     def transform(self, data: FrameData) -> sp.csr_matrix:
         """(N, n_words) CSR float32, L2-normalised TF-IDF rows (zero rows: no features)."""

@@ -118,6 +118,8 @@ class ColourThumbnailSignature:
 
     name: ClassVar[str] = "colour-thumbnail"
     needs: ClassVar[frozenset[str]] = frozenset()
+    #: a frame's row depends on its image alone (signatures.state.transform_frames)
+    frame_local: ClassVar[bool] = True
 
     def __init__(self, width: int = 16, height: int = 12, shift: int = 1, quiet: bool = True):
         self.width = width
@@ -259,6 +261,8 @@ class HogSignature:
 
     name: ClassVar[str] = "hog"
     needs: ClassVar[frozenset[str]] = frozenset()
+    #: a frame's row depends on its image alone (signatures.state.transform_frames)
+    frame_local: ClassVar[bool] = True
 
     def __init__(
         self,

@@ -8,16 +8,26 @@ Two conventions on top of the :class:`~topomap.signatures.base.Signature` protoc
   database features only, METHODS.md §10b). They define ``transform_database(data)``;
   :func:`transform_database` calls it when present and ``transform`` otherwise. Retrieval and
   map building encode their database (map) frames through it.
+* A signature whose row for a frame depends only on that frame (its image, mask, depth or
+  features) and on the fitted state says so with the class attribute ``frame_local = True``;
+  :func:`transform_frames` may then encode chunks of frames on the workers of a distributed
+  engine (the workers read the images themselves) and stack the rows in frame order.
 """
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 
+from topomap.engine import Engine
 from topomap.errors import InputError
 from topomap.signatures.base import SIGNATURES, FrameData, Matrix, Signature
+
+#: Frames per task of :func:`transform_frames`.
+FRAME_CHUNK = 128
 
 
 def transform_database(signature: Signature, data: FrameData) -> Matrix:
@@ -36,6 +46,55 @@ def transform_database(signature: Signature, data: FrameData) -> Matrix:
     """
     fn = getattr(signature, "transform_database", None)
     return fn(data) if callable(fn) else signature.transform(data)
+
+
+def transform_frames(
+    signature: Signature, data: FrameData, engine: Engine | None = None, *, chunk: int = FRAME_CHUNK
+) -> Matrix:
+    """:func:`transform_database`, on chunks of ``chunk`` frames on a distributed ``engine``.
+
+    Only for signatures with ``frame_local = True`` (module docstring) and sequences of image
+    files; anything else, and any ``engine`` that is None or local, encodes the frames here
+    in one call. A chunk carries its frames' paths (and features, when the signature needs
+    them), never decoded images. The rows are the same either way.
+
+    Examples
+    --------
+    >>> from topomap.sim import example_sequence
+    >>> from topomap.signatures import create_signature
+    >>> from topomap.engine import LocalEngine
+    >>> data = FrameData(example_sequence())  # six frames of the synthetic world
+    >>> sig = create_signature("thumbnail", width=16, height=8)
+    >>> transform_frames(sig, data, LocalEngine()).shape
+    (6, 128)
+    """
+    seq = data.sequence
+    if (
+        engine is None
+        or not engine.distributed
+        or not getattr(signature, "frame_local", False)
+        or seq.video_path is not None
+        or len(data) <= chunk
+    ):
+        return transform_database(signature, data)
+    worker_copy = copy.copy(signature)
+    if hasattr(worker_copy, "quiet"):
+        worker_copy.quiet = True  # no progress bars on the workers
+    with_features = "features" in signature.needs and data.features is not None
+    parts = []
+    for s in range(0, len(data), chunk):
+        index = np.arange(s, min(s + chunk, len(data)))
+        features = data.features.subset(index) if with_features and data.features else None
+        parts.append(FrameData(seq.subset(index), features))
+    rows = engine.map(_transform_task, parts, shared={"signature": worker_copy})
+    if all(sp.issparse(r) for r in rows):
+        return sp.csr_matrix(sp.vstack(rows, format="csr"))
+    return np.concatenate([np.asarray(r) for r in rows])
+
+
+def _transform_task(data: FrameData, signature: Signature) -> Matrix:
+    """One chunk of :func:`transform_frames` (a task of a distributed build)."""
+    return transform_database(signature, data)
 
 
 def signature_to_arrays(signature: Signature) -> tuple[dict[str, Any], dict[str, np.ndarray]]:

@@ -203,6 +203,8 @@ class ThumbnailSignature:
 
     name: ClassVar[str] = "thumbnail"
     needs: ClassVar[frozenset[str]] = frozenset()
+    #: a frame's row depends on its image alone (signatures.state.transform_frames)
+    frame_local: ClassVar[bool] = True
 
     def __init__(self, width: int = 64, height: int = 32, patch: int = 8, quiet: bool = True):
         self.width = width

@@ -56,8 +56,10 @@ R = TypeVar("R")
 
 #: How to install the optional dependency of :class:`DaskEngine`.
 INSTALL_HINT = "pip install 'dask[distributed]' (or pip install 'topomap[distributed]')"
-#: Seconds to wait for a scheduler, or for a local cluster to start.
-CONNECT_TIMEOUT = 20.0
+#: Seconds to wait for a scheduler to answer.
+CONNECT_TIMEOUT = 10.0
+#: Seconds to wait for the workers of a local cluster to start.
+START_TIMEOUT = 120.0
 
 
 class Engine:
@@ -117,8 +119,8 @@ class LocalEngine(Engine):
 
     Examples
     --------
-    >>> LocalEngine(threads=1).map(divmod, [7, 9], shared={"b": 4})
-    [(1, 3), (2, 1)]
+    >>> LocalEngine(threads=1).map(int, ["ff", "10"], shared={"base": 16})
+    [255, 16]
     """
 
     def __init__(self, threads: int | None = None) -> None:
@@ -156,8 +158,12 @@ def require_dask() -> Any:
 
     Examples
     --------
-    >>> hasattr(require_dask(), "Client")
-    True
+    >>> try:
+    ...     distributed = require_dask()
+    ... except TopomapError as exc:  # dask is not installed
+    ...     assert "pip install" in str(exc)
+    ... else:
+    ...     assert hasattr(distributed, "Client")
     """
     try:
         import distributed
@@ -169,18 +175,22 @@ def require_dask() -> Any:
 def worker_versions() -> dict[str, str]:
     """The versions a worker's results depend on: topomap, NumPy, OpenCV.
 
-    A distributed build checks that every worker reports the client's.
+    A distributed build checks that every worker reports the client's. It also imports the
+    build's modules (``topomap.mapping`` and the stages), so a worker that ran it is ready.
 
     Examples
     --------
     >>> sorted(worker_versions())
     ['numpy', 'opencv', 'topomap']
     """
+    import importlib
+
     import cv2
     import numpy as np
 
     import topomap
 
+    importlib.import_module("topomap.mapping")  # every stage a task may run
     return {"topomap": topomap.__version__, "numpy": np.__version__, "opencv": cv2.__version__}
 
 
@@ -194,7 +204,8 @@ class DaskEngine(Engine):
         ``DaskEngine(Client("tcp://scheduler:8786"))``). The engine never closes it.
     check_versions : bool
         Refuse workers whose topomap, NumPy or OpenCV version differs from this process's
-        (their features or words could differ, and the map with them).
+        (their features or words could differ, and the map with them). The check also
+        imports the build's modules on every worker, so the first tasks do not wait for it.
     """
 
     distributed: ClassVar[bool] = True
@@ -251,13 +262,21 @@ class DaskEngine(Engine):
             client.cancel([*futures, *data, *kwargs.values()])
 
 
+def _check_address(distributed: Any, address: str) -> None:
+    """Refuse an address with no port before a client is made for it (ValueError)."""
+    scheme, _ = distributed.comm.parse_address(address)
+    distributed.comm.registry.get_backend(scheme)  # an unknown scheme
+    if scheme in ("tcp", "tls", "ws", "wss"):
+        distributed.comm.get_address_host_port(address)
+
+
 @contextmanager
 def dask_engine(
     workers: int | None = None,
     scheduler: str | None = None,
     *,
     processes: bool = True,
-    timeout: float = CONNECT_TIMEOUT,
+    timeout: float | None = None,
 ) -> Iterator[DaskEngine]:
     """A :class:`DaskEngine` on a new local cluster or a running scheduler, closed at exit.
 
@@ -270,8 +289,9 @@ def dask_engine(
         the cluster is left running.
     processes : bool
         Local workers are processes (True) or threads of this process (False).
-    timeout : float
-        Seconds to wait for the scheduler or the cluster.
+    timeout : float or None
+        Seconds to wait for the scheduler (default :data:`CONNECT_TIMEOUT`) or for the local
+        cluster to start (default :data:`START_TIMEOUT`).
 
     Yields
     ------
@@ -305,8 +325,10 @@ def dask_engine(
     import logging
 
     if scheduler is not None:
+        wait = CONNECT_TIMEOUT if timeout is None else timeout
         try:
-            client = distributed.Client(scheduler, timeout=timeout, set_as_default=False)
+            _check_address(distributed, scheduler)
+            client = distributed.Client(scheduler, timeout=wait, set_as_default=False)
         except (OSError, TimeoutError, ValueError, TypeError) as exc:
             detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise InputError(
@@ -323,10 +345,10 @@ def dask_engine(
         processes=processes,
         dashboard_address=None,
         silence_logs=logging.ERROR,
-        timeout=timeout,
+        timeout=START_TIMEOUT if timeout is None else timeout,
     )
     try:
-        client = distributed.Client(cluster, timeout=timeout, set_as_default=False)
+        client = distributed.Client(cluster, set_as_default=False)
         try:
             yield DaskEngine(client)
         finally:

@@ -166,3 +166,17 @@ def test_without_dask_the_error_says_how_to_install_it(seq, tmp_path, capsys, mo
     assert main(["build", str(seq), "-o", out, "-q", "--workers", "2"]) == 1
     err = capsys.readouterr().err.strip()
     assert "pip install" in err and "dask" in err and len(err.splitlines()) == 1
+
+
+def test_a_bad_image_read_by_a_worker_is_the_usual_error(seq, engine, tmp_path):
+    from topomap.features import extract_features
+    from topomap.io.sequences import read_sequence
+    from topomap.types import Sequence
+
+    good = read_sequence(seq).image_paths[:2]
+    bad = tmp_path / "broken.png"
+    bad.write_bytes(b"not a png")
+    s = Sequence(("a", "b", "c"), (*good, bad), np.arange(3.0))
+    with pytest.raises(InputError, match="not a readable image") as caught:
+        extract_features(s, quiet=True, engine=engine)
+    assert caught.value.path == bad

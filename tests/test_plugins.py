@@ -151,6 +151,21 @@ def _check_signature(name: str, factory: Callable, tmp_path: Path) -> None:
     sig = create_signature(name)
     assert isinstance(sig, Signature) and sig.name == name
     assert set(sig.needs) <= {"features", "masks", "depth"}
+    if getattr(sig, "frame_local", False):
+        # the promise behind distributing it: a frame's row depends on that frame alone
+        from topomap.signatures import FrameData, transform_database
+        from topomap.sim import example_sequence
+
+        data = FrameData(example_sequence())
+        sig.fit(data)
+        whole = np.asarray(transform_database(sig, data))
+        halves = []
+        for index in (np.arange(0, 2), np.arange(2, len(data))):
+            feats = None if data.features is None else data.features.subset(index)
+            halves.append(
+                np.asarray(transform_database(sig, FrameData(data.sequence.subset(index), feats)))
+            )
+        assert np.array_equal(np.concatenate(halves), whole), "frame_local: rows of chunks"
 
 
 def _check_backend(name: str, backend: Callable, tmp_path: Path) -> None:

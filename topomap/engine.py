@@ -60,6 +60,7 @@ INSTALL_HINT = "pip install 'dask[distributed]' (or pip install 'topomap[distrib
 CONNECT_TIMEOUT = 10.0
 #: Seconds to wait for the workers of a local cluster to start.
 START_TIMEOUT = 120.0
+_SPAWN_ENV = "distributed.nanny.pre-spawn-environ"
 
 
 class Engine:
@@ -258,6 +259,11 @@ class DaskEngine(Engine):
                 if f.status == "error":
                     f.result()  # raises the task's exception here
             return list(client.gather(futures))
+        except distributed.KilledWorker as exc:
+            name = getattr(fn, "__name__", "a task")
+            raise TopomapError(
+                f"the Dask workers running {name} died (out of memory?): {exc}"
+            ) from None
         finally:
             client.cancel([*futures, *data, *kwargs.values()])
 
@@ -339,14 +345,21 @@ def dask_engine(
         finally:
             client.close()
         return
-    cluster = distributed.LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=processes,
-        dashboard_address=None,
-        silence_logs=logging.ERROR,
-        timeout=START_TIMEOUT if timeout is None else timeout,
-    )
+    import dask
+
+    # The nanny's default MALLOC_TRIM_THRESHOLD_ of 64 KiB makes every large temporary array
+    # a fresh mmap (glibc stops adapting its thresholds): the vocabulary descent ran 3-4x
+    # slower in a worker than in this process. Workers keep glibc's defaults, as this one.
+    with dask.config.set({f"{_SPAWN_ENV}.MALLOC_TRIM_THRESHOLD_": None}):
+        cluster = distributed.LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=processes,
+            dashboard_address=None,
+            # a task's error reaches the client, which reports it in one line
+            silence_logs=logging.CRITICAL,
+            timeout=START_TIMEOUT if timeout is None else timeout,
+        )
     try:
         client = distributed.Client(cluster, set_as_default=False)
         try:

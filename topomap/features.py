@@ -472,6 +472,9 @@ def extract_range(
 
 def _extract_task(frames: FrameRange, config: FeatureConfig) -> FeatureSet:
     """:func:`extract_range` with a detector of its own (a task of a distributed build)."""
+    # the cluster's parallelism is its tasks: OpenCV's own threads in every worker only
+    # compete with the other workers (measured 1.3x slower); the features do not change
+    cv2.setNumThreads(1)
     return extract_range(frames, config)
 
 
@@ -573,9 +576,10 @@ def _extract_on(
             key = keys[i] = _chunk_key(seq, config, start, stop)
             parts[i] = cache.load(key, stop - start)
     todo = [i for i, p in enumerate(parts) if p is None]
+    where = seq.absolute()  # workers may run in another folder
     done = engine.map(
         _extract_task,
-        [FrameRange.of(seq, *chunks[i]) for i in todo],
+        [FrameRange.of(where, *chunks[i]) for i in todo],
         shared={"config": config},
         desc=f"features ({config.detector})",
         quiet=quiet,

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sized
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -101,6 +101,28 @@ class Sequence:
         from topomap.io.images import read_depth
 
         return read_depth(self, i)
+
+    def absolute(self) -> Sequence:
+        """The same sequence with every file path absolute (what a process started in
+        another folder, e.g. a worker of a distributed build, can open).
+
+        Examples
+        --------
+        >>> seq = Sequence(("a",), (Path("images/a.png"),), np.zeros(1))
+        >>> seq.absolute().image_paths[0] == Path.cwd() / "images" / "a.png"
+        True
+        """
+
+        def whole(paths: tuple[Path, ...] | None) -> tuple[Path, ...] | None:
+            return None if paths is None else tuple(Path(p).absolute() for p in paths)
+
+        return replace(
+            self,
+            image_paths=tuple(Path(p).absolute() for p in self.image_paths),
+            mask_paths=whole(self.mask_paths),
+            depth_paths=whole(self.depth_paths),
+            video_path=None if self.video_path is None else Path(self.video_path).absolute(),
+        )
 
     def subset(self, index: np.ndarray | slice) -> Sequence:
         """A new sequence of the frames ``index`` (in that order)."""

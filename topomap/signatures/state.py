@@ -81,6 +81,7 @@ def transform_frames(
     if hasattr(worker_copy, "quiet"):
         worker_copy.quiet = True  # no progress bars on the workers
     with_features = "features" in signature.needs and data.features is not None
+    seq = seq.absolute()  # workers may run in another folder
     parts = []
     for s in range(0, len(data), chunk):
         index = np.arange(s, min(s + chunk, len(data)))

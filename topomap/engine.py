@@ -348,7 +348,7 @@ def dask_engine(
     import dask
 
     # The nanny's default MALLOC_TRIM_THRESHOLD_ of 64 KiB makes every large temporary array
-    # a fresh mmap (glibc stops adapting its thresholds): the vocabulary descent ran 3-4x
+    # a fresh mmap (glibc stops adapting its thresholds): the vocabulary descent ran about 3x
     # slower in a worker than in this process. Workers keep glibc's defaults, as this one.
     with dask.config.set({f"{_SPAWN_ENV}.MALLOC_TRIM_THRESHOLD_": None}):
         cluster = distributed.LocalCluster(

@@ -2,9 +2,10 @@
 
 ORB (binary, Hamming) is the fast default; SIFT (float, L2) stands in for the paper's SURF,
 which is patented and absent from PyPI's OpenCV. AKAZE registers when the installed OpenCV
-has it. Extraction runs over frames in a thread pool (OpenCV releases the GIL) and is cached
-on disk in chunks keyed by a hash of the detector config and the image files, so a re-run
-skips finished work.
+has it. Extraction runs over frames in a thread pool (OpenCV releases the GIL), or one chunk
+of frames per task on the workers of a distributed engine (:mod:`topomap.engine`; each
+worker reads its chunk's images from their paths), and is cached on disk in chunks keyed by a
+hash of the detector config and the image files, so a re-run skips finished work.
 
 The cache is a convenience, never a source of truth: a chunk's key covers each image file's
 resolved path, size, modification time, device and inode (a video's, with the frame

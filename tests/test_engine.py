@@ -96,8 +96,10 @@ def test_features_words_and_region_vocabularies_on_workers(seq, engine, tmp_path
     for desc, binary, p in ((here.descriptors, True, paths), (floats, False, None)):
         a = fit_region_vocabularies(desc, regions, binary, seed=7, paths=p)
         b = fit_region_vocabularies(desc, regions, binary, seed=7, paths=p, engine=engine)
-        for k, v in a.to_arrays().items():
-            assert np.array_equal(v, b.to_arrays()[k]), k
+        (meta_a, arrays_a), (meta_b, arrays_b) = a.to_arrays(), b.to_arrays()
+        assert meta_a == meta_b and arrays_a.keys() == arrays_b.keys()
+        for k, v in arrays_a.items():
+            assert np.array_equal(v, arrays_b[k]), k
 
 
 def test_frame_local_signatures_on_chunks_of_frames(seq, engine):

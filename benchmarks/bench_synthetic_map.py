@@ -91,9 +91,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         seq = read_sequence(path)
         if seq.labels is None or seq.positions is None:
             raise SystemExit(f"{path}: the world needs labels and poses")
-        feats = extract_features(
-            seq, MapConfig().feature_config, cache_dir=Path(args.cache), quiet=True
-        )
+        fcfg = MapConfig().for_sequence(seq).feature_config
+        feats = extract_features(seq, fcfg, cache_dir=Path(args.cache), quiet=True)
         places = sorted(set(seq.labels))
         backend = args.backend or variants["default"].backend
         print(f"\n{path}: {len(seq)} frames, places {places}; backend {backend}")

@@ -51,6 +51,7 @@ def join_sequences(parts: list[Any], source: str, *, prefix: bool = False) -> An
 
     for p in parts:
         assert p.positions is not None and p.headings is not None and p.labels is not None
+    (projection,) = {p.projection for p in parts}  # runs of one camera
     return Sequence(
         names=tuple(f"t{i}_{n}" if prefix else n for i, p in enumerate(parts) for n in p.names),
         image_paths=tuple(x for p in parts for x in p.image_paths),
@@ -59,4 +60,5 @@ def join_sequences(parts: list[Any], source: str, *, prefix: bool = False) -> An
         headings=np.concatenate([p.headings for p in parts]),
         labels=tuple(x for p in parts for x in p.labels),
         source=source,
+        projection=projection,
     )

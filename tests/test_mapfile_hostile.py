@@ -167,7 +167,14 @@ def hostile_files(draw, base: dict[str, dict[str, bytes]]) -> tuple[str, bytes]:
         return f"drop member {name}", zip_bytes(rest)
     man = manifest(items)
     meta = man["meta"]
-    keys = [*sorted(meta), "vocabulary.levels", "vocabulary.binary", "config.n_features", "new"]
+    keys = [
+        *sorted(meta),
+        "vocabulary.levels",
+        "vocabulary.binary",
+        "config.n_features",
+        "config.projection",
+        "new",
+    ]
     key = draw(st.sampled_from(keys))
     value = draw(_json)
     if "." in key:

@@ -30,6 +30,9 @@ from topomap.errors import InputError, TopomapError, TopomapWarning, UsageError
 _CONFIG_HELP = {
     "detector": "local features: orb (binary) or sift (float)",
     "n_features": "f, strongest keypoints kept per image (paper: 300)",
+    "projection": "the images' projection: auto (the sequence's camera: equirect for the "
+    "panoramas of topomap simulate --camera equirect), perspective, or equirect (360-degree "
+    "panoramas: the seam wrapped, no keypoints in the top and bottom eighth of the rows)",
     "branching": "vocabulary tree branches K (paper: 10)",
     "levels": "vocabulary tree levels L (paper: 5)",
     "vocabulary_descriptors": "descriptors sampled to train the vocabulary",
@@ -128,11 +131,16 @@ def deprecated_alias(
 
 def _add_config_options(p: argparse.ArgumentParser) -> None:
     """One option per :class:`~topomap.mapping.MapConfig` field, its default the field's."""
-    from topomap.mapping import MERGE_METHODS, PRESETS, MapConfig
+    from topomap.mapping import MAP_PROJECTIONS, MERGE_METHODS, PRESETS, MapConfig
     from topomap.merge import LINKAGES
 
     # enumerated options (registries' names are checked when used: their error lists them)
-    choices = {"graph": ("knn", "dense"), "merge": MERGE_METHODS, "linkage": LINKAGES}
+    choices = {
+        "graph": ("knn", "dense"),
+        "merge": MERGE_METHODS,
+        "linkage": LINKAGES,
+        "projection": MAP_PROJECTIONS,
+    }
 
     p.add_argument(
         "--preset", choices=sorted(PRESETS), default="default", help="start from a named preset"
@@ -431,9 +439,16 @@ def cmd_vocabulary_train(args: argparse.Namespace) -> int:
     _check_outputs([args.output], list(args.sequences))
     seqs = [read_sequence_from(p, args) for p in args.sequences]
     _check_outputs([args.output], [], seqs)
-    fcfg = FeatureConfig(detector=args.detector, n_features=args.n_features)
+
+    def config_of(seq) -> FeatureConfig:  # auto: each sequence's own camera
+        projection = seq.projection if args.projection == "auto" else args.projection
+        return FeatureConfig(args.detector, args.n_features, projection)
+
     feats = concatenate(
-        [extract_features(s, fcfg, cache_dir=_cache_dir(args), quiet=args.quiet) for s in seqs]
+        [
+            extract_features(s, config_of(s), cache_dir=_cache_dir(args), quiet=args.quiet)
+            for s in seqs
+        ]
     )
     tree = VocabularyTree(
         args.branching,
@@ -886,11 +901,17 @@ def build_parser() -> argparse.ArgumentParser:
     vt.set_defaults(func=cmd_vocabulary_train)
     vt.add_argument("sequences", type=Path, nargs="+", help="sequences to train on")
     vt.add_argument("-o", "--output", type=Path, required=True, help="vocabulary file to write")
-    from topomap.mapping import MapConfig
+    from topomap.mapping import MAP_PROJECTIONS, MapConfig
 
     mc = MapConfig()
     vt.add_argument("--detector", default=mc.detector, help="local features")
     vt.add_argument("--n-features", type=int, default=mc.n_features, help="features per frame")
+    vt.add_argument(
+        "--projection",
+        choices=MAP_PROJECTIONS,
+        default=mc.projection,
+        help="the images' projection (auto: each sequence's camera)",
+    )
     vt.add_argument("--branching", type=int, default=mc.branching, help="tree branching K")
     vt.add_argument("--levels", type=int, default=mc.levels, help="tree depth L")
     vt.add_argument(

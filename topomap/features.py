@@ -6,6 +6,12 @@ has it. Extraction runs over frames in a thread pool (OpenCV releases the GIL) a
 on disk in chunks keyed by a hash of the detector config and the image files, so a re-run
 skips finished work.
 
+Equirectangular panoramas (``FeatureConfig(projection="equirect")``, :func:`detect_equirect`)
+are detected on the image wrapped round by :data:`SEAM_BAND` columns on each side, so a
+feature on the seam is found once, with its whole neighbourhood; keypoints in the
+:data:`POLE_FRACTION` of rows at the top and at the bottom, where the projection stretches
+the sphere most, are dropped.
+
 The cache is a convenience, never a source of truth: a chunk's key covers each image file's
 resolved path, size, modification time, device and inode (a video's, with the frame
 range), and the chunk records its key and frame count, both checked on load with the shape
@@ -48,6 +54,17 @@ COLOUR_BINS = (12, 4, 4)
 _CHUNK = 128
 #: Detectors that cap their own output are asked for this many times f candidates.
 CANDIDATE_FACTOR = 2
+#: Image projections the features know: a pinhole image, or a 360 x 180 degree
+#: equirectangular panorama (column = yaw over the full width, row = elevation).
+PROJECTIONS = ("perspective", "equirect")
+#: Panoramas: the share of the rows at the top, and the same at the bottom, where keypoints are
+#: dropped. 1/8 leaves out elevations beyond +-67.5 degrees, where a pixel row spans 1/cos(67.5)
+#: = 2.6 times its width on the sphere at the equator.
+POLE_FRACTION = 0.125
+#: Panoramas: columns of the image's other end added on each side before detection. ORB keeps
+#: keypoints 31 pixels from the border of each of its 8 pyramid levels (scale 1.2), 31 x 1.2^7
+#: = 111.1 pixels of the full image at the coarsest: 112 columns let every level reach the seam.
+SEAM_BAND = 112
 
 
 @dataclass(frozen=True)
@@ -60,21 +77,33 @@ class FeatureConfig:
         A name in :data:`DETECTORS` (``orb``, ``sift``, ``akaze`` where available).
     n_features : int
         f, the number of strongest keypoints kept per image (Balaska: 300).
+    projection : str
+        ``"perspective"`` (default: the image as it is) or ``"equirect"`` (a 360 x 180 degree
+        panorama: the seam wrapped and the pole rows left out, :func:`detect_equirect`).
 
     Examples
     --------
     >>> FeatureConfig("sift", 500)
-    FeatureConfig(detector='sift', n_features=500)
+    FeatureConfig(detector='sift', n_features=500, projection='perspective')
     >>> FeatureConfig(n_features=0)
     Traceback (most recent call last):
     ...
     topomap.errors.InputError: n_features must be a whole number in [1, 1048576], got 0
+    >>> FeatureConfig(projection="fisheye")
+    Traceback (most recent call last):
+    ...
+    topomap.errors.InputError: projection must be 'perspective' or 'equirect', got 'fisheye'
     """
 
     detector: str = "orb"
     n_features: int = 300
+    projection: str = "perspective"
 
     def __post_init__(self) -> None:
+        if not isinstance(self.projection, str) or self.projection not in PROJECTIONS:
+            raise InputError(
+                None, f"projection must be 'perspective' or 'equirect', got {self.projection!r}"
+            )
         f = self.n_features
         if (
             isinstance(f, bool)
@@ -91,6 +120,9 @@ class Detector(Protocol):
 
     ``detect(grey)`` returns keypoints (K, 2) float32, responses (K,), sizes (K,) and
     descriptors (K, D) (uint8 packed bits when ``binary``, else float32), at most ``n_features``.
+    A detector whose ``accepts_mask`` is True also takes ``detect(grey, mask=...)``: keypoints
+    only on the mask's non-zero pixels, the ``n_features`` strongest of those (panoramas use
+    it, :func:`detect_equirect`; other detectors are filtered after detection).
     """
 
     name: str
@@ -108,7 +140,10 @@ class OpenCVDetector:
     """Wraps an OpenCV ``Feature2D`` factory and keeps the ``n_features`` strongest keypoints.
 
     Keypoints are ordered by decreasing response (ties by position), so the top-f cut and
-    the descriptor order are deterministic.
+    the descriptor order are deterministic. With a ``mask`` the keypoints whose pixel (the
+    keypoint's coordinates rounded) is zero in it are dropped before the cut; the engine of
+    ``masked_factory`` (default: ``factory``) runs then, for OpenCV detectors that cap their
+    keypoints before they apply the mask (SIFT).
 
     Examples
     --------
@@ -118,6 +153,8 @@ class OpenCVDetector:
     ((20, 2), (20, 32), True)
     """
 
+    accepts_mask = True
+
     def __init__(
         self,
         name: str,
@@ -126,19 +163,29 @@ class OpenCVDetector:
         binary: bool,
         descriptor_width: int,
         n_features: int,
+        masked_factory: Callable[[], cv2.Feature2D] | None = None,
     ) -> None:
         self.name = name
         self.binary = binary
         self.descriptor_width = descriptor_width
         self.n_features = n_features
         self._factory = factory
+        self._masked_factory = masked_factory or factory
         self._engine: cv2.Feature2D | None = None
+        self._masked_engine: cv2.Feature2D | None = None
 
-    def detect(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def detect(
+        self, grey: np.ndarray, mask: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         # one engine per detector instance; callers give each thread its own instance
-        if self._engine is None:
-            self._engine = self._factory()
-        kps, desc = self._engine.detectAndCompute(grey, None)
+        if mask is None:
+            if self._engine is None:
+                self._engine = self._factory()
+            kps, desc = self._engine.detectAndCompute(grey, None)
+        else:
+            if self._masked_engine is None:
+                self._masked_engine = self._masked_factory()
+            kps, desc = self._masked_engine.detectAndCompute(grey, mask)
         dtype = np.uint8 if self.binary else np.float32
         if desc is None or len(kps) == 0:
             empty = np.zeros((0, 2), np.float32)
@@ -151,6 +198,9 @@ class OpenCVDetector:
         xy = np.array([k.pt for k in kps], dtype=np.float32).reshape(-1, 2)
         resp = np.array([k.response for k in kps], dtype=np.float32)
         size = np.array([k.size for k in kps], dtype=np.float32)
+        if mask is not None:  # OpenCV masks each pyramid level resized: check the full image
+            inside = mask_at(mask, xy) > 0
+            xy, resp, size, desc = xy[inside], resp[inside], size[inside], desc[inside]
         order = np.lexsort((xy[:, 0], xy[:, 1], -resp))[: self.n_features]
         return xy[order], resp[order], size[order], np.ascontiguousarray(desc[order], dtype=dtype)
 
@@ -184,6 +234,9 @@ def sift(n_features: int = 300) -> Detector:
         binary=False,
         descriptor_width=128,
         n_features=n_features,
+        # OpenCV's SIFT keeps its f best before it applies a mask: with a mask, keep every
+        # keypoint, and the cut after the mask takes the f strongest inside it
+        masked_factory=cv2.SIFT.create,
     )
 
 
@@ -212,6 +265,125 @@ def make_detector(config: FeatureConfig) -> Detector:
     ('sift', False, 128)
     """
     return DETECTORS.get(config.detector)(n_features=config.n_features)
+
+
+def mask_at(mask: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """``mask`` at the pixel of each keypoint (x, y): its coordinates rounded, clipped inside.
+
+    OpenCV puts pixel i's centre at coordinate i, so pixel i holds [i - 0.5, i + 0.5).
+
+    Examples
+    --------
+    >>> m = np.array([[0, 1, 2]], np.uint8)
+    >>> mask_at(m, np.array([[0.49, 0.0], [0.5, 0.0], [2.4, 0.0], [7.0, -3.0]])).tolist()
+    [0, 1, 2, 2]
+    """
+    h, w = mask.shape[:2]
+    px = np.clip(np.floor(xy[:, 0] + 0.5).astype(np.int64), 0, w - 1)
+    py = np.clip(np.floor(xy[:, 1] + 0.5).astype(np.int64), 0, h - 1)
+    return mask[py, px]
+
+
+def pole_rows(height: int, fraction: float = POLE_FRACTION) -> int:
+    """Rows at the top, and as many at the bottom, of a panorama where no keypoint is kept.
+
+    Examples
+    --------
+    >>> pole_rows(320), pole_rows(160), pole_rows(320, 0.0)
+    (40, 20, 0)
+    """
+    if not 0.0 <= fraction < 0.5:
+        raise InputError(None, f"pole fraction must be in [0, 0.5), got {fraction}")
+    return int(np.floor(fraction * height + 0.5))
+
+
+def detect_equirect(
+    detector: Detector,
+    grey: np.ndarray,
+    *,
+    band: int = SEAM_BAND,
+    pole_fraction: float = POLE_FRACTION,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``detector.detect`` on an equirectangular panorama: the seam wrapped, the poles left out.
+
+    The (H, W) image is padded circularly with ``band`` columns of its other end on each side
+    (at most W), so a keypoint near the seam is detected and described with its whole
+    neighbourhood. Only keypoints whose pixel (coordinates rounded) lies in one of the W
+    original columns and outside the :func:`pole_rows` at the top and the bottom are kept, and
+    their x is shifted back: every place on the circle belongs to exactly one copy, so a
+    feature on the seam is found once, at x in [-0.5, W - 0.5). Detectors that take a mask
+    (``accepts_mask``) spend their whole ``n_features`` budget inside the kept region;
+    others detect on the padded image and are filtered afterwards.
+
+    Parameters
+    ----------
+    detector : Detector
+    grey : (H, W) uint8
+    band : int
+        Columns wrapped round on each side (:data:`SEAM_BAND`).
+    pole_fraction : float
+        Share of the rows dropped at the top and at the bottom (:data:`POLE_FRACTION`).
+
+    Returns
+    -------
+    keypoints, responses, sizes, descriptors
+        As ``detector.detect``, strongest first.
+
+    Examples
+    --------
+    A bright block whose left edge lies on the seam (columns W - 1 and 0 meet there): its two
+    left corners are found once each, at x = 0, where the image as it is finds nothing.
+
+    >>> import cv2
+    >>> img = np.full((160, 320), 60, np.uint8)
+    >>> img[80:120, 160:200] = 220
+    >>> img = np.roll(cv2.GaussianBlur(img, (5, 5), 1.0), -161, axis=1)  # left edge at x = 0
+    >>> def seam(xy):  # keypoints within 4 pixels of the seam, sorted by row
+    ...     return sorted(map(tuple, xy[(xy[:, 0] < 4) | (xy[:, 0] > 316)].tolist()))
+    >>> seam(detect_equirect(orb(50), img)[0]), seam(orb(50).detect(img)[0])
+    ([(0.0, 81.0), (0.0, 118.0)], [])
+    >>> xy = detect_equirect(orb(300), img)[0]
+    >>> bool(np.all((xy[:, 1] >= 20) & (xy[:, 1] < 140)))  # 20 pole rows dropped at each end
+    True
+    """
+    if band < 0:
+        raise InputError(None, f"the seam band must be >= 0 columns, got {band}")
+    h, w = grey.shape[:2]
+    b = min(int(band), w)
+    top = pole_rows(h, pole_fraction)
+    padded = np.ascontiguousarray(grey[:, np.arange(-b, w + b) % w])
+    keep = np.zeros(padded.shape[:2], np.uint8)
+    keep[top : h - top, b : b + w] = 255
+    if getattr(detector, "accepts_mask", False):
+        detect_masked: Callable[..., tuple[np.ndarray, ...]] = detector.detect
+        xy, resp, size, desc = detect_masked(padded, mask=keep)
+    else:
+        xy, resp, size, desc = detector.detect(padded)
+    inside = mask_at(keep, xy) > 0 if len(xy) else np.zeros(0, bool)
+    xy = xy[inside].copy()
+    xy[:, 0] -= b
+    return xy, resp[inside], size[inside], desc[inside]
+
+
+def detect_frame(
+    detector: Detector, grey: np.ndarray, projection: str = "perspective"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The keypoints of one grey image in ``projection`` (:data:`PROJECTIONS`).
+
+    Examples
+    --------
+    >>> img = (np.random.default_rng(0).random((160, 320)) * 255).astype(np.uint8)
+    >>> flat, pano = detect_frame(orb(50), img), detect_frame(orb(50), img, "equirect")
+    >>> len(flat[0]), len(pano[0]), bool(pano[0][:, 1].min() >= 20)
+    (50, 50, True)
+    """
+    if projection == "equirect":
+        return detect_equirect(detector, grey)
+    if projection != "perspective":
+        raise InputError(
+            None, f"projection must be 'perspective' or 'equirect', got {projection!r}"
+        )
+    return detector.detect(grey)
 
 
 def to_grey(image: np.ndarray) -> np.ndarray:
@@ -273,7 +445,8 @@ def extract_image(image: np.ndarray, config: FeatureConfig = FeatureConfig()) ->
     det = make_detector(config)
     _check_size(image)
     hist = hsv_histogram(image)[None]
-    return _stack([det.detect(to_grey(image))], det.binary, det.descriptor_width, hist)
+    found = detect_frame(det, to_grey(image), config.projection)
+    return _stack([found], det.binary, det.descriptor_width, hist)
 
 
 def _stack(
@@ -353,7 +526,10 @@ def _chunk_key(seq: Sequence, config: FeatureConfig, start: int, stop: int) -> s
     part of the key.
     """
     h = hashlib.sha256()
-    h.update(json.dumps([CACHE_VERSION, cv2.__version__, asdict(config), stop - start]).encode())
+    settings = asdict(config)
+    if config.projection == "perspective":  # the keys of perspective features stay as they were
+        del settings["projection"]
+    h.update(json.dumps([CACHE_VERSION, cv2.__version__, settings, stop - start]).encode())
     files = [seq.video_path] if seq.video_path is not None else seq.image_paths[start:stop]
     for p in files:
         try:
@@ -453,9 +629,9 @@ def extract_features(
             sizes = np.array([(img.shape[1], img.shape[0]) for img in images], np.int64)
             del images
             if workers > 1:
-                results = _run_slotted(pool, detectors, greys)
+                results = _run_slotted(pool, detectors, greys, config.projection)
             else:
-                results = [detectors[0].detect(g) for g in greys]
+                results = [detect_frame(detectors[0], g, config.projection) for g in greys]
             part = _stack(results, det0.binary, det0.descriptor_width, hists)
             part = _with_sizes(part, sizes.reshape(-1, 2))
             if cache is not None and key is not None:
@@ -525,13 +701,17 @@ class _Cache:
 
 
 def _run_slotted(
-    pool: ThreadPoolExecutor, detectors: list[Detector], greys: list[np.ndarray]
+    pool: ThreadPoolExecutor,
+    detectors: list[Detector],
+    greys: list[np.ndarray],
+    projection: str = "perspective",
 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
     """Detect on ``greys`` with one task per detector, each handling every w-th image."""
     w = len(detectors)
 
     def run(slot: int) -> list[tuple[int, tuple]]:
-        return [(j, detectors[slot].detect(greys[j])) for j in range(slot, len(greys), w)]
+        det = detectors[slot]
+        return [(j, detect_frame(det, greys[j], projection)) for j in range(slot, len(greys), w)]
 
     out: list = [None] * len(greys)
     for fut in [pool.submit(run, s) for s in range(w)]:

@@ -18,7 +18,7 @@ import scipy.sparse as sp
 
 from topomap.communities import consensus_communities
 from topomap.errors import InputError, TopomapWarning
-from topomap.features import MAX_FEATURES, FeatureConfig, extract_features
+from topomap.features import MAX_FEATURES, PROJECTIONS, FeatureConfig, extract_features
 from topomap.merge import ROBUST_CONTACT, ROBUST_SHARE, back_merge, merge_pieces, split_regions
 from topomap.region_vocabularies import fit_region_vocabularies
 from topomap.signatures import FrameData, create_signature
@@ -36,6 +36,8 @@ from topomap.types import FeatureSet, Sequence, TopoMap
 from topomap.vocabulary import VocabularyTree
 
 MERGE_METHODS = ("robust", "paper", "distance", "none")
+#: ``MapConfig.projection``: the sequence's own camera, or one of the feature projections.
+MAP_PROJECTIONS = ("auto", *PROJECTIONS)
 
 
 #: Seeds are NumPy seeds of 32 bits.
@@ -68,6 +70,15 @@ class MapConfig:
     detector, n_features : str, int
         Local features (§1): a registered detector, ``orb`` (default), ``sift``,
         ``dense-sift`` (``akaze`` where OpenCV has it); f = 300 strongest.
+    projection : str
+        The images' projection for the local features (§1b): ``auto`` (default: the
+        sequence's own camera, :attr:`topomap.types.Sequence.projection`; ``equirect`` for
+        the panoramas of ``topomap simulate --camera equirect``, else ``perspective``),
+        ``perspective`` (the images as they are) or ``equirect`` (360 x 180 degree
+        panoramas: detected with the seam wrapped round, no keypoint in the top and bottom
+        eighth of the rows, :func:`topomap.features.detect_equirect`). A map records the
+        projection its features were extracted in, and only when it is ``equirect``: maps of
+        perspective images are the same files as before the option existed.
     branching, levels : int
         Vocabulary tree K = 10, L = 5 (§2).
     vocabulary_descriptors : int
@@ -158,6 +169,7 @@ class MapConfig:
 
     detector: str = "orb"
     n_features: int = 300
+    projection: str = "auto"
     branching: int = 10
     levels: int = 5
     vocabulary_descriptors: int = 200_000
@@ -193,6 +205,11 @@ class MapConfig:
             v = getattr(self, name)
             if not _whole(v) or not lo <= v <= hi:
                 raise InputError(None, f"{name} must be a whole number in [{lo}, {hi}], got {v}")
+        if not isinstance(self.projection, str) or self.projection not in MAP_PROJECTIONS:
+            raise InputError(
+                None,
+                f"projection must be 'auto', 'perspective' or 'equirect', got {self.projection!r}",
+            )
         if self.graph not in ("dense", "knn"):
             raise InputError(None, f"graph must be 'dense' or 'knn', got {self.graph!r}")
         if self.merge not in MERGE_METHODS:
@@ -225,9 +242,22 @@ class MapConfig:
             raise InputError(None, "region_vocabulary_alpha must be in [0, 1]")
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-native dict (what maps store); :meth:`from_dict` inverts it."""
+        """JSON-native dict (what maps store); :meth:`from_dict` inverts it.
+
+        ``projection`` is left out when it is ``perspective`` (what a map without it means),
+        so maps of perspective images keep the bytes they had before the field existed.
+
+        Examples
+        --------
+        >>> "projection" in MapConfig(projection="perspective").to_dict()
+        False
+        >>> MapConfig(projection="equirect").to_dict()["projection"]
+        'equirect'
+        """
         d = asdict(self)
         d["signature_params"] = [list(p) for p in self.signature_params]
+        if self.projection == "perspective":
+            del d["projection"]
         return d
 
     @classmethod
@@ -241,13 +271,35 @@ class MapConfig:
         d.setdefault("community_signature", "")
         d.setdefault("consensus", 1)
         d.setdefault("region_contact", 0.0)
+        d.setdefault("projection", "perspective")
         if "signature_params" in d:
             d["signature_params"] = tuple(tuple(p) for p in d["signature_params"])
         return cls(**d)
 
     @property
     def feature_config(self) -> FeatureConfig:
-        return FeatureConfig(detector=self.detector, n_features=self.n_features)
+        """The local-feature settings (``projection="auto"`` counts as ``perspective`` here:
+        :meth:`for_sequence` first gives a sequence's own)."""
+        projection = "perspective" if self.projection == "auto" else self.projection
+        return FeatureConfig(
+            detector=self.detector, n_features=self.n_features, projection=projection
+        )
+
+    def for_sequence(self, seq: Sequence) -> MapConfig:
+        """This config with ``projection="auto"`` replaced by the sequence's camera projection.
+
+        Examples
+        --------
+        >>> from pathlib import Path
+        >>> pano = Sequence(("f0",), (Path("f0.png"),), np.zeros(1), projection="equirect")
+        >>> MapConfig().for_sequence(pano).projection
+        'equirect'
+        >>> MapConfig(projection="perspective").for_sequence(pano).projection
+        'perspective'
+        """
+        if self.projection != "auto":
+            return self
+        return replace(self, projection=seq.projection)
 
 
 #: Named presets; ``paper`` is Balaska's procedure exactly (python-louvain, paper merge).
@@ -476,6 +528,7 @@ def build_map_timed(
 ) -> BuildResult:
     """:func:`build_map` that also reports the seconds spent in each stage."""
     _check_sequence(seq, config)
+    config = config.for_sequence(seq)  # the map records the projection its features have
     if vocabulary is not None:
         config = _with_vocabulary(config, vocabulary)
     if config.merge == "none" and config.community_signature == "colour-histogram":

@@ -43,7 +43,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from topomap.errors import InputError
-from topomap.features import FeatureConfig, concatenate, extract_features
+from topomap.features import concatenate, extract_features
 from topomap.mapping import MapConfig, build_map_timed, region_keyframes, region_transitions
 from topomap.region_vocabularies import RegionVocabularies, fit_region_vocabularies
 from topomap.similarity import context_norms, window_sums
@@ -792,7 +792,7 @@ def extend_map(
     assert seq.positions is not None
     timer = StageTimer()
     lap = timer.lap
-    fcfg = FeatureConfig(detector=mcfg.detector, n_features=mcfg.n_features)
+    fcfg = mcfg.feature_config  # the map's detector, f and projection
     if features is None:
         features = extract_features(seq, fcfg, cache_dir=cache_dir, quiet=quiet)
     elif len(features) != len(seq):

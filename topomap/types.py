@@ -43,6 +43,11 @@ class Sequence:
         Frames come from this video instead of ``image_paths``.
     source : str
         What was read, for messages (a folder or file).
+    projection : str
+        The camera's projection: ``"perspective"`` (default) or ``"equirect"`` (360 x 180
+        degree panoramas; a topomap sequence folder says so in ``manifest.json``, as
+        ``topomap simulate --camera equirect`` writes it). ``MapConfig(projection="auto")``,
+        the default, extracts panoramas' features with the seam wrapped and the poles left out.
     """
 
     names: tuple[str, ...]
@@ -57,10 +62,15 @@ class Sequence:
     classes: dict[int, str] = field(default_factory=dict)
     video_path: Path | None = None
     source: str = ""
+    projection: str = "perspective"
 
     def __post_init__(self) -> None:
         n = len(self.names)
         where = self.source or None
+        if self.projection not in ("perspective", "equirect"):
+            raise InputError(
+                where, f"projection must be 'perspective' or 'equirect', got {self.projection!r}"
+            )
         if self.video_path is None and len(self.image_paths) != n:
             raise InputError(where, f"{len(self.image_paths)} images for {n} frame names")
         checks: list[tuple[str, Sized | None]] = [
@@ -123,6 +133,7 @@ class Sequence:
             labels=pick(self.labels),
             classes=dict(self.classes),
             source=self.source,
+            projection=self.projection,
         )
 
 

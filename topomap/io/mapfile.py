@@ -75,6 +75,8 @@ _FIXED_ARRAYS = frozenset(
 _PREFIXES = {"vocab": "vocab_", "rv": "rv_", "sigstate": "sigstate_"}
 # what localization hands to OpenCV from the config: a bounded positive integer
 _MAX_FEATURES_PER_FRAME = 1 << 20
+# topomap.features.PROJECTIONS, not imported: loading a map needs no OpenCV
+_PROJECTIONS = ("perspective", "equirect")
 _MAX_IMAGE_SIDE = 1 << 16
 _T = TypeVar("_T")
 
@@ -242,6 +244,9 @@ def _check_meta(meta: dict[str, Any]) -> int:
         raise InputError(None, "config detector must be a string")
     if "n_features" in config:
         meta_int(config, "n_features", 1, _MAX_FEATURES_PER_FRAME, what="config")
+    if "projection" in config and config["projection"] not in _PROJECTIONS:
+        got = clip(config["projection"])
+        raise InputError(None, f"config projection must be 'perspective' or 'equirect', got {got}")
     if not isinstance(versions, dict) or not all(isinstance(v, str) for v in versions.values()):
         raise InputError(None, "versions must be an object of strings")
     if not isinstance(meta.get("source", ""), str):

@@ -99,6 +99,7 @@ class MapLocalizer:
         self.feature_config = FeatureConfig(
             detector=str(topo.config.get("detector", "orb")),
             n_features=int(topo.config.get("n_features", 300)),
+            projection=str(topo.config.get("projection", "perspective")),
         )
         if method == "feature":
             if topo.features is None:

@@ -30,7 +30,9 @@ def frame_features(
     """The local features of ``data``: the caller's when given, else extracted (and memoised).
 
     Caller-supplied features must be of the signature's kind (binary or float), otherwise
-    a fitted vocabulary would be applied to descriptors it has never seen.
+    a fitted vocabulary would be applied to descriptors it has never seen. Extracted features
+    follow the sequence's camera (:attr:`~topomap.types.Sequence.projection`): panoramas are
+    detected with the seam wrapped and the poles left out.
 
     Examples
     --------
@@ -42,7 +44,7 @@ def frame_features(
     >>> frame_features(data, "orb", 100, who="demo") is fs  # extracted once per FrameData
     True
     """
-    config = FeatureConfig(detector, n_features)
+    config = FeatureConfig(detector, n_features, data.sequence.projection)
     probe = extract_kind(config)
     if data.features is not None:
         fs = data.features
@@ -59,7 +61,7 @@ def frame_features(
                 f"{kind} descriptors of width {fs.descriptors.shape[1]}",
             )
         return fs
-    key = ("features", detector, n_features)
+    key = ("features", detector, n_features, config.projection)
     if key not in data.cache:
         data.cache[key] = extract_features(data.sequence, config, quiet=quiet)
     return data.cache[key]

@@ -22,7 +22,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from topomap.features import Detector
+from topomap.features import Detector, mask_at
 
 
 class DenseSift:
@@ -37,11 +37,16 @@ class DenseSift:
     (300, 128, 8.0)
     >>> len(det.detect(np.full((120, 160), 128, np.uint8))[0])  # flat: nothing to describe
     0
+    >>> mask = np.zeros((120, 160), np.uint8); mask[:, 40:120] = 1  # the grid of the middle
+    >>> kp = det.detect(img, mask=mask)[0]  # a 14 x 21 grid, step 5.7
+    >>> len(kp), float(kp[:, 0].min()) >= 40, float(kp[:, 0].max()) < 120
+    (294, True, True)
     """
 
     name = "dense-sift"
     binary = False
     descriptor_width = 128
+    accepts_mask = True
 
     def __init__(self, n_features: int = 300) -> None:
         self.n_features = n_features
@@ -55,10 +60,24 @@ class DenseSift:
         pts = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
         return pts[: self.n_features].astype(np.float32), step
 
-    def detect(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def detect(
+        self, grey: np.ndarray, mask: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The grid's descriptors; with a ``mask``, the grid of its non-zero pixels' box
+        (about ``n_features`` points there), the points off the mask left out."""
         if self._engine is None:
             self._engine = cv2.SIFT.create()
-        pts, step = self.grid(*grey.shape[:2])
+        if mask is None:
+            pts, step = self.grid(*grey.shape[:2])
+        else:
+            rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+            if len(rows) == 0:
+                pts, step = np.zeros((0, 2), np.float32), 2.0
+            else:
+                y0, x0 = int(rows[0]), int(cols[0])
+                pts, step = self.grid(int(rows[-1]) + 1 - y0, int(cols[-1]) + 1 - x0)
+                pts = pts + np.array([x0, y0], np.float32)
+                pts = pts[mask_at(mask, pts) > 0]
         kps: Sequence[cv2.KeyPoint] = [cv2.KeyPoint(float(x), float(y), step) for x, y in pts]
         kps, desc = self._engine.compute(grey, kps)
         if desc is None or len(kps) == 0:

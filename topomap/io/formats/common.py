@@ -301,6 +301,7 @@ def assemble(
     video_path: Path | None = None,
     validate: bool = False,
     auto_depth: bool = True,
+    projection: str = "perspective",
 ) -> Sequence:
     """Attach sidecars (explicit paths, else found in ``root``), check, build the Sequence."""
     if names is None:
@@ -363,6 +364,7 @@ def assemble(
         classes={} if classes_file is None else read_classes(classes_file),
         video_path=video_path,
         source=str(source),
+        projection=projection,
     )
 
 

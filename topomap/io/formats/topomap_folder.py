@@ -44,7 +44,38 @@ def _read_manifest(path: Path) -> dict:
         or scale <= 0
     ):
         raise InputError(path, f"depth_scale must be a positive number, got {scale!r}")
+    projection_of(path, meta)  # a bad camera record is refused here, with the file named
     return meta
+
+
+def projection_of(path: Path, meta: dict) -> str:
+    """The camera projection a sequence folder's manifest records (``params.camera``).
+
+    ``topomap simulate --camera equirect`` writes ``"projection": "equirect"``; a manifest
+    without it (every perspective run) means ``"perspective"``.
+
+    Examples
+    --------
+    >>> projection_of(Path("m.json"), {"params": {"camera": {"projection": "equirect"}}})
+    'equirect'
+    >>> projection_of(Path("m.json"), {"seed": 0})
+    'perspective'
+    >>> projection_of(Path("m.json"), {"params": {"camera": {"projection": "fisheye"}}})
+    Traceback (most recent call last):
+    ...
+    topomap.errors.InputError: m.json: params.camera.projection must be ..., got 'fisheye'
+    """
+    params = meta.get("params", {})
+    camera = params.get("camera", {}) if isinstance(params, dict) else {}
+    if not isinstance(camera, dict):
+        raise InputError(path, f"params.camera must be an object, got {type(camera).__name__}")
+    projection = camera.get("projection", "perspective")
+    if projection not in ("perspective", "equirect"):
+        raise InputError(
+            path,
+            f"params.camera.projection must be 'perspective' or 'equirect', got {projection!r}",
+        )
+    return str(projection)
 
 
 def topomap_root(path: Path) -> Path:
@@ -104,6 +135,7 @@ def read_topomap_folder(
         depth=depth,
         depth_scale=meta.get("depth_scale", 1000.0),
         validate=validate,
+        projection=projection_of(root / "manifest.json", meta),
     )
 
 

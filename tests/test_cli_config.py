@@ -78,6 +78,7 @@ def test_toml_round_trip_of_every_preset(tmp_path):
         ("merge = 3\n", "key 'merge': expected a string"),
         ("signature_params = 3\n", "key 'signature_params'"),
         ("levels = 99\n", "levels must be"),
+        ('projection = "fisheye"\n', "projection must be 'auto', 'perspective' or 'equirect'"),
         ("levels = \n", "not valid TOML"),
     ],
 )

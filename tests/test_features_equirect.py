@@ -245,3 +245,33 @@ def test_a_bad_camera_record_in_a_sequence_manifest_is_named(runs, tmp_path):
     with pytest.raises(InputError, match=r"params\.camera\.projection must be") as exc:
         read_sequence(dst)
     assert "manifest.json" in str(exc.value) and len(str(exc.value).splitlines()) == 1
+
+
+def test_topomap_build_takes_the_projection_from_the_sequence(runs, tmp_path, capsys):
+    from topomap.cli import main
+
+    fast = ["--levels", "2", "--consensus", "1", "-q", "--no-cache"]
+    pano = str(runs["pano"].source)
+    assert main(["build", pano, "-o", str(tmp_path / "a.topomap"), *fast]) == 0
+    assert load_map(tmp_path / "a.topomap").config["projection"] == "equirect"
+    off = ["--projection", "perspective"]
+    assert main(["build", pano, "-o", str(tmp_path / "b.topomap"), *off, *fast]) == 0
+    assert "projection" not in load_map(tmp_path / "b.topomap").config
+    capsys.readouterr()
+    assert main(["build", pano, "--print-config"]) == 0
+    assert 'projection = "auto"' in capsys.readouterr().out.splitlines()
+    with pytest.raises(SystemExit) as exit_:  # argparse: a usage error
+        main(["build", pano, "-o", str(tmp_path / "c"), "--projection", "fisheye"])
+    assert exit_.value.code == 2 and "invalid choice: 'fisheye'" in capsys.readouterr().err
+
+
+def test_extending_a_panorama_map_extracts_panorama_features(runs):
+    from topomap.sessions import extend_map
+
+    topo = build_map(runs["pano"], FAST, quiet=True)
+    res = extend_map(topo, runs["pano"], quiet=True)
+    f = res.map.features
+    assert f is not None and len(res.map) == 2 * len(topo)
+    new = f.keypoints[f.offsets[len(topo)] :]
+    assert len(new) > 0 and bool(np.all(new[:, 1] >= pole_rows(128) - 0.5))
+    assert res.map.config["projection"] == "equirect"

@@ -5,13 +5,19 @@ Corridor (real, ``../shared/data/corridor``): R@1, R@5, R@10, AUC-PR (VPR-Bench)
 
 Synthetic world (``topomap.sim``, masks + depth): a database traverse under one condition,
 query traverses under others; R@1 within 1 m and 2 m for every signature, semantic vs plain
-BoW, and the two-stage VSA re-ranking next to its base.
+BoW, and the two-stage VSA re-ranking next to its base. Then Flores et al.'s measure for the
+semantic bags and their neighbours: AR@1 within d = 1, 2, 5 m (the top-1 database frame
+closer than d, over all queries) across conditions (database: the first condition, queries:
+the others). ``--camera equirect`` runs that table on 360-degree panoramas (640 x 320), whose
+features are extracted with the seam wrapped and the poles left out, next to the same
+signatures on the panoramas' features taken as perspective images.
 
 Run::
 
     python benchmarks/bench_signatures.py                  # both parts
     python benchmarks/bench_signatures.py --only corridor  # one part
     python benchmarks/bench_signatures.py --plots out/     # PR curves, distance violins (PNG)
+    python benchmarks/bench_signatures.py --only synthetic --camera equirect   # panoramas
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import argparse
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -99,6 +106,22 @@ SYNTHETIC: list[tuple[str, str, dict[str, Any]]] = [
 ]
 
 
+# Flores et al.'s signatures and their neighbours, scored by AR@1 within these distances
+AR_LABELS = (
+    "tfidf-bow",
+    "bosw",
+    "bosvw (euclidean)",
+    "bosvw (cosine)",
+    "bosvw-star",
+    "vsa-scene SEB",
+    "vsa-scene SEBD",
+    "holistic",
+)
+AR_WITHIN = (1.0, 2.0, 5.0)
+# signatures on local features: the ones the seam and pole handling of panoramas changes
+LOCAL_FEATURES = {"tfidf-bow", "bosw", "bosvw", "bosvw-star"}
+
+
 def _row(label: str, r: RetrievalReport, extra: str = "") -> str:
     rec = "  ".join(
         f"{'  n/a' if r.recall_at.get(k) is None else f'{r.recall_at[k]:.3f}'}" for k in (1, 5, 10)
@@ -131,16 +154,65 @@ def corridor(plots: Path | None) -> dict[str, RetrievalReport]:
     return reports
 
 
-def _simulate(out: Path, condition: str, traverse: int, frames: int, seed: int):
+def _simulate(out: Path, condition: str, traverse: int, frames: int, seed: int, camera: str):
     """Render (or reuse) one run; positions are the true poses, not the drifting odometry."""
     from topomap.sim import simulate
 
     if not (out / "manifest.json").is_file():
-        simulate(out, frames=frames, condition=condition, traverse=traverse, seed=seed, quiet=True)
+        simulate(
+            out,
+            frames=frames,
+            condition=condition,
+            traverse=traverse,
+            seed=seed,
+            camera=camera,
+            quiet=True,
+        )
     return read_sequence(out, poses=out / "gt_poses.csv")
 
 
-def synthetic(plots: Path | None, frames: int, conditions: list[str], cache: Path | None) -> None:
+def _ar_table(
+    ar1: dict[str, dict[str, dict[float, float]]], conditions: list[str], ms: dict[str, float]
+) -> None:
+    """AR@1 within each distance of AR_WITHIN, per signature and query condition."""
+    head = "  ".join(f"{c[:6]:>6} " + " ".join(f"{d:>4g}m" for d in AR_WITHIN) for c in conditions)
+    print(f"{'signature':<44} {head}  ms/query")
+    for label, per in ar1.items():
+        cells = "  ".join(
+            f"{'':>6} " + " ".join(f"{per[c][d]:5.3f}" for d in AR_WITHIN) for c in conditions
+        )
+        print(f"{label:<44} {cells}  {ms[label]:8.2f}", flush=True)
+
+
+def _run_ar(
+    rows: list[tuple[str, str, dict[str, Any]]],
+    db: Any,
+    queries: dict[str, Any],
+    suffix: str = "",
+) -> tuple[dict[str, dict[str, dict[float, float]]], dict[str, float]]:
+    """AR@1 within AR_WITHIN of each signature of ``rows`` (database ``db``) per query run."""
+    db_data = FrameData(db)
+    ar1: dict[str, dict[str, dict[float, float]]] = {}
+    ms: dict[str, float] = {}
+    for label, name, params in rows:
+        sig = create_signature(name, **params).fit(db_data)
+        times = []
+        for c, q in queries.items():
+            m = retrieve(db_data, FrameData(q), sig, k=10, fit=False)
+            r = evaluate_retrieval(m, radius=1.0, within=AR_WITHIN)
+            ar1.setdefault(label + suffix, {})[c] = r.ar1_within
+            times.append(m.ms_per_query or 0.0)
+        ms[label + suffix] = sum(times) / max(1, len(times))
+    return ar1, ms
+
+
+def synthetic(
+    plots: Path | None,
+    frames: int,
+    conditions: list[str],
+    cache: Path | None,
+    camera: str = "perspective",
+) -> None:
     try:
         from topomap.sim import simulate  # noqa: F401
     except ImportError:
@@ -148,12 +220,32 @@ def synthetic(plots: Path | None, frames: int, conditions: list[str], cache: Pat
         return
     with tempfile.TemporaryDirectory() as tmp:
         root = cache if cache is not None else Path(tmp)
+        tag = "" if camera == "perspective" else f"_{camera}"
         t0 = time.perf_counter()
-        db = _simulate(root / f"db_{conditions[0]}_{frames}", conditions[0], 0, frames, 0)
-        queries = {c: _simulate(root / f"q_{c}_{frames}", c, 1, frames, 1) for c in conditions}
+        db = _simulate(
+            root / f"db_{conditions[0]}_{frames}{tag}", conditions[0], 0, frames, 0, camera
+        )
+        runs = conditions if camera == "perspective" else conditions[1:]  # panoramas: across
+        queries = {
+            c: _simulate(root / f"q_{c}_{frames}{tag}", c, 1, frames, 1, camera) for c in runs
+        }
         took = time.perf_counter() - t0
-        print(f"\n## Synthetic world: database = traverse 0 ({conditions[0]}), {len(db)} frames")
+        if camera == "perspective":
+            print(
+                f"\n## Synthetic world: database = traverse 0 ({conditions[0]}), {len(db)} frames"
+            )
+        else:
+            size = "x".join(str(v) for v in db.image(0).shape[1::-1])
+            print(
+                f"\n## Synthetic world, {camera} camera ({size}): database = traverse 0 "
+                f"({conditions[0]}), {len(db)} frames"
+            )
         print(f"queries = traverse 1 ({frames} frames) under each condition ({took:.0f} s to load)")
+        cross = {c: queries[c] for c in conditions[1:]}
+        ar_rows = [r for r in SYNTHETIC if r[0] in AR_LABELS]
+        if camera != "perspective":
+            _flores(db, cross, ar_rows, conditions)
+            return
         print("R@1 with true matches = database frames within 1 m / 2 m (true poses)")
         header = "  ".join(f"{c[:6]:>6} 1m {'2m':>5}" for c in conditions)
         print(f"{'signature':<34} {header}  ms/query")
@@ -161,6 +253,8 @@ def synthetic(plots: Path | None, frames: int, conditions: list[str], cache: Pat
         # fresh query FrameData per signature, so ms/query includes feature extraction
         db_data = FrameData(db)
         r1: dict[str, dict[str, tuple[float, float]]] = {}
+        ar1: dict[str, dict[str, dict[float, float]]] = {}
+        ar_ms: dict[str, float] = {}
         last: dict[str, RetrievalReport] = {}
         for label, name, params in SYNTHETIC:
             cells, ms = [], []
@@ -168,9 +262,12 @@ def synthetic(plots: Path | None, frames: int, conditions: list[str], cache: Pat
                 sig = create_signature(name, **params).fit(db_data)
                 for c in conditions:
                     m = retrieve(db_data, FrameData(queries[c]), sig, k=10, fit=False)
-                    a = evaluate_retrieval(m, radius=1.0)
+                    a = evaluate_retrieval(m, radius=1.0, within=AR_WITHIN)
                     b = evaluate_retrieval(m, radius=2.0)
                     r1.setdefault(label, {})[c] = (a.recall_at[1] or 0.0, b.recall_at[1] or 0.0)
+                    if c in cross and label in AR_LABELS:
+                        ar1.setdefault(label, {})[c] = a.ar1_within
+                        ar_ms[label] = ar_ms.get(label, 0.0) + (m.ms_per_query or 0.0) / len(cross)
                     cells.append(f"{a.recall_at[1]:9.3f} {b.recall_at[1]:5.3f}")
                     ms.append(m.ms_per_query or 0.0)
                     last[label] = b
@@ -191,12 +288,59 @@ def synthetic(plots: Path | None, frames: int, conditions: list[str], cache: Pat
         line("tfidf-bow", "rerank tfidf-bow + SEBD, abs. γ1")
         line("holistic", "rerank holistic + SEBD")
         line("tfidf-bow", "fusion tfidf-bow + SEBD (α=0.1)")
+        _ar_header(conditions)
+        done = {k: ar1[k] for k in AR_LABELS if k in ar1 and len(ar1[k]) == len(cross)}
+        _ar_table(done, list(cross), ar_ms)
+        _ordering(done, list(cross))
         if plots is not None and last:
             plots.mkdir(parents=True, exist_ok=True)
             p = plot_distance_distributions(
                 last, plots / "synthetic_distances.png", title=f"queries: {conditions[-1]}"
             )
             print(f"wrote {p}")
+
+
+def _ar_header(conditions: list[str]) -> None:
+    print(
+        f"\nAR@1 within d metres (Flores et al.: top-1 closer than d, over all queries); "
+        f"database {conditions[0]}, queries {' and '.join(conditions[1:])}"
+    )
+
+
+def _flores(
+    db: Any, queries: dict[str, Any], rows: list[tuple[str, str, dict[str, Any]]], conditions
+) -> None:
+    """The AR@1 table on panoramas, and the local-feature signatures without the seam and
+    pole handling (the same images read as perspective ones)."""
+    _ar_header(conditions)
+    ar1, ms = _run_ar(rows, db, queries)
+    flat = [r for r in rows if r[1] in LOCAL_FEATURES]
+    as_flat = {c: replace(q, projection="perspective") for c, q in queries.items()}
+    ar1_flat, ms_flat = _run_ar(
+        flat, replace(db, projection="perspective"), as_flat, ", as perspective"
+    )
+    _ar_table({**ar1, **ar1_flat}, list(queries), {**ms, **ms_flat})
+    _ordering(ar1, list(queries))
+
+
+def _ordering(ar1: dict[str, dict[str, dict[float, float]]], conditions: list[str]) -> None:
+    """Flores et al.'s ordering (BoSVW > BoSW, BoSVW* below BoSVW) at each distance."""
+    need = ("bosw", "bosvw (euclidean)", "bosvw (cosine)", "bosvw-star")
+    if not all(k in ar1 for k in need):
+        return
+    print("Flores et al.'s ordering (KITTI-360, AR@1 within 20 m: BoSVW Euclidean 50.4 %,")
+    print("cosine 49.1 % > BoSVW* 46.5 % > BoSW 20.8 %), here:")
+
+    def yes(x: bool) -> str:
+        return "yes" if x else "no"
+
+    for c in conditions:
+        for d in AR_WITHIN:
+            bosw, euc, cos, star = (ar1[k][c][d] for k in need)
+            print(
+                f"  {c:<6} {d:g} m: BoSVW > BoSW {yes(max(euc, cos) > bosw)}; BoSVW* < "
+                f"BoSVW-E {yes(star < euc)}; Euclidean >= cosine {yes(euc >= cos)}"
+            )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -208,11 +352,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--conditions", default="cloudy,sunny,night", help="synthetic conditions (first = database)"
     )
+    ap.add_argument(
+        "--camera",
+        choices=("perspective", "equirect"),
+        default="perspective",
+        help="the synthetic runs' camera (equirect: 640 x 320 panoramas, the AR@1 table only)",
+    )
     args = ap.parse_args(argv)
     if args.only in (None, "corridor"):
         corridor(args.plots)
     if args.only in (None, "synthetic"):
-        synthetic(args.plots, args.frames, args.conditions.split(","), args.cache)
+        synthetic(args.plots, args.frames, args.conditions.split(","), args.cache, args.camera)
     return 0
 
 

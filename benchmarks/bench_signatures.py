@@ -312,6 +312,7 @@ def _flores(
 ) -> None:
     """The AR@1 table on panoramas, and the local-feature signatures without the seam and
     pole handling (the same images read as perspective ones)."""
+    _extraction_times(db)
     _ar_header(conditions)
     ar1, ms = _run_ar(rows, db, queries)
     flat = [r for r in rows if r[1] in LOCAL_FEATURES]
@@ -321,6 +322,24 @@ def _flores(
     )
     _ar_table({**ar1, **ar1_flat}, list(queries), {**ms, **ms_flat})
     _ordering(ar1, list(queries))
+
+
+def _extraction_times(seq: Any, rounds: int = 2) -> None:
+    """Seconds to extract the ORB features of ``seq`` as a panorama and as perspective images
+    (interleaved, best of ``rounds``; one thread, no cache)."""
+    from topomap.features import FeatureConfig, extract_features
+
+    best = {"equirect": float("inf"), "perspective": float("inf")}
+    for _ in range(rounds):
+        for projection in best:
+            t0 = time.perf_counter()
+            extract_features(seq, FeatureConfig(projection=projection), workers=1, quiet=True)
+            best[projection] = min(best[projection], time.perf_counter() - t0)
+    e, p = best["equirect"], best["perspective"]
+    print(
+        f"ORB features of the {len(seq)} database panoramas (one thread): {e:.1f} s with the "
+        f"seam wrapped and the poles cut, {p:.1f} s as perspective images ({e / p:.2f}x)"
+    )
 
 
 def _ordering(ar1: dict[str, dict[str, dict[float, float]]], conditions: list[str]) -> None:

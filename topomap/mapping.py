@@ -71,7 +71,7 @@ class MapConfig:
         Local features (§1): a registered detector, ``orb`` (default), ``sift``,
         ``dense-sift`` (``akaze`` where OpenCV has it); f = 300 strongest.
     projection : str
-        The images' projection for the local features (§1b): ``auto`` (default: the
+        The images' projection for the local features (§1a): ``auto`` (default: the
         sequence's own camera, :attr:`topomap.types.Sequence.projection`; ``equirect`` for
         the panoramas of ``topomap simulate --camera equirect``, else ``perspective``),
         ``perspective`` (the images as they are) or ``equirect`` (360 x 180 degree

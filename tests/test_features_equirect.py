@@ -119,7 +119,8 @@ def test_rolling_a_panorama_keeps_most_default_orb_keypoints():
         return float((np.hypot(d[..., 0], d[..., 1]).min(axis=1) <= 1.0).mean())
 
     shares = [kept(lambda g: detect_equirect(orb(300), g), k) for k in (40, 160, 250)]
-    assert min(shares) > 0.75, shares
+    flat = [kept(orb(300).detect, k) for k in (40, 160, 250)]
+    assert min(shares) > 0.75 and max(flat) < min(shares), (shares, flat)
 
 
 @pytest.mark.parametrize("name", list(DETECTORS))

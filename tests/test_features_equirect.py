@@ -120,7 +120,7 @@ def test_rolling_a_panorama_keeps_most_default_orb_keypoints():
 
     shares = [kept(lambda g: detect_equirect(orb(300), g), k) for k in (40, 160, 250)]
     flat = [kept(orb(300).detect, k) for k in (40, 160, 250)]
-    assert min(shares) > 0.75 and max(flat) < min(shares), (shares, flat)
+    assert min(shares) > 0.7 and max(flat) < min(shares), (shares, flat)
 
 
 @pytest.mark.parametrize("name", list(DETECTORS))

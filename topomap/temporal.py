@@ -101,7 +101,7 @@ def delay_switches(
     On random buildings (world seeds 0-39, 1600 frames, 60-degree camera, default build) the
     raw Louvain switches within 3 m of a place change lead it by a median 0.69 m (10th-90th
     percentile 0.22-1.10 m; 90 % of switches lead, 8 % lag), which gives the default 0.7 m. A
-    panorama sees behind as well as ahead: use 0 there.
+    panorama sees behind as well as ahead: use 0 there (the build does).
 
     Parameters
     ----------

@@ -1,15 +1,24 @@
-"""Nearest-neighbour indexes over a fixed set of rows: exact blocks, or an inverted file.
+"""Nearest-neighbour indexes over a fixed set of rows: exact, or an inverted file.
 
-:class:`ExactIndex` compares every query with every row, in blocks small enough to stay in
-cache. :class:`IVFIndex` clusters the rows into about ``sqrt(M)`` cells (k-majority /
-k-means, seeded) and compares each query with the rows of its ``n_probe`` nearest cells only;
-it works for binary and float rows alike and is reproducible from ``seed``. FLANN's LSH was
+:class:`ExactIndex` compares every query with every row. :class:`IVFIndex` clusters the rows
+into about ``sqrt(M)`` cells (k-majority / k-means, seeded) and compares each query with the
+rows of its ``n_probe`` nearest cells only (ties to the lower cell); it works for binary and
+float rows alike and is reproducible from ``seed``. Both break ties between rows towards the
+lowest row index.
+
+Binary rows are searched by faiss (:mod:`topomap.kernels.hamming`), float rows by the NumPy
+kernels of :mod:`topomap.kernels.nn`, which beat faiss there: on SIFT rows (156k x 128 float32,
+300 queries, one core, ``benchmarks/bench_realtime.py --kernels``) the BLAS blocks take 0.30 s
+against faiss's 1.6 s exact, and 53 ms against 80-88 ms with 16 of 395 cells probed. The
+per-group minima of the inverted file (the region ratio test with approximate search, which
+faiss has no form of) use the NumPy kernels for binary rows too. FLANN's LSH was
 measured on ORB data and was only 2x faster than brute force at 95% recall (its hash tables
 are drawn from the C library's ``rand()``, which cannot be seeded from Python), so it is not
 used.
 
 Both return :class:`~topomap.kernels.nn.Best` (first and second nearest distances, nearest
-row) and per-group minima (the nearest row of each group, e.g. each map region).
+row; squared L2 distances less ``|q|^2``, as :func:`~topomap.kernels.nn.distances`) and
+per-group minima (the nearest row of each group, e.g. each map region).
 
 Examples
 --------
@@ -29,40 +38,77 @@ from collections.abc import Iterator
 
 import numpy as np
 
+from topomap.kernels.hamming import FlatHamming, IVFHamming
 from topomap.kernels.kmeans import kmeans
-from topomap.kernels.nn import BLOCK, Best, Rows, assign, distances, group_update, prep_queries
+from topomap.kernels.nn import (
+    BLOCK,
+    Best,
+    Rows,
+    assign,
+    distances,
+    group_update,
+    prep_queries,
+    to_words,
+)
 
 __all__ = ["SEARCHES", "ExactIndex", "IVFIndex", "make_index"]
 
 SEARCHES = ("exact", "approx")
 
 
+def _bytes(q: np.ndarray) -> np.ndarray:
+    """Prepared binary queries (uint64 words) as the packed bytes faiss takes."""
+    return np.ascontiguousarray(q).view(np.uint8)
+
+
+def _best(d: np.ndarray, i: np.ndarray, two: bool) -> Best:
+    """Best from the (n, 1 or 2) smallest (distance, id) pairs of every query."""
+    d2 = d[:, 1].copy() if two else np.full(len(d), np.inf)
+    return Best(d[:, 0].copy(), i[:, 0].copy(), d2)
+
+
+def _group_bounds(groups: np.ndarray, n_groups: int) -> np.ndarray:
+    """Row ranges of groups 0 .. n_groups-1 from a non-decreasing group of every row."""
+    return np.searchsorted(groups, np.arange(n_groups + 1))
+
+
 class ExactIndex:
-    """Brute-force nearest neighbours, in blocks small enough to stay in cache."""
+    """Brute-force nearest neighbours: faiss for binary rows, NumPy blocks for float rows."""
 
     def __init__(self, data: np.ndarray, binary: bool) -> None:
-        self.rows = Rows(data, binary)
         self.binary = binary
+        if binary:
+            # rows padded to whole uint64 words, as prep_queries pads the queries
+            self.flat = FlatHamming(to_words(data).view(np.uint8))
+            self.n = self.flat.n
+        else:
+            self.rows = Rows(data, binary)
+            self.n = self.rows.n
 
     def _blocks(self, n_queries: int) -> Iterator[tuple[slice, int, int]]:
-        """(query slice, first row, end row) of every block."""
+        """(query slice, first row, end row) of every block of float rows."""
         n = self.rows.n
-        # binary: 64 queries x 4096 rows measured fastest (uint64 temporaries stay in L2);
-        # float: bigger query blocks keep the BLAS product efficient
+        # bigger query blocks keep the BLAS product efficient
         chunk = min(4096, max(n, 1))
-        qb = max(16, BLOCK // chunk) if self.binary else 512
         for s in range(0, n, chunk):
-            for a in range(0, n_queries, qb):
-                yield slice(a, min(n_queries, a + qb)), s, min(n, s + chunk)
+            for a in range(0, n_queries, 512):
+                yield slice(a, min(n_queries, a + 512)), s, min(n, s + chunk)
 
     def search(self, q: np.ndarray, two: bool) -> Best:
+        if self.binary:
+            return _best(*self.flat.knn(_bytes(q), 2 if two else 1), two)
         best = Best.empty(len(q))
         for sl, s, e in self._blocks(len(q)):
             best.update(sl, distances(q[sl], self.rows, s, e), np.arange(s, e), two)
         return best
 
     def group_minima(self, q: np.ndarray, groups: np.ndarray, n_groups: int) -> np.ndarray:
-        """(n, n_groups) nearest distance of each query within each group of rows."""
+        """(n, n_groups) nearest distance of each query within each group of rows.
+
+        ``groups`` (one per row) must be non-decreasing: rows are stored sorted by region.
+        """
+        if self.binary:
+            return self.flat.group_minima(_bytes(q), _group_bounds(groups, n_groups))
         out = np.full((len(q), n_groups), np.inf, np.float32)
         for sl, s, e in self._blocks(len(q)):
             group_update(out, sl, distances(q[sl], self.rows, s, e), groups[s:e])
@@ -89,21 +135,46 @@ class IVFIndex:
         labels = assign(prep_queries(data, binary), self.centres)
         self.order = np.argsort(labels, kind="stable")
         self.starts = np.searchsorted(labels[self.order], np.arange(len(centres) + 1))
-        self.rows = Rows(data, binary).take(self.order)
+        self.hamming: IVFHamming | None = None
+        if binary:
+            words = to_words(data)
+            self.hamming = IVFHamming(
+                words.view(np.uint8), to_words(centres).view(np.uint8), labels
+            )
+            # the rows, cell by cell, for the per-group minima (built on their first use)
+            self._cell_words: np.ndarray | None = words[self.order]
+            self._rows: Rows | None = None
+        else:
+            self._rows = Rows(data, binary).take(self.order)
 
-    def _probed(self, q: np.ndarray) -> Iterator[tuple[np.ndarray, int, int]]:
-        """(queries, first row, end row) of every probed cell: one dense block each."""
-        if len(q) == 0:
-            return
+    @property
+    def rows(self) -> Rows:
+        """The rows, cell by cell, as the NumPy kernels take them."""
+        if self._rows is None:
+            assert self._cell_words is not None
+            self._rows = Rows(self._cell_words.view(np.uint8), True)
+            self._cell_words = None
+        return self._rows
+
+    def _probes(self, q: np.ndarray) -> np.ndarray:
+        """(n, min(n_probe, cells)) the nearest cells of every query, ties to the lower cell."""
+        if self.hamming is not None:
+            return self.hamming.probes(_bytes(q), self.n_probe)
         n_cells = self.centres.n
         dc = np.empty((len(q), n_cells), np.float64)
         qb = max(16, BLOCK // max(n_cells, 1))
         for a in range(0, len(q), qb):
             dc[a : a + qb] = distances(q[a : a + qb], self.centres)
         p = min(self.n_probe, n_cells)
-        probes = np.argpartition(dc, p - 1, axis=1)[:, :p] if p < n_cells else None
-        if probes is None:
-            probes = np.broadcast_to(np.arange(n_cells), (len(q), n_cells))
+        if p == n_cells:
+            return np.broadcast_to(np.arange(n_cells), (len(q), n_cells))
+        return np.argsort(dc, axis=1, kind="stable")[:, :p]
+
+    def _probed(self, q: np.ndarray) -> Iterator[tuple[np.ndarray, int, int]]:
+        """(queries, first row, end row) of every probed cell: one dense block each."""
+        if len(q) == 0:
+            return
+        probes = self._probes(q)
         cell = probes.ravel()
         qid = np.repeat(np.arange(len(q)), probes.shape[1])
         o = np.argsort(cell, kind="stable")
@@ -116,6 +187,9 @@ class IVFIndex:
                 yield qid[g0:g1], s, e
 
     def search(self, q: np.ndarray, two: bool) -> Best:
+        if self.hamming is not None:
+            d, i = self.hamming.knn(_bytes(q), 2 if two else 1, self.n_probe)
+            return _best(d, i, two)
         best = Best.empty(len(q))
         for sel, s, e in self._probed(q):
             best.update(sel, distances(q[sel], self.rows, s, e), self.order[s:e], two)

@@ -727,6 +727,19 @@ def test_default_searches_and_lazy_index():
     )
 
 
+@pytest.mark.parametrize("method", ["bow", "feature"])
+def test_streamed_frames_localize_as_the_sequence(small_world, small_map, method):
+    from topomap.io.sequences import read_sequence
+    from topomap.localize import MapLocalizer
+
+    loc = MapLocalizer(small_map, method=method)
+    queries = read_sequence(small_world).subset(np.arange(5, 600, 50))
+    batch = loc.localize_sequence(queries, cache_dir=None, quiet=True)
+    streamed = [loc.localize_image(queries.image(i)) for i in range(len(queries))]
+    assert streamed == batch
+    assert streamed == [loc.localize_image(queries.image(i)) for i in range(len(queries))]
+
+
 def test_params_stored_unchanged():
     loc = RegionBowLocalizer(
         alpha=0.2, min_confidence=0.1, seed=4, n_iter=3, search="exact", workers=2

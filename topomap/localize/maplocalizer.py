@@ -136,10 +136,15 @@ class MapLocalizer:
         return self._localizer.localize_many(features, quiet=quiet)
 
     def localize_image(self, image: np.ndarray) -> Localization:
-        """Localize one frame given as an (H, W[, 3]) uint8 image."""
+        """Localize one frame given as an (H, W[, 3]) uint8 image (a robot's streamed frame).
+
+        The same result as :meth:`localize_sequence` gives for that frame; the frame goes
+        straight to the voting, without the colour histogram of map building.
+        """
         from topomap.features import extract_image
 
-        return self.localize_features(extract_image(image, self.feature_config))[0]
+        feats = extract_image(image, self.feature_config, histogram=False)
+        return self._localizer.localize(feats.descriptors)
 
     def localize_sequence(
         self, seq: Sequence, *, cache_dir: Path | None = None, quiet: bool = False

@@ -9,9 +9,10 @@ than the k-th holds every row at a distance up to the k-th, so its k smallest (d
 id) pairs are the true ones: the same rule as the NumPy kernels of :mod:`topomap.kernels.nn`
 (lowest row among ties), whatever faiss does internally.
 
-On ORB rows (32 bytes), one core, a 1600-frame map (``benchmarks/bench_realtime.py``): the
-flat scan is ~2x faster than the NumPy blocks of :mod:`topomap.kernels.nn` and the inverted
-file 5-6x faster (the NumPy form pays per probed cell in Python).
+One frame's 300 ORB descriptors against the 141,833 words of a 1600-frame map, CPU ms on one
+core (``benchmarks/bench_realtime.py --kernels``): flat scan 73 against 161 for the NumPy
+blocks of :mod:`topomap.kernels.nn` (2.2x); inverted file, 16 of 377 cells probed, 5.7
+against 28.6 (5.1x: the NumPy form pays for every probed cell in Python).
 
 Examples
 --------
@@ -224,11 +225,14 @@ class IVFHamming:
                 f.swig_ptr(q), f.swig_ptr(self._centres), len(q), c, q.shape[1], f.swig_ptr(d)
             )
         # all distances to the few centres (0.14 ms for 282 x 377), then the p smallest
-        # (distance, cell) keys: 2.7x faster than faiss's heap search of the quantizer
-        key = d.astype(np.int64) * c + np.arange(c)
+        # (distance, cell) keys: 2.7x faster than faiss's heap search of the quantizer, and
+        # int32 keys (when they fit) partition 1.5x faster than int64
+        fits = (8 * q.shape[1] + 1) * c < np.iinfo(np.int32).max
+        kind = np.int32 if fits else np.int64
+        key = d.astype(kind) * kind(c) + np.arange(c, dtype=kind)
         if p < c:
             key = np.partition(key, p - 1, axis=1)[:, :p]
-        return key % c
+        return (key % c).astype(np.int64)
 
     def knn(self, q: np.ndarray, k: int, n_probe: int) -> tuple[np.ndarray, np.ndarray]:
         """(distances, ids) of the ``k`` nearest rows in each query's probed cells."""

@@ -7,14 +7,15 @@ float rows alike and is reproducible from ``seed``. Both break ties between rows
 lowest row index.
 
 Binary rows are searched by faiss (:mod:`topomap.kernels.hamming`), float rows by the NumPy
-kernels of :mod:`topomap.kernels.nn`, which beat faiss there: on SIFT rows (156k x 128 float32,
-300 queries, one core, ``benchmarks/bench_realtime.py --kernels``) the BLAS blocks take 0.30 s
-against faiss's 1.6 s exact, and 53 ms against 80-88 ms with 16 of 395 cells probed. The
-per-group minima of the inverted file (the region ratio test with approximate search, which
-faiss has no form of) use the NumPy kernels for binary rows too. FLANN's LSH was
-measured on ORB data and was only 2x faster than brute force at 95% recall (its hash tables
-are drawn from the C library's ``rand()``, which cannot be seeded from Python), so it is not
-used.
+kernels of :mod:`topomap.kernels.nn`, which beat faiss there: 300 SIFT queries against
+155,566 rows of 128 float32, CPU ms on one core (``benchmarks/bench_realtime.py --kernels``),
+exact 242 (BLAS blocks) against faiss's 1778, inverted file with 16 of 394 cells probed 53
+against 84. The per-group minima of the inverted file (the region ratio test with
+approximate search, which faiss has no form of) use the NumPy kernels for binary rows too.
+FLANN's LSH was measured on ORB data and was only 2x faster than brute force at 95% recall
+(its hash tables are drawn from the C library's ``rand()``, which cannot be seeded from
+Python), so it is not used; faiss's binary HNSW graph is built in 10 s for the 142k words of a
+1600-frame map (the inverted file in 1 s) and is reproducible only when built on one thread.
 
 Both return :class:`~topomap.kernels.nn.Best` (first and second nearest distances, nearest
 row; squared L2 distances less ``|q|^2``, as :func:`~topomap.kernels.nn.distances`) and

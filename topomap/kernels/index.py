@@ -14,8 +14,10 @@ against 84. The per-group minima of the inverted file (the region ratio test wit
 approximate search, which faiss has no form of) use the NumPy kernels for binary rows too.
 FLANN's LSH was measured on ORB data and was only 2x faster than brute force at 95% recall
 (its hash tables are drawn from the C library's ``rand()``, which cannot be seeded from
-Python), so it is not used; faiss's binary HNSW graph is built in 10 s for the 142k words of a
-1600-frame map (the inverted file in 1 s) and is reproducible only when built on one thread.
+Python), so it is not used. faiss's binary HNSW graph (M = 32, efSearch 16) searched the
+142k words of a 1600-frame map 1.5x faster than the inverted file at the same agreement with
+exact search (96.5 % of query descriptors), but takes 8-10 s to build, at every map load,
+against the inverted file's 1 s.
 
 Both return :class:`~topomap.kernels.nn.Best` (first and second nearest distances, nearest
 row; squared L2 distances less ``|q|^2``, as :func:`~topomap.kernels.nn.distances`) and

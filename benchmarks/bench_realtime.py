@@ -3,11 +3,12 @@
 Workload (built in ``--work`` unless ``--map`` / ``--query`` are given): the map of a
 ``--frames``-frame cloudy traverse 0 of the synthetic ``freiburg`` world (default
 ``MapConfig``), and the night traverse 1 of the same length as queries, every ``--step``-th
-frame. Methods: BoW voting (``topomap localize``'s default, approximate search over the
-per-region words) and exact feature voting, each with the kernels in use ("faiss") and with
-the NumPy kernels that searched binary rows before ("numpy": the same cells and rows, the
-NumPy blocks of ``topomap.kernels.nn``, the old streamed path through a one-frame batch with
-the colour histogram).
+frame. Methods (``--methods``): BoW voting (``topomap localize``'s default, approximate
+search over the per-region words), exact feature voting, and BoW voting with exact search
+(``bow-exact``), each with the kernels in use ("faiss") and with the NumPy kernels that
+searched binary rows before ("numpy": the same cells and rows, the NumPy blocks of
+``topomap.kernels.nn``, the old streamed path through a one-frame batch with the colour
+histogram).
 
 - **stream**: ``MapLocalizer.localize_image`` on frames already in memory, one call per frame
   (ORB extraction included), as a robot would call it; the two kernels alternate frame by
@@ -16,8 +17,9 @@ the colour histogram).
 - **batch**: ``localize_features`` over the query frames' features (extracted once), ms per
   frame, the kernels interleaved in rounds.
 - **accuracy**: % of query frames in a region of their true place (regions named by the
-  majority place of their map frames), and % of frames where the two kernels agree; streamed
-  results are checked to equal the batch ones.
+  majority place of their map frames), % of frames where the two kernels give the same region
+  and the same whole result (region, confidence, runner-up, votes); streamed results are
+  checked to equal the batch ones.
 
 ``--kernels`` adds the kernel comparison behind the choice of faiss for binary rows and the
 NumPy kernels for float rows: the map's ORB words and SIFT rows of the map run, flat and
@@ -54,7 +56,11 @@ from topomap.localize import MapLocalizer, localization_accuracy, regions_to_pla
 from topomap.mapping import MapConfig, build_map
 from topomap.types import FeatureSet
 
-METHODS = {"bow": {"method": "bow"}, "feature": {"method": "feature"}}
+METHODS = {
+    "bow": {"method": "bow"},
+    "feature": {"method": "feature"},
+    "bow-exact": {"method": "bow", "search": "exact"},
+}
 
 
 # ---------------------------------------------------------------- the NumPy binary search
@@ -298,7 +304,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--feature-step", type=int, default=32, help="every k-th frame for exact feature voting"
     )
-    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    ap.add_argument("--methods", nargs="+", default=["bow", "feature"], choices=list(METHODS))
     ap.add_argument("--threads", type=int, default=1, help="BLAS / OpenMP / OpenCV threads")
     ap.add_argument("--kernels", action="store_true", help="also the kernel comparison")
     ap.add_argument("--no-cache", action="store_true", help="do not cache query features")
@@ -340,6 +346,9 @@ def main(argv: list[str] | None = None) -> int:
             assert streamed["faiss"] == batched["faiss"], "streamed and batch results differ"
             preds = {k: np.array([r.region for r in v]) for k, v in batched.items()}
             agree = 100.0 * float(np.mean(preds["numpy"] == preds["faiss"]))
+            same = 100.0 * float(
+                np.mean([a == b for a, b in zip(batched["numpy"], batched["faiss"], strict=True)])
+            )
             for kernel in ("numpy", "faiss"):
                 score = localization_accuracy(preds[kernel], sub.labels, places)
                 rows.append(
@@ -356,6 +365,7 @@ def main(argv: list[str] | None = None) -> int:
                         b_cpu[kernel],
                         score.overall,
                         agree,
+                        same,
                         score.per_place,
                     )
                 )
@@ -363,17 +373,17 @@ def main(argv: list[str] | None = None) -> int:
 
     print(
         "\n| method | kernel | frames | stream median | p90 | p99 | stream CPU | extract CPU "
-        "| batch ms/frame | batch CPU | % by place | % same as numpy |"
+        "| batch ms/frame | batch CPU | % by place | same region / result as numpy % |"
     )
     print("|" + "---|" * 12)
     for r in rows:
         print(
             f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.2f} | {r[4]:.2f} | {r[5]:.2f} | {r[6]:.2f} "
-            f"| {r[7]:.2f} | {r[8]:.2f} | {r[9]:.2f} | {r[10]:.1f} | {r[11]:.1f} |"
+            f"| {r[7]:.2f} | {r[8]:.2f} | {r[9]:.2f} | {r[10]:.1f} | {r[11]:.1f} / {r[12]:.1f} |"
         )
     print("\nper place (% of frames):")
     for r in rows:
-        print(f"  {r[0]:<16} {r[1]:<6} " + "  ".join(f"{p} {v:.0f}" for p, v in r[12].items()))
+        print(f"  {r[0]:<16} {r[1]:<6} " + "  ".join(f"{p} {v:.0f}" for p, v in r[13].items()))
     speed = {(r[0], r[1]): r for r in rows}
     for method in {r[0] for r in rows}:
         a, b = speed[(method, "numpy")], speed[(method, "faiss")]

@@ -28,7 +28,8 @@ Examples
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from types import ModuleType
 from typing import Any
 
@@ -126,6 +127,33 @@ def smallest_pairs(
     return out_d, out_i
 
 
+@contextmanager
+def serial(faiss: ModuleType) -> Iterator[None]:
+    """faiss's OpenMP loops on the calling thread only, for the ``with`` block.
+
+    A localized frame is ~300 queries: on the shared 2-core machine of the benchmarks, two
+    OpenMP threads made BoW voting 1.6x slower in wall time at 2.2x the CPU time (threads
+    waiting for a busy core), and a robot's other processes need the cores too. OpenMP keeps
+    this setting per thread, so other threads' searches are not affected.
+
+    Examples
+    --------
+    >>> faiss = load_faiss()
+    >>> before = faiss.omp_get_max_threads()
+    >>> with serial(faiss):
+    ...     faiss.omp_get_max_threads()
+    1
+    >>> faiss.omp_get_max_threads() == before
+    True
+    """
+    before = faiss.omp_get_max_threads()
+    faiss.omp_set_num_threads(1)
+    try:
+        yield
+    finally:
+        faiss.omp_set_num_threads(before)
+
+
 def _codes(x: np.ndarray) -> np.ndarray:
     """Packed bits as contiguous uint8 rows, zero-padded to whole 8-byte words (distances
     unchanged; some faiss kernels take only such widths)."""
@@ -159,17 +187,19 @@ class FlatHamming:
         def search(sel: np.ndarray, kk: int) -> tuple[np.ndarray, np.ndarray]:
             return self._scan(_codes(q[sel]), self.codes, kk)
 
-        return smallest_pairs(search, len(q), k, self.n)
+        with serial(self._faiss):
+            return smallest_pairs(search, len(q), k, self.n)
 
     def group_minima(self, q: np.ndarray, bounds: Sequence[int] | np.ndarray) -> np.ndarray:
         """(n, len(bounds) - 1) float32: nearest distance in each row range [b_g, b_g+1)."""
         q = _codes(q)
         b = np.asarray(bounds, np.int64)
         out = np.full((len(q), len(b) - 1), np.inf, np.float32)
-        for g in range(len(b) - 1):
-            if b[g + 1] > b[g] and len(q):
-                d, _ = self._faiss.knn_hamming(q, self.codes[b[g] : b[g + 1]], 1)
-                out[:, g] = d[:, 0]
+        with serial(self._faiss):
+            for g in range(len(b) - 1):
+                if b[g + 1] > b[g] and len(q):
+                    d, _ = self._faiss.knn_hamming(q, self.codes[b[g] : b[g + 1]], 1)
+                    out[:, g] = d[:, 0]
         return out
 
 
@@ -221,9 +251,10 @@ class IVFHamming:
         d = np.empty((len(q), c), np.int32)
         if len(q):
             f = self._faiss
-            f.hammings(
-                f.swig_ptr(q), f.swig_ptr(self._centres), len(q), c, q.shape[1], f.swig_ptr(d)
-            )
+            with serial(f):
+                f.hammings(
+                    f.swig_ptr(q), f.swig_ptr(self._centres), len(q), c, q.shape[1], f.swig_ptr(d)
+                )
         # all distances to the few centres (0.14 ms for 282 x 377), then the p smallest
         # (distance, cell) keys: 2.7x faster than faiss's heap search of the quantizer, and
         # int32 keys (when they fit) partition 1.5x faster than int64
@@ -246,4 +277,5 @@ class IVFHamming:
             d, i = self._ivf.search_preassigned(_codes(q[sel]), kk, probes[sel], unused)
             return d, i
 
-        return smallest_pairs(search, len(q), k, self.n)
+        with serial(self._faiss):
+            return smallest_pairs(search, len(q), k, self.n)

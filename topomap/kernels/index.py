@@ -122,14 +122,17 @@ class IVFIndex:
     """Inverted file: rows grouped in ~sqrt(M) cells; a query scans its ``n_probe`` nearest.
 
     Cells come from k-majority (binary) / k-means (float) on a sample, so they follow the
-    data; everything is seeded, so the same data and seed give the same answers.
+    data; everything is seeded, so the same data and seed give the same answers. ``n_cells``
+    (default ``round(sqrt(M))``) sets their number.
     """
 
-    def __init__(self, data: np.ndarray, binary: bool, n_probe: int, seed: int) -> None:
+    def __init__(
+        self, data: np.ndarray, binary: bool, n_probe: int, seed: int, n_cells: int | None = None
+    ) -> None:
         self.binary = binary
         self.n_probe = n_probe
         m = len(data)
-        n_cells = max(1, round(float(np.sqrt(m))))
+        n_cells = max(1, min(m, n_cells or round(float(np.sqrt(m)))))
         rng = np.random.default_rng(seed)
         # 32 samples per cell are plenty for coarse cells and keep training ~1 s at M = 600k
         sample = data[np.sort(rng.choice(m, min(m, 32 * n_cells), replace=False))]

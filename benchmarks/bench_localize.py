@@ -131,7 +131,8 @@ def timed_rounds(
 
 
 def cv2_vs_numpy(desc: np.ndarray, rng: np.random.Generator) -> None:
-    """ns per distance of the exact kernels, to justify the backend choice."""
+    """ns per distance of the exact searches (faiss for Hamming, NumPy + BLAS for L2) against
+    OpenCV's brute-force matcher."""
     xb = desc[rng.choice(len(desc), min(len(desc), 100_000), replace=False)]
     xf = rng.normal(size=(20_000, 128)).astype(np.float32)
     for what, x, q, norm in (
@@ -150,7 +151,7 @@ def cv2_vs_numpy(desc: np.ndarray, rng: np.random.Generator) -> None:
             t_cv = min(t_cv, time.perf_counter() - t)
         n = len(q) * len(x)
         print(
-            f"exact {what} kernel: numpy {t_np / n * 1e9:.2f} ns/distance, "
+            f"exact {what} kernel: topomap {t_np / n * 1e9:.2f} ns/distance, "
             f"cv2.BFMatcher {t_cv / n * 1e9:.2f} ns/distance"
         )
 

@@ -947,7 +947,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--method",
         choices=["feature", "bow"],
         default="bow",
-        help="bow: per-region BoW voting (default; 30-37x faster than exact feature voting, "
+        help="bow: per-region BoW voting (default; 45-57x faster than exact feature voting, "
         "within 3 points of its accuracy); feature: the paper's reference, nearest map descriptor",
     )
     lo.add_argument(

@@ -3,8 +3,11 @@
 Hamming distances use ``np.bitwise_count`` on ``uint64`` words laid out column-wise
 (:class:`Rows`); squared L2 uses ``|b|^2 - 2ab`` with a float32 BLAS product. Measured on ORB
 and random 128-D data, one core (``benchmarks/bench_localize.py``), they beat
-``cv2.BFMatcher``: ~4-6 vs ~5-8 ns per Hamming distance, ~5 vs ~30 ns per L2 distance; they
-also find the second neighbour for free and have no 2^18-row limit.
+``cv2.BFMatcher``: ~4-6 vs ~5-8 ns per Hamming distance, ~4-5 vs ~30 ns per L2 distance; they
+also find the second neighbour for free and have no 2^18-row limit. The localization indexes
+search binary rows through faiss instead (:mod:`topomap.kernels.hamming`, 2.5 ns per Hamming
+distance in the same benchmark); these kernels serve float rows, k-means and the inverted
+file's per-group minima.
 
 Examples
 --------

@@ -367,9 +367,8 @@ class RegionBowLocalizer(_VotingLocalizer):
 
     The default search is the approximate index over the words: exact search compares with
     30% as many rows as feature voting, so it is at most ~3.3x faster than exact feature
-    voting; the index made BoW voting 50-90x faster with 99.5% of its accuracy on the
-    3000-frame synthetic map, and 70x faster at equal accuracy on ``bow_bench``
-    (``benchmarks/bench_localize*.py``).
+    voting; the index makes BoW voting 14-17x faster than its exact search at equal accuracy
+    on the 1600-frame synthetic map and on ``bow_bench`` (``benchmarks/bench_localize*.py``).
 
     Parameters
     ----------

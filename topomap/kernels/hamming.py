@@ -10,9 +10,9 @@ id) pairs are the true ones: the same rule as the NumPy kernels of :mod:`topomap
 (lowest row among ties), whatever faiss does internally.
 
 One frame's 300 ORB descriptors against the 141,833 words of a 1600-frame map, CPU ms on one
-core (``benchmarks/bench_realtime.py --kernels``): flat scan 73 against 161 for the NumPy
-blocks of :mod:`topomap.kernels.nn` (2.2x); inverted file, 16 of 377 cells probed, 5.7
-against 28.6 (5.1x: the NumPy form pays for every probed cell in Python).
+core (``benchmarks/bench_realtime.py --kernels``): flat scan 78 against 177 for the NumPy
+blocks of :mod:`topomap.kernels.nn` (2.3x); inverted file, 16 of 377 cells probed, 6.2
+against 32.0 (5.2x: the NumPy form pays for every probed cell in Python).
 
 Examples
 --------
@@ -38,7 +38,7 @@ import numpy as np
 from topomap.errors import InputError
 from topomap.kernels.nn import to_words
 
-__all__ = ["FlatHamming", "IVFHamming", "load_faiss", "smallest_pairs"]
+__all__ = ["FlatHamming", "IVFHamming", "load_faiss", "serial", "smallest_pairs"]
 
 # neighbours asked for beyond the k wanted: at most ~0.3 % of ORB queries against the words
 # of a 1600-frame map have more than 3 rows tied at their nearest distance, and only those

@@ -9,8 +9,8 @@ lowest row index.
 Binary rows are searched by faiss (:mod:`topomap.kernels.hamming`), float rows by the NumPy
 kernels of :mod:`topomap.kernels.nn`, which beat faiss there: 300 SIFT queries against
 155,566 rows of 128 float32, CPU ms on one core (``benchmarks/bench_realtime.py --kernels``),
-exact 242 (BLAS blocks) against faiss's 1778, inverted file with 16 of 394 cells probed 53
-against 84. The per-group minima of the inverted file (the region ratio test with
+exact 207 (BLAS blocks) against faiss's 1553, inverted file with 16 of 394 cells probed 44
+against 66. The per-group minima of the inverted file (the region ratio test with
 approximate search, which faiss has no form of) use the NumPy kernels for binary rows too.
 FLANN's LSH was measured on ORB data and was only 2x faster than brute force at 95% recall
 (its hash tables are drawn from the C library's ``rand()``, which cannot be seeded from

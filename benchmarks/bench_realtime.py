@@ -5,10 +5,9 @@ Workload (built in ``--work`` unless ``--map`` / ``--query`` are given): the map
 ``MapConfig``), and the night traverse 1 of the same length as queries, every ``--step``-th
 frame. Methods (``--methods``): BoW voting (``topomap localize``'s default, approximate
 search over the per-region words), exact feature voting, and BoW voting with exact search
-(``bow-exact``), each with the kernels in use ("faiss") and with the NumPy kernels that
-searched binary rows before ("numpy": the same cells and rows, the NumPy blocks of
-``topomap.kernels.nn``, the old streamed path through a one-frame batch with the colour
-histogram).
+(``bow-exact``), each with the kernels in use ("faiss") and with the NumPy Hamming kernels
+("numpy": the same cells and rows, the NumPy blocks of ``topomap.kernels.nn``, and that
+version's streamed path through a one-frame batch with the colour histogram).
 
 - **stream**: ``MapLocalizer.localize_image`` on frames already in memory, one call per frame
   (ORB extraction included), as a robot would call it; the two kernels alternate frame by
@@ -67,7 +66,7 @@ METHODS = {
 
 
 class NumpyExact:
-    """Brute force over binary rows in NumPy blocks (the search before faiss)."""
+    """Brute force over binary rows in NumPy blocks (the NumPy version of the search)."""
 
     def __init__(self, index: ExactIndex) -> None:
         self.rows = Rows(index.flat.codes, True)
@@ -86,7 +85,7 @@ class NumpyExact:
 
 
 class NumpyIVF:
-    """The inverted file's cells searched in NumPy, one block per probed cell (before faiss;
+    """The inverted file's cells searched in NumPy, one block per probed cell (the NumPy version;
     probes from ``argpartition``, whose choice among cells tied at the last probe differs
     from the lower-cell rule)."""
 
@@ -135,7 +134,7 @@ def numpy_localizer(topo: Any, kw: dict[str, Any]) -> MapLocalizer:
 
 
 def numpy_stream(loc: MapLocalizer) -> Callable[[np.ndarray], Any]:
-    """The streamed path before: a one-frame batch with the colour histogram."""
+    """The NumPy version's streamed path: a one-frame batch with the colour histogram."""
     return lambda image: loc.localize_features(extract_image(image, loc.feature_config))[0]
 
 

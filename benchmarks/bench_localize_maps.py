@@ -50,19 +50,6 @@ def _world(work: Path, name: str, frames: int, **kw) -> Path:
     return out
 
 
-def frames(feats: FeatureSet, a: int, b: int) -> FeatureSet:
-    """Frames ``a .. b-1`` of ``feats``."""
-    o = feats.offsets
-    rows = slice(int(o[a]), int(o[b]))
-    return FeatureSet(
-        keypoints=feats.keypoints[rows],
-        responses=feats.responses[rows],
-        descriptors=feats.descriptors[rows],
-        offsets=o[a : b + 1] - o[a],
-        binary=feats.binary,
-    )
-
-
 def timed(
     locs: dict[str, MapLocalizer], feats: FeatureSet, rounds: int = 4
 ) -> tuple[dict[str, np.ndarray], dict[str, float]]:
@@ -72,7 +59,7 @@ def timed(
     for part in np.array_split(np.arange(len(feats)), rounds):
         if len(part) == 0:
             continue
-        sub = frames(feats, int(part[0]), int(part[-1]) + 1)
+        sub = feats.subset(part)
         for name, loc in locs.items():
             t = time.perf_counter()
             res = loc.localize_features(sub)

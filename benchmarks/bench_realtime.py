@@ -188,18 +188,6 @@ def stream(
     return out, wall, cpu
 
 
-def frames(feats: FeatureSet, a: int, b: int) -> FeatureSet:
-    o = feats.offsets
-    rows = slice(int(o[a]), int(o[b]))
-    return FeatureSet(
-        keypoints=feats.keypoints[rows],
-        responses=feats.responses[rows],
-        descriptors=feats.descriptors[rows],
-        offsets=o[a : b + 1] - o[a],
-        binary=feats.binary,
-    )
-
-
 def batch(
     locs: dict[str, MapLocalizer], feats: FeatureSet, rounds: int = 4
 ) -> tuple[dict[str, list[Any]], dict[str, float], dict[str, float]]:
@@ -211,7 +199,7 @@ def batch(
     for part in np.array_split(np.arange(len(feats)), rounds):
         if len(part) == 0:
             continue
-        sub = frames(feats, int(part[0]), int(part[-1]) + 1)
+        sub = feats.subset(part)
         for name, loc in locs.items():
             c, t = time.thread_time(), time.perf_counter()
             out[name] += loc.localize_features(sub)

@@ -91,6 +91,7 @@ def run(
     tolerance: int = 0,
     share: float | None = None,
     contact: float | None = None,
+    ties: str | None = None,
     **params: float,
 ) -> Score:
     """§5–§7 on given communities, scored against the room labels.
@@ -105,6 +106,7 @@ def run(
         tolerance=tolerance,
         share=share,
         contact=contact,
+        ties=ties,
         **params,
     )
     pieces, regions = res.pieces, res.regions
@@ -213,7 +215,7 @@ def collect(trajs: list[Trajectory], args: argparse.Namespace, robust: dict) -> 
     def rob(t: Trajectory, c: np.ndarray, **over: float) -> Score:
         kw = {**robust, **over}
         return run(t, c, "robust", tolerance=args.tolerance, share=args.share,
-                   contact=args.contact, **kw)  # fmt: skip
+                   contact=args.contact, ties=args.ties, **kw)  # fmt: skip
 
     doc: dict = {
         "setup": {
@@ -221,6 +223,7 @@ def collect(trajs: list[Trajectory], args: argparse.Namespace, robust: dict) -> 
             "robust": robust,
             "share": args.share,
             "contact": args.contact,
+            "ties": args.ties,
             "bins": args.bins,
             "offset": args.offset,
             "hysteresis": args.hysteresis,

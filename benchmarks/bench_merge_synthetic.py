@@ -196,6 +196,7 @@ def stages(
     refine: float = 0.0,
     share: float | None = None,
     contact: float | None = None,
+    ties: str | None = None,
     **params: float,
 ) -> Stage:
     """The post-Louvain stages as one function (communities, positions) -> regions."""
@@ -203,7 +204,7 @@ def stages(
     def run(communities: np.ndarray, positions: np.ndarray) -> np.ndarray:
         c = refine_boundaries(communities, positions, distance=refine) if refine else communities
         return regions_from_communities(
-            c, positions, method=method, share=share, contact=contact, **params
+            c, positions, method=method, share=share, contact=contact, ties=ties, **params
         ).regions
 
     return run
@@ -250,7 +251,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     params = robust_overrides(args.param)
     worlds = range(args.world_seeds[0], args.world_seeds[1] + 1)
     methods: dict[str, Stage] = {
-        "default": stages(refine=args.refine, share=args.share, contact=args.contact, **params),
+        "default": stages(
+            refine=args.refine, share=args.share, contact=args.contact, ties=args.ties, **params
+        ),
         "paper": stages("paper", refine=args.refine),
     }
     if args.compare:
@@ -263,6 +266,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "n_worlds": len(worlds),
         "refine": args.refine,
         "share": args.share,
+        "ties": args.ties,
         "contact": args.contact,
         "robust": robust_params(args.param),
         "variants": {v: {name: summary(a) for name, a in row.items()} for v, row in table.items()},
@@ -276,7 +280,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     print(
         f"world seeds {args.world_seeds[0]}-{args.world_seeds[1]} ({len(worlds)} worlds), "
-        f"refine {args.refine} m, share {args.share}, contact {args.contact} m"
+        f"refine {args.refine} m, share {args.share}, ties {args.ties}, contact {args.contact} m"
     )
     print("robust: " + ", ".join(f"{k} = {v:.3g}" for k, v in doc["robust"].items()))
     head = " | ".join(f"{n:>26s}" for n in methods)

@@ -7,7 +7,13 @@ from typing import Any
 
 import numpy as np
 
-from topomap.merge import ROBUST_CONTACT, ROBUST_DEFAULTS, ROBUST_SHARE
+from topomap.merge import (
+    BACK_MERGE_TIES,
+    ROBUST_CONTACT,
+    ROBUST_DEFAULTS,
+    ROBUST_SHARE,
+    ROBUST_TIES,
+)
 
 
 def add_param_option(ap: argparse.ArgumentParser) -> None:
@@ -36,6 +42,9 @@ def add_robust_options(ap: argparse.ArgumentParser, note: str = "") -> None:
     """``--share`` and ``--contact`` (the robust merge's defaults) and ``--param``."""
     ap.add_argument("--share", type=float, default=ROBUST_SHARE, help=f"back-merge share{note}")
     ap.add_argument("--contact", type=float, default=ROBUST_CONTACT, help=f"region split (m){note}")
+    ap.add_argument(
+        "--ties", default=ROBUST_TIES, choices=BACK_MERGE_TIES, help=f"back-merge ties{note}"
+    )
     add_param_option(ap)
 
 

@@ -500,6 +500,18 @@ def test_back_merge_share_properties(c: list[int], seed: int, share: float) -> N
         assert np.unique(largest[np.isin(p, np.flatnonzero(g == k))]).size == 1
     pairs = {(a, b) for a, b in zip(r.tolist(), largest.tolist(), strict=True)}
     assert len(pairs) == largest.max() + 1
+    # "overlap" lies between the two: it refines "any" and "largest" refines it
+    x = np.random.default_rng(seed).normal(0.0, 3.0, (comm.size, 2))
+    over = back_merge(comm, p, g, share=share, ties="overlap", positions=x)
+    for k in np.unique(g):
+        assert np.unique(over[np.isin(p, np.flatnonzero(g == k))]).size == 1
+    assert len({(a, b) for a, b in zip(r.tolist(), over.tolist(), strict=True)}) == over.max() + 1
+    pairs = {(a, b) for a, b in zip(over.tolist(), largest.tolist(), strict=True)}
+    assert len(pairs) == largest.max() + 1
+    # every bridge made at along 0, none at along 1 unless the sides are one already
+    assert back_merge(comm, p, g, share=share, ties="overlap", positions=x, along=0.0).tolist() == (
+        r.tolist()
+    )
 
 
 def test_back_merge_largest_ties_keep_a_split_room_out_of_the_corridor() -> None:
@@ -516,6 +528,49 @@ def test_back_merge_largest_ties_keep_a_split_room_out_of_the_corridor() -> None
     assert back_merge(c, p, g, ties="largest").tolist() == [0] * 22
     with pytest.raises(InputError, match="ties"):
         back_merge(c, p, g, share=0.25, ties="most")
+
+
+def _corridor_room_offices() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The corridor (x 0-9, group 0), a room off it (group 1, 3 frames in the corridor's
+    community 0, then 5 in the offices' community 1) and an office (group 2, community 1)."""
+    c = np.repeat([0, 0, 1, 1], [10, 3, 5, 4])
+    p = np.repeat([0, 1, 2, 3], [10, 3, 5, 4])
+    return c, p, np.array([0, 1, 1, 2])
+
+
+def test_back_merge_overlap_ties_keep_a_room_that_meets_the_corridor_at_its_door_apart() -> None:
+    c, p, g = _corridor_room_offices()
+    # the room and the office lie beside each other above the corridor, 1 m steps
+    xs = np.r_[np.arange(10.0), np.full(8, 4.0), np.full(4, 5.5)]
+    x = np.column_stack([xs, np.r_[np.zeros(10), 1.5 + np.arange(8.0), 2.0 + np.arange(4.0)]])
+    assert back_merge(c, p, g, share=0.25, ties="overlap", positions=x).tolist() == (
+        [0] * 10 + [1] * 12
+    )
+    # the same bridge where the room's path runs back along the corridor: both sides are one
+    # corridor driven both ways, and the bridge is made
+    xs = np.r_[np.arange(10.0), np.arange(9.0, 1.0, -1.0), np.arange(4.0)]
+    along = np.column_stack([xs, np.r_[np.zeros(10), np.full(8, 0.3), np.full(4, 0.6)]])
+    assert back_merge(c, p, g, share=0.25, ties="overlap", positions=along).tolist() == [0] * 22
+    assert (
+        back_merge(c, p, g, share=0.25, ties="overlap", positions=x, along=0.0).tolist() == [0] * 22
+    )
+
+
+def test_back_merge_overlap_ties_need_positions_only_for_a_bridge() -> None:
+    c, p, g = _corridor_room_offices()
+    with pytest.raises(InputError, match="needs positions"):
+        back_merge(c, p, g, share=0.25, ties="overlap")
+    # every piece its own group: no group spans communities, nothing to measure
+    alone = np.arange(4)
+    assert back_merge(c, p, alone, share=0.25, ties="overlap").tolist() == (
+        back_merge(c, p, alone, share=0.25).tolist()
+    )
+    x = np.zeros((c.size, 2))
+    for bad in ({"along": 1.5}, {"along": float("nan")}, {"contact": 0.0}):
+        with pytest.raises(InputError, match=r"along|contact"):
+            back_merge(c, p, g, share=0.25, ties="overlap", positions=x, **bad)
+    with pytest.raises(InputError, match="positions"):
+        back_merge(c, p, g, share=0.25, ties="overlap", positions=np.zeros((3, 2)))
 
 
 # ------------------------------------------------------------- path gap (odometry drift)

@@ -57,8 +57,9 @@ _CONFIG_HELP = {
     "merge_distance": "distance cut in metres for --merge distance",
     "back_merge_share": "back-merge joins a community and a merge group only where they share "
     "at least this fraction of either (0 = the paper's plain union)",
-    "back_merge_ties": "any: a merge group ties to every community holding back_merge_share "
-    "of it; largest: to its largest community only",
+    "back_merge_ties": "overlap: a merge group ties to its largest community, and to others "
+    "holding back_merge_share of it where the sides it bridges lie along each other; any: to "
+    "every community holding back_merge_share of it; largest: to its largest only",
     "region_vocabulary_alpha": "alpha of the per-region vocabularies k = alpha*N (0: none)",
     "keep_features": "store map features (feature-voting localization needs them)",
     "signature": "node descriptor: tfidf-bow or any registered signature",

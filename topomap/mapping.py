@@ -24,6 +24,7 @@ from topomap.merge import (
     BACK_MERGE_TIES,
     ROBUST_CONTACT,
     ROBUST_SHARE,
+    ROBUST_TIES,
     back_merge,
     merge_pieces,
     split_regions,
@@ -156,10 +157,15 @@ class MapConfig:
         (:data:`topomap.merge.ROBUST_SHARE`, chosen on random buildings); 0 is the paper's
         union of "same group" and "same community" (the ``paper`` preset).
     back_merge_ties : str
-        ``any`` (default): a group ties to every community holding ``back_merge_share`` of
-        its frames, so a group split between two communities bridges them; ``largest``: to
-        the community holding most of its frames only, which keeps rooms apart but can cut a
-        corridor by direction of travel (``topomap.merge.back_merge`` has the figures).
+        ``overlap`` (default, :data:`topomap.merge.ROBUST_TIES`): a group ties to the
+        community holding most of its frames, and to another holding ``back_merge_share`` of
+        them only where that bridge joins two sides whose paths lie along each other (both
+        directions of a corridor), not sides that meet at a door (a room and the corridor);
+        ``any``: to every community holding ``back_merge_share`` of its frames, so a group
+        split between two communities always bridges them; ``largest``: to the largest only,
+        which keeps rooms apart but can cut a corridor by direction of travel
+        (``topomap.merge.back_merge`` has the figures). Maps saved before ``overlap`` read
+        back as ``any``.
     region_contact : float
         Metres: after the back-merge, a region is split into the parts whose frames neither
         come this close nor follow each other in time (``topomap.merge.split_regions``):
@@ -211,7 +217,7 @@ class MapConfig:
     linkage: str = "single"
     merge_distance: float = 2.0
     back_merge_share: float = ROBUST_SHARE
-    back_merge_ties: str = "any"
+    back_merge_ties: str = ROBUST_TIES
     region_contact: float = ROBUST_CONTACT
     region_vocabulary_alpha: float = 0.3
     keep_features: bool = True
@@ -666,6 +672,8 @@ def build_map_timed(
         piece_groups,
         share=config.back_merge_share,
         ties=config.back_merge_ties,
+        positions=seq.positions,
+        contact=config.region_contact if config.region_contact > 0 else ROBUST_CONTACT,
     )
     if config.merge == "robust" and config.region_contact > 0:
         assert seq.positions is not None

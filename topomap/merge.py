@@ -54,6 +54,7 @@ __all__ = [
     "ROBUST_CONTACT",
     "ROBUST_DEFAULTS",
     "ROBUST_SHARE",
+    "ROBUST_TIES",
     "MergeResult",
     "as_labels",
     "back_merge",
@@ -121,7 +122,21 @@ ROBUST_DEFAULTS: dict[str, float] = {
 }
 
 MERGE_METHODS = ("robust", "paper", "distance")
-BACK_MERGE_TIES = ("largest", "any")
+BACK_MERGE_TIES = ("largest", "any", "overlap")
+#: Default ``along`` of :func:`back_merge` with ``ties="overlap"``: the share of the smaller
+#: side's path that must lie within ``contact`` of the other side for a group to bridge two
+#: communities. Chosen on random buildings (world seeds 0-39, the default build's communities,
+#: boundaries and groups): 0.1 / 0.2 / 0.25 / 0.3 / 0.35 / 0.4 / 0.45 / 0.5 give mean ARI
+#: 0.834 / 0.834 / 0.840 / 0.840 / 0.856 / 0.856 / 0.856 / 0.854 against 0.834 with ``"any"``
+#: (0.5: one building worse); 0.4 is the middle of the plateau. The five COLD trajectories,
+#: clean and with 5 % of frames in wrong runs, are unchanged from 0.1 to 0.4.
+BRIDGE_ALONG = 0.4
+#: With ``ties="overlap"`` a frame whose nearest frame of the other side is driven the other way
+#: (headings' cosine below -0.8) lies along it within this many times ``contact``: the two
+#: directions of a corridor lie farther apart than one pass lies from itself (drift, keeping
+#: right). On the simulated Louvain output of ``benchmarks/bench_merge_synthetic.py`` (world
+#: seeds 0-199) it mends about half of the corridors that 1 x ``contact`` alone cut.
+BRIDGE_COUNTER = 2.0
 LINKAGES = ("single", "complete", "average", "weighted", "centroid", "median", "ward")
 # Stand-in for "never link" in a dissimilarity handed to scipy, which wants finite values.
 _FAR = 1e9
@@ -836,6 +851,9 @@ def back_merge(
     *,
     share: float = 0.0,
     ties: str = "any",
+    positions: np.ndarray | None = None,
+    along: float = BRIDGE_ALONG,
+    contact: float = 1.0,
 ) -> np.ndarray:
     """Final regions: pieces join when in one agglomerative group or one Louvain community.
 
@@ -872,8 +890,27 @@ def back_merge(
         apart into one region per direction. Measured: random buildings (world seeds 0-39,
         default build with ``"largest"``) mean ARI 0.834 -> 0.854, 10th percentile 0.566 ->
         0.701; COLD with 5 % of frames in wrong runs (``benchmarks/bench_cold_merge.py``)
-        saarbruecken 1 / 2 fall from 0.92 / 0.97 to 0.33 / 0.74, so ``"any"`` stays the
-        default.
+        saarbruecken 1 / 2 fall from 0.92 / 0.97 to 0.33 / 0.74.
+
+        ``"overlap"`` keeps both where they are right: a group ties to its largest community,
+        and to each other community holding ``share`` of it only where that bridge joins two
+        sides that lie along each other in space — at least ``along`` of the smaller side's
+        path (frames thinned to one per ``contact / 4`` metres) within ``contact`` metres of
+        the other side's frames, the sides being the regions the group and the community
+        belong to without the bridge. Both directions of one corridor lie along each other
+        over their length; a room and the corridor, or the offices of one decor family, meet
+        only at doors; a frame whose nearest frame of the other side is driven the other way
+        counts within :data:`BRIDGE_COUNTER` times ``contact`` (the two directions of a wide
+        corridor). Bridges are tried largest overlap first. Needs ``positions``.
+    positions : (N, 2) or (N, 3) float, optional
+        Odometry positions in metres; required by ``ties="overlap"`` when a group spans
+        communities.
+    along : float in [0, 1], default 0.4
+        ``ties="overlap"``: share of the smaller side's path that must lie along the other
+        (:data:`BRIDGE_ALONG`).
+    contact : float, default 1.0
+        ``ties="overlap"``: metres within which a frame lies along the other side (the
+        :func:`split_regions` scale).
 
     Returns
     -------
@@ -931,6 +968,18 @@ def back_merge(
     ...     [0] * 10 + [1] * 12
     ... )
     True
+
+    With ``ties="overlap"`` the room's bridge is tried on the positions: the corridor
+    (x from 0 to 9) and the offices (y from 2 up) meet only at the room's door, so the room
+    goes with its largest community, as under ``"largest"``:
+
+    >>> x = np.r_[np.arange(10.0), np.zeros(12)]
+    >>> y = np.r_[np.zeros(10), 2.0 + np.arange(12.0)]
+    >>> positions = np.column_stack([x, y])
+    >>> back_merge(
+    ...     communities, pieces, groups, share=0.25, ties="overlap", positions=positions
+    ... ).tolist() == [0] * 10 + [1] * 12
+    True
     """
     c = as_labels(communities, "communities")
     p, n_pieces = _check_pieces(pieces)
@@ -941,6 +990,11 @@ def back_merge(
         raise InputError(None, f"share must be in [0, 1], got {share}")
     if ties not in BACK_MERGE_TIES:
         raise InputError(None, f"ties must be one of {BACK_MERGE_TIES}, got {ties!r}")
+    if not (np.isfinite(along) and 0.0 <= along <= 1.0):
+        raise InputError(None, f"along must be in [0, 1], got {along}")
+    if not (np.isfinite(contact) and contact > 0):
+        raise InputError(None, f"contact must be a finite number > 0 metres, got {contact}")
+    x = None if positions is None else _check_positions(positions, p.size)
     if n_pieces == 0:
         return np.zeros(0, dtype=np.int64)
 
@@ -972,15 +1026,92 @@ def back_merge(
         of_comm = overlap.sum(axis=1, keepdims=True)
         of_group = overlap.sum(axis=0, keepdims=True)
         of_group_side = overlap >= share * of_group
-        if ties == "largest":  # a group ties to its largest community only
-            of_group_side &= overlap == overlap.max(axis=0, keepdims=True)
+        secondary = np.zeros_like(of_group_side)
+        if ties != "any":  # a group ties to its largest community only ...
+            largest = overlap == overlap.max(axis=0, keepdims=True)
+            secondary = (overlap > 0) & of_group_side & ~largest
+            of_group_side &= largest
         keep = (overlap > 0) & ((overlap >= share * of_comm) | of_group_side)
+        if ties == "overlap" and np.any(secondary & ~keep):
+            # ... and to its other communities where the bridge joins sides along each other
+            if x is None:
+                raise InputError(None, "ties='overlap' needs positions: a group spans communities")
+            fg = gi[p]
+            keep |= _bridges(keep, secondary & ~keep, overlap, fg, p, x, along, contact)
         kc, kg = np.nonzero(keep)
         rows = np.r_[np.arange(n_pieces), n_pieces + kg]
         cols = np.r_[n_pieces + gi, n_pieces + n_g + kc]
     graph = coo_matrix((np.ones(rows.size), (rows, cols)), shape=(size, size))
     _, component = connected_components(graph, directed=False)
     return renumber(component[:n_pieces][p])
+
+
+def _path_samples(p: np.ndarray, x: np.ndarray, step: float) -> np.ndarray:
+    """(N,) bool: one frame per ``step`` metres of path, and every piece's first and last."""
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))]
+    cell = np.floor(s / max(step, 1e-6)).astype(np.int64)
+    cut = np.r_[True, p[1:] != p[:-1]]
+    keep = cut | np.r_[True, cell[1:] != cell[:-1]]
+    keep[np.r_[np.flatnonzero(cut[1:]), p.size - 1]] = True  # last frame of every run
+    return keep
+
+
+def _bridges(
+    keep: np.ndarray,
+    candidates: np.ndarray,
+    overlap: np.ndarray,
+    fg: np.ndarray,
+    p: np.ndarray,
+    x: np.ndarray,
+    along: float,
+    contact: float,
+) -> np.ndarray:
+    """(C, G) bool: the candidate community--group ties whose two sides lie along each other.
+
+    ``keep`` holds the ties already made, ``candidates`` the bridges to try (largest overlap
+    first, then by community and group id); a bridge is made when the region of its group and
+    the region of its community, both as the ties so far make them, are one already, when the
+    community's side holds no frame, or when ``along`` of the smaller side's path samples lie
+    within ``contact`` of the other side's.
+    """
+    n_c, n_g = keep.shape
+    parent = np.arange(n_c + n_g)  # communities, then groups
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = int(parent[a])
+        return a
+
+    for k, j in zip(*np.nonzero(keep), strict=True):
+        parent[find(int(k))] = find(n_c + int(j))
+    samples = _path_samples(p, x, contact / 4)
+    heading = np.gradient(x, axis=0) if p.size > 1 else np.zeros_like(x)
+    heading /= np.maximum(np.linalg.norm(heading, axis=1, keepdims=True), 1e-12)
+    made = np.zeros_like(keep)
+    kc, kg = np.nonzero(candidates)
+    for i in np.lexsort((kg, kc, -overlap[kc, kg])):
+        k, j = int(kc[i]), int(kg[i])
+        a, b = find(n_c + j), find(k)
+        if a == b:
+            made[k, j] = True
+            continue
+        root = np.array([find(n_c + g) for g in range(n_g)])[fg]
+        side_a = np.flatnonzero(samples & (root == a))
+        side_b = np.flatnonzero(samples & (root == b))
+        if side_b.size:
+            small, big = sorted((side_a, side_b), key=len)
+            d, nn = cKDTree(x[big]).query(x[small], distance_upper_bound=BRIDGE_COUNTER * contact)
+            near = d <= contact
+            far = np.isfinite(d) & ~near
+            if far.any():  # a pass the other way may lie farther off (drift, keeping right)
+                cos = np.einsum("ij,ij->i", heading[small[far]], heading[big[nn[far]]])
+                near[np.flatnonzero(far)[cos < -0.8]] = True
+            if np.mean(near) < along:
+                continue
+        made[k, j] = True
+        parent[a] = b
+    return made
 
 
 def split_regions(
@@ -1071,11 +1202,7 @@ def split_regions(
     step = step[r[step] == r[step + 1]]
     rows, cols = [fg[step]], [fg[step + 1]]
     # spatial contact, on frames thinned along the path of each piece
-    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))]
-    cell = np.floor(s / max(contact / 4, 1e-6)).astype(np.int64)
-    cut = np.r_[True, p[1:] != p[:-1]]
-    keep = cut | np.r_[True, cell[1:] != cell[:-1]]
-    keep[np.r_[np.flatnonzero(cut[1:]), p.size - 1]] = True  # last frame of every run
+    keep = _path_samples(p, x, contact / 4)
     for k in np.unique(r):
         idx = np.flatnonzero(keep & (r == k))
         if np.unique(fg[idx]).size < 2:
@@ -1097,6 +1224,9 @@ def split_regions(
 #: bridge two rooms, high ones drop the joins of a place that Louvain cut into many
 #: communities.
 ROBUST_SHARE = 0.25
+#: Back-merge ties of :func:`regions_from_communities` with the robust merge and of the default
+#: build (:func:`back_merge`, ``ties``; the paper's union has no ties to choose).
+ROBUST_TIES = "any"
 #: Contact (metres) of :func:`split_regions` in :func:`regions_from_communities`: the robust
 #: merge's ``max_offset`` scale. Same training set: 0.864 / 0.875 / 0.880 at 0.5 / 1 / 1.5 m,
 #: but 1.5 m lowers the real Louvain dumps of training worlds 0-9 (0.454 -> 0.441).

@@ -19,6 +19,7 @@ from topomap.merge import (
     MERGE_METHODS,
     ROBUST_CONTACT,
     ROBUST_SHARE,
+    ROBUST_TIES,
     MergeResult,
     as_labels,
     back_merge,
@@ -67,6 +68,7 @@ def regions_from_communities(
     tolerance: int = 0,
     share: float | None = None,
     contact: float | None = None,
+    ties: str | None = None,
     threshold: float = 0.78,
     linkage: str = "single",
     depth: int = 2,
@@ -97,6 +99,10 @@ def regions_from_communities(
     contact : float, optional
         :func:`split_regions` contact in metres; default :data:`ROBUST_CONTACT` with
         ``"robust"``, 0 (no split, the paper) otherwise.
+    ties : str, optional
+        Back-merge ties (:func:`back_merge`); default :data:`ROBUST_TIES` with ``"robust"``,
+        ``"any"`` otherwise. ``"overlap"`` measures its bridges within ``contact`` metres
+        (:data:`ROBUST_CONTACT` where ``contact`` is 0).
     threshold, linkage, depth, distance, **robust_params
         Passed to :func:`merge_pieces`.
 
@@ -151,7 +157,16 @@ def regions_from_communities(
         similarity=None,
         **robust_params,
     )
-    regions = back_merge(c, pieces, merged.groups, share=share)
+    ties = (ROBUST_TIES if robust else "any") if ties is None else ties
+    regions = back_merge(
+        c,
+        pieces,
+        merged.groups,
+        share=share,
+        ties=ties,
+        positions=positions,
+        contact=contact if contact > 0 else ROBUST_CONTACT,
+    )
     if contact > 0:
         regions = split_regions(regions, pieces, merged.groups, positions, contact=contact)
     return RegionResult(pieces=pieces, merge=merged, regions=regions)

@@ -41,16 +41,12 @@ from topomap.engine import Engine
 from topomap.errors import InputError, MapFileError
 from topomap.io.checks import Shaped, check_finite, check_range, check_shape, meta_int
 from topomap.kernels.kmeans import cluster_centres, sorted_kmeans
-from topomap.kernels.nn import (
-    in_threads,
-    nearest_slot_binary,
-    nearest_slot_float,
-    slot_chunk,
-    slot_key_dtype,
-)
+from topomap.kernels.nn import in_threads, nearest_slot_float, slot_chunk
 from topomap.progress import progress
 
 if TYPE_CHECKING:
+    from types import ModuleType
+
     from topomap.io.bundle import BundleLimits
 
 __all__ = ["VocabularyTree", "flat_words"]
@@ -131,6 +127,24 @@ def _padded_words(x: np.ndarray, width: int) -> np.ndarray:
     buf = np.zeros((len(x), width), np.uint8)
     buf[:, : x.shape[1]] = x
     return buf.view(np.uint64)
+
+
+def _tree() -> ModuleType:
+    """:mod:`topomap.kernels.tree`, imported on first use (it imports numba, ~0.5 s)."""
+    from topomap.kernels import tree
+
+    return tree
+
+
+@dataclass(frozen=True)
+class _Descent:
+    """What :meth:`VocabularyTree._descend_rows` reads (:meth:`VocabularyTree._tables`)."""
+
+    blocks: np.ndarray  # binary: (n_parents, K, W) uint64, the children's centres
+    ids: np.ndarray  # binary: (n_parents, K) int32, the children's global ids
+    first_word: int  # binary: global id of word 0
+    width: int  # binary: bytes of a padded descriptor
+    levels: list[tuple[np.ndarray, np.ndarray]]  # float: (K, P, D) blocks, flat child table
 
 
 @dataclass(frozen=True)
@@ -432,8 +446,8 @@ class VocabularyTree:
 
     def _fit(
         self, descriptors: np.ndarray, offsets: np.ndarray, engine: Engine | None = None
-    ) -> tuple[_WordCounts, np.ndarray]:
-        """:meth:`fit`; returns the training images' word counts and every descriptor's word."""
+    ) -> np.ndarray:
+        """:meth:`fit`; returns every descriptor's word."""
         self._check_params()
         x, binary = _as_descriptors(descriptors)
         m, d = x.shape
@@ -483,7 +497,7 @@ class VocabularyTree:
             idf = np.ones_like(idf)  # every weight 0 (e.g. one image): see Notes
         self.idf_ = idf.astype(np.float32)
         self.n_training_images_ = n_images
-        return counts, words
+        return words
 
     @overload
     def fit_transform(
@@ -533,30 +547,48 @@ class VocabularyTree:
         >>> bool((a != b).nnz == 0)
         True
         """
-        counts, words = self._fit(descriptors, offsets, engine)
-        vectors = self._tfidf(counts)
+        words = self._fit(descriptors, offsets, engine)
+        vectors = self._bow(words, _as_offsets(offsets, len(words)))
         return (vectors, words) if return_words else vectors
 
     def _compile(self) -> None:
-        """Descent tables: per level the (K, P, W|D) centre blocks of every parent's children.
+        """Set the descent's block size and drop any descent tables; they are built on the
+        first descent (:meth:`_tables`), so loading a tree only checks it."""
+        self.descent_chunk = slot_chunk(self.binary_, int(self.branching), self.n_features_in_)
+        self._descent: _Descent | None = None
 
-        Binary trees also keep the children's ids as (K, P) key-dtype tables and the key shift;
-        float trees keep the flat child table.
+    def _tables(self) -> _Descent:
+        """The descent tables of the fitted tree, built on first use.
+
+        Binary trees: the ``uint64`` centres of every parent's K children side by side and
+        their ids, numbered globally (root 0, then level by level), for
+        :func:`~topomap.kernels.tree.descend_binary`. Float trees: per level the (K, P, D)
+        centre blocks of every parent's children and the flat child table.
         """
+        tables = getattr(self, "_descent", None)
+        if tables is not None:
+            return tables
         k = int(self.branching)
-        d = self.n_features_in_
-        self.descent_chunk = slot_chunk(self.binary_, k, d)
-        width = -(-d // 8) * 8
-        self._levels = []
-        for c, ch in zip(self.level_centres_, self.level_children_, strict=True):
-            blocks = np.take(c, ch.T, axis=0)  # (K, P, D)
-            if self.binary_:
-                p = blocks.shape[1]
-                blocks = _padded_words(blocks.reshape(k * p, -1), width).reshape(k, p, -1)
-                dtype, shift = slot_key_dtype(width, len(c))
-                self._levels.append((blocks, np.ascontiguousarray(ch.T, dtype=dtype), shift))
-            else:
-                self._levels.append((blocks, ch.ravel().astype(np.intp), 0))
+        if self.binary_:
+            width = -(-self.n_features_in_ // 8) * 8
+            sizes = [len(c) for c in self.level_centres_]
+            start = np.cumsum([1, *sizes]).tolist()  # global id of each level's first node
+            blocks = np.empty((start[-2], k, width // 8), np.uint64)
+            ids = np.empty((start[-2], k), np.int32)
+            pairs = zip(self.level_centres_, self.level_children_, strict=True)
+            for i, (c, ch) in enumerate(pairs):
+                rows = slice(0, 1) if i == 0 else slice(start[i - 1], start[i])  # level i
+                blocks[rows] = _padded_words(c, width)[ch]
+                ids[rows] = ch + start[i]
+            tables = _Descent(blocks, ids, start[-2], width, [])
+        else:
+            levels = [
+                (np.take(c, ch.T, axis=0), ch.ravel().astype(np.intp))
+                for c, ch in zip(self.level_centres_, self.level_children_, strict=True)
+            ]
+            tables = _Descent(np.empty((0, k, 0)), np.empty((0, k), np.int32), 0, 0, levels)
+        self._descent = tables
+        return tables
 
     # -- using it -----------------------------------------------------------------------------
 
@@ -660,11 +692,15 @@ class VocabularyTree:
             blocks = [x[s : s + per_task] for s in range(0, len(x), per_task)]
             words = engine.map(_descend_task, blocks, shared={"tree": self})
             return np.concatenate(words)
+        tables = self._tables()
         if self.binary_:
-            x = _padded_words(x, self._levels[0][0].shape[2] * 8)
+            x = _padded_words(x, tables.width)
         out = np.empty(len(x), np.int64)
         # whole chunks per thread; below a few chunks threads cost more than they save
         n_parts = min(self._n_workers(), max(1, len(x) // (4 * self.descent_chunk)))
+        if n_parts == 1:
+            self._descend_rows(x, out, 0, len(x))
+            return out
         cuts = (
             np.linspace(0, -(-len(x) // self.descent_chunk), n_parts + 1).astype(np.intp)
             * self.descent_chunk
@@ -674,17 +710,24 @@ class VocabularyTree:
         return out
 
     def _descend_rows(self, x: np.ndarray, out: np.ndarray, start: int, stop: int) -> None:
-        """Words of rows ``start:stop`` of prepared ``x`` into ``out``, a chunk at a time."""
+        """Words of rows ``start:stop`` of prepared ``x`` into ``out``."""
+        tables = self._tables()
+        if self.binary_:
+            _tree().descend_binary(
+                x[start:stop],
+                tables.blocks,
+                tables.ids,
+                len(self.level_children_),
+                tables.first_word,
+                out[start:stop],
+            )
+            return
         k = int(self.branching)
         for s in range(start, stop, self.descent_chunk):
             xc = x[s : min(s + self.descent_chunk, stop)]
             node = np.zeros(len(xc), np.intp)
-            for blocks, child, shift in self._levels:
-                if self.binary_:
-                    ids = child if child.shape[1] == 1 else child.take(node, axis=1)
-                    node = nearest_slot_binary(xc, node, blocks, ids, shift)
-                else:
-                    node = child.take(node * k + nearest_slot_float(xc, node, blocks))
+            for blocks, child in tables.levels:
+                node = child.take(node * k + nearest_slot_float(xc, node, blocks))
             out[s : s + len(xc)] = node
 
     def transform(self, descriptors: np.ndarray, offsets: np.ndarray) -> sp.csr_matrix:
@@ -713,7 +756,7 @@ class VocabularyTree:
         """
         x = self._check_query(descriptors)
         off = _as_offsets(offsets, len(x))
-        return self._tfidf(_word_counts(self._descend(x), off, self.n_words_))
+        return self._bow(self._descend(x), off)
 
     def transform_words(
         self, descriptors: np.ndarray, offsets: np.ndarray, *, engine: Engine | None = None
@@ -733,24 +776,15 @@ class VocabularyTree:
         x = self._check_query(descriptors)
         off = _as_offsets(offsets, len(x))
         words = self._descend(x, engine)
-        return self._tfidf(_word_counts(words, off, self.n_words_)), words
+        return self._bow(words, off), words
 
-    def _tfidf(self, wc: _WordCounts) -> sp.csr_matrix:
-        """:meth:`transform` from the images' word counts."""
-        n_images = len(wc.sizes)
-        nw = self.n_words_
-        rows, cols = wc.images, wc.words
-        u = (wc.counts / wc.sizes[rows]) * self.idf_[cols]
-        keep = u > 0  # words of weight 0 carry nothing: no explicit zeros in the matrix
-        rows, cols, u = rows[keep], cols[keep], u[keep]
-        norm = np.sqrt(np.bincount(rows, weights=u * u, minlength=n_images))
-        u /= norm[rows]  # rows with entries have norm > 0
-        indptr = np.zeros(n_images + 1, np.int64)
-        np.cumsum(np.bincount(rows, minlength=n_images), out=indptr[1:])
-        idx_dtype = np.int32 if nw < 2**31 else np.int64
+    def _bow(self, words: np.ndarray, off: np.ndarray) -> sp.csr_matrix:
+        """:meth:`transform` from every descriptor's word and the images' offsets."""
+        indptr, indices, data = _tree().tfidf_rows(words, off, self.idf_)
+        idx_dtype = np.int32 if self.n_words_ < 2**31 else np.int64
         return sp.csr_matrix(
-            (u.astype(np.float32), cols.astype(idx_dtype), indptr.astype(idx_dtype)),
-            shape=(n_images, nw),
+            (data, indices.astype(idx_dtype), indptr.astype(idx_dtype)),
+            shape=(len(off) - 1, self.n_words_),
         )
 
     # -- files --------------------------------------------------------------------------------
@@ -952,7 +986,7 @@ class VocabularyTree:
 def _descend_task(x: np.ndarray, tree: VocabularyTree) -> np.ndarray:
     """Words of checked descriptors ``x`` in one thread (a task of a distributed descent)."""
     if tree.binary_:
-        x = _padded_words(x, tree._levels[0][0].shape[2] * 8)
+        x = _padded_words(x, tree._tables().width)
     out = np.empty(len(x), np.int64)
     tree._descend_rows(x, out, 0, len(x))
     return out

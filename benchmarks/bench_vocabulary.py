@@ -1,31 +1,48 @@
-"""Benchmark the vocabulary tree on ``bow_bench`` against the reference speeds of METHODS.md §2.
+"""Benchmark the vocabulary tree on ``bow_bench`` against its speed goals and METHODS.md §2.
 
 Like for like with the references: ORB-300 descriptors of 3000 images, K = 10, L = 5, vocabulary
-trained on images 0-999, one core (BLAS threads pinned to 1 before NumPy is imported)::
+trained on images 0-999, one core (BLAS and OpenMP threads pinned to 1 before NumPy is imported,
+``workers=1``)::
 
-    python benchmarks/bench_vocabulary.py                      # full run, a minute or two
+    python benchmarks/bench_vocabulary.py                      # this checkout, ~1 minute
+    python benchmarks/bench_vocabulary.py --baseline ../main --rounds 3   # before / after
     python benchmarks/bench_vocabulary.py --train-images 200 --images 600 --levels 4   # quick
 
-Every figure is the best of ``--repeats`` runs, as wall-clock time and as this process's CPU
-time (the machine may be shared: CPU time is the fairer "one core" figure, wall time the one a
-user sees). The flat brute-force baseline is timed on ``--flat-images`` images spread over the
-set and extrapolated per image (it costs O(descriptors × words)).
+The four goal figures, CPU time of this process (the machine may be shared: CPU time is the
+fair "one core" figure), each the median of ``--repeats`` runs:
+
+* transform one image per call: ``transform(descriptors, [0, n])`` for every image in turn,
+  ms per call;
+* query: one image's BoW vector (already transformed) scored against all images of the
+  database, then its top 10, ms per query (:class:`topomap.kernels.inverted.InvertedIndex`;
+  code without it: SciPy's product with the database's transpose built beforehand);
+* load: ``VocabularyTree.load`` of the saved tree, ms (every check of the file included);
+* training: ``fit`` on images 0-999, s.
+
+``--baseline DIR`` runs this script in child processes alternately on the checkout at DIR and on
+this one (``--rounds`` each, medians of their medians), prints both with their ratio, and checks
+that both give the same outputs bit for bit: the SHA-256 of every descriptor's word, of the BoW
+vectors (all images in one call and one image per call), of the query scores and of the saved
+file.
 """
 
 from __future__ import annotations
 
 import os
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # one core, like the reference measurements
 
 import argparse  # noqa: E402
+import hashlib  # noqa: E402
+import json  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 from pathlib import Path  # noqa: E402
-from typing import TypeVar  # noqa: E402
+from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -37,27 +54,253 @@ except ImportError:  # run from a checkout without installing
 from topomap.datasets import shared_data_dir  # noqa: E402
 from topomap.vocabulary import VocabularyTree, flat_words  # noqa: E402
 
-T = TypeVar("T")
-
+# the goals (bow_bench, K = 10, L = 5, one core)
+GOALS = {"transform_ms": 0.10, "query_ms": 0.3, "load_ms": 1.0, "train_s": 3.0}
 # METHODS.md §2, measured on this machine (one core, same data, vocabulary on images 0-999)
 REFERENCE = {
-    "train_s": {"DBoW3": 12.0, "FBoW": 8.4, "NumPy": 30.0},
-    "transform_ms": {"DBoW3": 0.25, "DBoW2": 0.25, "FBoW": 0.05, "NumPy": 0.38},
-    "query_ms": {"DBoW3": 1.8, "NumPy sparse": 0.45},
-    "load_ms": {"DBoW3": 23.0, "FBoW": 1.9, "DBoW2 (YAML)": 282_000.0},
+    "train_s": {"DBoW3": 12.0, "FBoW": 8.4},
+    "transform_ms": {"DBoW3": 0.25, "FBoW": 0.05},
+    "query_ms": {"DBoW3": 1.8},
+    "load_ms": {"DBoW3": 23.0, "FBoW": 1.9},
 }
+ROWS = [  # key, label, unit
+    ("transform_ms", "transform, one image per call (ms/call)", 1e3),
+    ("query_ms", "query: one BoW vector vs all images + top 10 (ms)", 1e3),
+    ("load_ms", "load a saved vocabulary (ms)", 1e3),
+    ("train_s", "training, images 0-999 (s)", 1.0),
+    ("batch_ms", "transform, all images in one call (ms/image)", 1e3),
+    ("query_transform_ms", "query incl. transforming the image (ms)", 1e3),
+    ("first_ms", "new process: import, load, first transform (ms)", 1e3),
+]
 
 
-def timed(fn: Callable[[], T], repeats: int) -> tuple[T, float, float]:
-    """``fn()``'s result and its best wall time with the CPU time of that run (seconds)."""
-    best = (np.inf, np.inf)
-    out: T
+def cpu_median(fn: Callable[[], Any], repeats: int) -> tuple[Any, float]:
+    """``fn()``'s result and the median of its CPU times (seconds) over ``repeats`` runs."""
+    times, out = [], None
     for _ in range(max(1, repeats)):
-        w, c = time.perf_counter(), time.process_time()
+        c = time.process_time()
         out = fn()
-        w, c = time.perf_counter() - w, time.process_time() - c
-        best = min(best, (w, c))
-    return out, best[0], best[1]
+        times.append(time.process_time() - c)
+    return out, float(np.median(times))
+
+
+def digest(*arrays: np.ndarray) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:16]
+
+
+COLD = """
+import sys, time
+import numpy as np
+c = time.process_time()
+from topomap.vocabulary import VocabularyTree
+voc = VocabularyTree.load(sys.argv[1])
+voc.workers = 1
+data = np.load(sys.argv[2])
+x = data["descriptors"][: data["offsets"][1]]
+voc.transform(x, [0, len(x)])
+print(time.process_time() - c)
+"""
+
+
+def cold_start(vocabulary: Path, data: Path) -> float:
+    """CPU seconds of a new process's import, load and first one-image transform."""
+    import topomap as package
+
+    env = {**os.environ, "PYTHONPATH": str(Path(package.__file__).resolve().parent.parent)}
+    cmd = [sys.executable, "-c", COLD, str(vocabulary), str(data)]
+    run = subprocess.run(cmd, check=True, env=env, capture_output=True, text=True)
+    return float(run.stdout.split()[-1])
+
+
+def scorer(db: Any) -> Callable[[Any], np.ndarray]:
+    """One query's scores against every database row: the inverted index, or (code without
+    it) SciPy's product with the database's transpose."""
+    try:
+        from topomap.kernels.inverted import InvertedIndex
+    except ImportError:
+        inverted = db.T.tocsr()
+        return lambda q: (q @ inverted).toarray().ravel()
+    index = InvertedIndex(db)
+    return lambda q: index.scores(q)[0]
+
+
+def top10(scores: np.ndarray) -> np.ndarray:
+    """The 10 best images, best first, ties to the lower index (the same for every version)."""
+    kth = -np.partition(-scores, 9)[9] if len(scores) > 10 else scores.min()
+    cand = np.flatnonzero(scores >= kth)
+    return cand[np.lexsort((cand, -scores[cand]))][:10]
+
+
+def measure(args: argparse.Namespace, path: Path) -> dict[str, Any]:
+    """Every figure of this checkout (seconds) and the digests of its outputs."""
+    data = np.load(path)
+    x_all, off_all = data["descriptors"], data["offsets"]
+    n_img = min(args.images, len(off_all) - 1)
+    x, off = x_all[: off_all[n_img]], off_all[: n_img + 1]
+    n_train = min(args.train_images, n_img)
+    x_train, off_train = x[: off[n_train]], off[: n_train + 1]
+    images = [(x[off[i] : off[i + 1]], np.array([0, off[i + 1] - off[i]])) for i in range(n_img)]
+    out: dict[str, Any] = {
+        "n_images": n_img,
+        "n_descriptors": len(x),
+        "n_train": n_train,
+        "n_train_descriptors": len(x_train),
+        "numpy": np.__version__,
+    }
+
+    def new_tree() -> VocabularyTree:
+        return VocabularyTree(
+            args.branching,
+            args.levels,
+            seed=args.seed,
+            max_descriptors=args.max_descriptors,
+            workers=1,  # one core, like the references (the tree does not depend on it)
+            quiet=True,
+        )
+
+    with tempfile.TemporaryDirectory() as tmp:
+        p = Path(tmp) / "voc.bundle"
+        new_tree().fit(x_train[:5000], [*off_train[off_train <= 5000].tolist(), 5000])  # warm-up
+        voc, out["train_s"] = cpu_median(
+            lambda: new_tree().fit(x_train, off_train), args.train_repeats
+        )
+        voc.save(p)
+        out["file_bytes"] = p.stat().st_size
+        out["n_words"] = voc.n_words_
+        file_sha = hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+
+        # a new process: import, load and the first transform pay for anything done once
+        out["first_ms"] = float(np.median([cold_start(p, path) for _ in range(3)]))
+        _, out["load_ms"] = cpu_median(lambda: VocabularyTree.load(p), max(20, args.repeats))
+
+    voc.workers = 1
+    words = voc.words(x)
+    db, batch = cpu_median(lambda: voc.transform(x, off), args.repeats)
+    out["batch_ms"] = batch / n_img
+
+    def per_call() -> list[Any]:
+        return [voc.transform(d, o) for d, o in images]
+
+    vectors, t_call = cpu_median(per_call, args.repeats)
+    out["transform_ms"] = t_call / n_img
+
+    q_ids = np.linspace(0, n_img - 1, min(args.queries, n_img)).astype(int)
+    score = scorer(db)
+    qvec = [vectors[i] for i in q_ids]
+
+    def query_all() -> list[tuple[np.ndarray, np.ndarray]]:
+        return [(s, top10(s)) for s in map(score, qvec)]
+
+    def query_transform_all() -> list[np.ndarray]:
+        return [top10(score(voc.transform(*images[i]))) for i in q_ids]
+
+    answers, t_q = cpu_median(query_all, args.repeats)
+    out["query_ms"] = t_q / len(q_ids)
+    _, t_qt = cpu_median(query_transform_all, args.repeats)
+    out["query_transform_ms"] = t_qt / len(q_ids)
+    out["self_top1"] = float(np.mean([t[0] == i for (_, t), i in zip(answers, q_ids, strict=True)]))
+
+    per_call_csr = [(v.data, v.indices, v.indptr) for v in vectors]
+    out["digests"] = {
+        "saved file": file_sha,
+        "idf": digest(voc.idf_),
+        "words (all descriptors)": digest(words),
+        "BoW vectors, one call": digest(db.data, db.indices, db.indptr),
+        "BoW vectors, one call per image": digest(*[a for t in per_call_csr for a in t]),
+        "query scores": digest(*[s for s, _ in answers]),
+        "query top 10": digest(*[t for _, t in answers]),
+    }
+
+    if args.flat_images:  # flat brute force over the same words, on a few images
+        f_ids = np.linspace(0, n_img - 1, min(args.flat_images, n_img)).astype(int)
+        xf = np.concatenate([images[i][0] for i in f_ids])
+        centres = voc.level_centres_[-1]
+        flat, fl = cpu_median(lambda: flat_words(xf, centres, voc.binary_), 1)
+        tree, tr = cpu_median(lambda: voc.words(xf), args.repeats)
+        out["flat"] = {
+            "images": len(f_ids),
+            "descriptors": len(xf),
+            "flat_ms": fl * 1e3 / len(f_ids),
+            "tree_ms": tr * 1e3 / len(f_ids),
+            "agree": float(np.mean(flat == tree)),
+        }
+    return out
+
+
+def child(args: argparse.Namespace, checkout: Path, out_json: Path) -> dict[str, Any]:
+    """This script on ``checkout``'s topomap in a new process (its figures and digests)."""
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--json", str(out_json)]
+    for key in ("data", "train_images", "images", "branching", "levels", "max_descriptors"):
+        if getattr(args, key) is not None:
+            cmd += [f"--{key.replace('_', '-')}", str(getattr(args, key))]
+    for key in ("seed", "queries", "repeats", "train_repeats"):
+        cmd += [f"--{key.replace('_', '-')}", str(getattr(args, key))]
+    cmd += ["--flat-images", "0"]
+    env = {**os.environ, "PYTHONPATH": str(checkout.resolve())}
+    subprocess.run(cmd, check=True, env=env)
+    result: dict[str, Any] = json.loads(out_json.read_text())
+    return result
+
+
+def report(runs: dict[str, list[dict[str, Any]]]) -> bool:
+    """Print the figures (medians over rounds), ratios and goals; True when outputs agree."""
+    names = list(runs)
+    first = runs[names[-1]][0]
+    print(
+        f"bow_bench: {first['n_images']} images, {first['n_descriptors']:,} descriptors; "
+        f"training on images 0-{first['n_train'] - 1} ({first['n_train_descriptors']:,} "
+        f"descriptors); {first['n_words']:,} words; {first['file_bytes'] / 1e6:.1f} MB file"
+    )
+    print(
+        f"numpy {first['numpy']}, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} "
+        f"cores; CPU time, medians of {len(runs[names[-1]])} round(s) of medians"
+    )
+    med = {n: {k: float(np.median([r[k] for r in runs[n]])) for k, _, _ in ROWS} for n in names}
+    head = "| measure | " + " | ".join(names) + " |"
+    if len(names) == 2:
+        head += " after / before |"
+    head += " goal | / goal | references |"
+    print()
+    print(head)
+    print("|" + "---|" * head.count(" |"))
+    for key, label, unit in ROWS:
+        cells = [f"{med[n][key] * unit:.3f}" for n in names]
+        line = f"| {label} | " + " | ".join(cells) + " |"
+        if len(names) == 2:
+            line += f" {med[names[1]][key] / med[names[0]][key]:.2f} |"
+        goal = GOALS.get(key)
+        now = med[names[-1]][key] * unit
+        if goal is None:
+            line += " | | |"
+        else:
+            line += f" ≤ {goal:g} | {now / goal:.2f} {'met' if now <= goal else 'NOT met'} |"
+        refs = REFERENCE.get(key, {})
+        line += " " + ", ".join(f"{s} {v:g}" for s, v in refs.items()) + " |"
+        print(line)
+    print()
+    ok = True
+    keys = list(first["digests"])
+    for key in keys:
+        seen = {r["digests"][key] for n in names for r in runs[n]}
+        same = len(seen) == 1
+        ok &= same
+        print(f"  {key:34s} {'identical' if same else 'DIFFERENT'} ({', '.join(sorted(seen))})")
+    tops = {n: float(np.median([r["self_top1"] for r in runs[n]])) for n in names}
+    print(f"query sanity: an image's top-1 is itself for {tops[names[-1]]:.1%} of the queries")
+    flat = first.get("flat")
+    if flat:
+        print(
+            f"flat brute force over the same words on {flat['images']} images "
+            f"({flat['descriptors']:,} descriptors): {flat['flat_ms']:.1f} ms/image against the "
+            f"tree's {flat['tree_ms']:.3f} ({flat['flat_ms'] / flat['tree_ms']:.0f}x); the tree's "
+            f"word is the exact nearest word for {flat['agree']:.1%} of descriptors"
+        )
+    return ok
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -71,8 +314,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--queries", type=int, default=300, help="query images (spread over the set)")
     ap.add_argument("--flat-images", type=int, default=10, help="images for the flat baseline")
-    ap.add_argument("--repeats", type=int, default=3, help="best of N (training: once)")
-    ap.add_argument("--quiet", action="store_true", help="no progress bar while training")
+    ap.add_argument("--repeats", type=int, default=5, help="median of N runs of each figure")
+    ap.add_argument("--train-repeats", type=int, default=3, help="median of N trainings")
+    ap.add_argument("--baseline", type=Path, default=None, help="checkout to compare against")
+    ap.add_argument("--rounds", type=int, default=3, help="with --baseline: runs of each")
+    ap.add_argument("--json", type=Path, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
 
     path = args.data
@@ -82,126 +328,25 @@ def main(argv: list[str] | None = None) -> int:
             print("bow_bench not found: pass --data or set TOPOMAP_DATA", file=sys.stderr)
             return 1
         path = root / "bow_bench" / "orb300_3000.npz"
-    data = np.load(path)
-    x_all, off_all = data["descriptors"], data["offsets"]
-    n_img = min(args.images, len(off_all) - 1)
-    x, off = x_all[: off_all[n_img]], off_all[: n_img + 1]
-    n_train = min(args.train_images, n_img)
-    x_train, off_train = x[: off[n_train]], off[: n_train + 1]
-    print(
-        f"bow_bench: {n_img} images, {len(x):,} descriptors; training on images 0-{n_train - 1} "
-        f"({len(x_train):,} descriptors); K={args.branching} L={args.levels}"
-    )
-    print(
-        f"numpy {np.__version__}, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} "
-        "cores (times: best wall / its CPU)"
-    )
-
-    voc = VocabularyTree(
-        args.branching,
-        args.levels,
-        seed=args.seed,
-        max_descriptors=args.max_descriptors,
-        workers=1,  # one core, like the references (the tree does not depend on it)
-        quiet=args.quiet,
-    )
-    _, train_w, train_c = timed(lambda: voc.fit(x_train, off_train), 1)
-    print(f"  {voc.n_words_:,} words (of {args.branching**args.levels:,} possible)")
-
-    # transform, all images in one call and one call per image
-    db, tb_w, tb_c = timed(lambda: voc.transform(x, off), args.repeats)
-    images = [(x[off[i] : off[i + 1]], np.array([0, off[i + 1] - off[i]])) for i in range(n_img)]
-
-    def per_call() -> None:
-        for d, o in images:
-            voc.transform(d, o)
-
-    _, tc_w, tc_c = timed(per_call, args.repeats)
-
-    # query: transform one image, score it against every image through the inverted index
-    # (words x images, so the product only touches the posting lists of the query's words),
-    # then the top 10
-    inverted = db.T.tocsr()
-    q_ids = np.linspace(0, n_img - 1, min(args.queries, n_img)).astype(int)
-    queries = [images[i] for i in q_ids]
-
-    def query_all() -> list[np.ndarray]:
-        tops = []
-        for d, o in queries:
-            scores = (voc.transform(d, o) @ inverted).toarray().ravel()
-            top = np.argpartition(-scores, 10)[:10] if len(scores) > 10 else np.arange(len(scores))
-            tops.append(top[np.argsort(-scores[top])])
-        return tops
-
-    tops, q_w, q_c = timed(query_all, args.repeats)
-    self_top1 = np.mean([t[0] == i for t, i in zip(tops, q_ids, strict=True)])
-
-    # load
-    with tempfile.TemporaryDirectory() as tmp:
-        p = Path(tmp) / "voc.bundle"
-        voc.save(p)
-        size = p.stat().st_size
-        loaded, ld_w, ld_c = timed(lambda: VocabularyTree.load(p), max(5, args.repeats))
-        assert loaded.n_words_ == voc.n_words_
-
-    # flat brute force over the same words, on a few images spread over the set
-    f_ids = np.linspace(0, n_img - 1, min(args.flat_images, n_img)).astype(int)
-    xf = np.concatenate([images[i][0] for i in f_ids])
-    centres = voc.level_centres_[-1]
-    flat, _, fl_c = timed(lambda: flat_words(xf, centres, voc.binary_), 1)
-    tree, _, tr_c = timed(lambda: voc.words(xf), args.repeats)
-    agree = float(np.mean(flat == tree))
-    if voc.binary_:
-        ham = (
-            np.unpackbits(centres[tree] ^ xf, axis=1).sum(1),
-            np.unpackbits(centres[flat] ^ xf, axis=1).sum(1),
-        )
-        dist_note = (
-            f", mean Hamming to its word: tree {ham[0].mean():.1f} / flat {ham[1].mean():.1f}"
-        )
+        args.data = path
+    if args.json is not None:  # a child of --baseline
+        args.json.write_text(json.dumps(measure(args, path)))
+        return 0
+    if args.baseline is None:
+        ok = report({"this checkout": [measure(args, path)]})
     else:
-        dist_note = ""
-
-    full = (n_train, n_img, args.branching, args.levels) == (1000, 3000, 10, 5)
+        here = Path(__file__).resolve().parent.parent
+        runs: dict[str, list[dict[str, Any]]] = {"before": [], "after": []}
+        with tempfile.TemporaryDirectory() as tmp:
+            for r in range(max(1, args.rounds)):
+                for name, checkout in (("before", args.baseline), ("after", here)):
+                    print(f"round {r + 1}: {name} ({checkout})", file=sys.stderr)
+                    runs[name].append(child(args, checkout, Path(tmp) / f"{name}{r}.json"))
+        ok = report(runs)
+    full = (args.train_images, args.images, args.branching, args.levels) == (1000, 3000, 10, 5)
     if not full or args.max_descriptors != 200_000 or path.name != "orb300_3000.npz":
-        print("  (not the reference set-up: the ratios below are indicative only)")
-    ms = 1e3 / n_img
-    rows = [
-        ("training (s)", train_w, train_c, "train_s"),
-        ("transform, one call for all (ms/image)", tb_w * ms, tb_c * ms, "transform_ms"),
-        ("transform, one call per image (ms/image)", tc_w * ms, tc_c * ms, "transform_ms"),
-        (f"query vs {n_img} images incl. transform (ms)", q_w * 1e3 / len(q_ids),
-         q_c * 1e3 / len(q_ids), "query_ms"),
-        (f"vocabulary load (ms, {size / 1e6:.1f} MB file)", ld_w * 1e3, ld_c * 1e3, "load_ms"),
-    ]  # fmt: skip
-    print()
-    head = f"| {'measure':46s} | {'wall':>8s} | {'CPU':>8s} | {'reference':12s} | {'ref':>8s} |"
-    print(head + " CPU/ref | wall/ref |")
-    print("|" + "|".join("-" * n for n in (48, 10, 10, 14, 10, 9, 10)) + "|")
-    for name, w, c, ref in rows:
-        for j, (system, v) in enumerate(REFERENCE[ref].items()):
-            left = (
-                f"| {name:46s} | {w:8.3f} | {c:8.3f} |"
-                if j == 0
-                else f"| {'':46s} | {'':8s} | {'':8s} |"
-            )
-            print(f"{left} {system:12s} | {v:8.4g} | {c / v:7.2f} | {w / v:8.2f} |")
-    nf = len(f_ids)
-    print()
-    print(
-        f"flat brute force, {voc.n_words_:,} words, on {nf} images ({len(xf):,} descriptors), "
-        f"extrapolated per image: {fl_c * 1e3 / nf:.1f} ms/image CPU vs tree words() "
-        f"{tr_c * 1e3 / nf:.3f} ms/image on the same images -> tree {fl_c / tr_c:.0f}x faster; "
-        f"tree word = exact nearest word for {agree:.1%} of descriptors{dist_note}"
-    )
-    print(f"query sanity: an image's top-1 is itself for {self_top1:.1%} of {len(q_ids)} queries")
-    print(
-        "notes: ratio < 1 = faster than the reference (units as in the measure's name). On a "
-        "shared machine wall time includes waiting for a core, CPU time does not. DBoW3's query "
-        "scores with L1 by default; "
-        "here the score is the dot product of L2-normalised tf-idf vectors (cosine)."
-    )
-    return 0
+        print("(not the reference set-up: the goals and references are indicative only)")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

@@ -1,12 +1,16 @@
-"""Compiled vocabulary-tree kernels (topomap/kernels/tree.py) against straightforward references."""
+"""Vocabulary-tree kernels (compiled descent and TF-IDF, inverted index) against references."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from topomap import vocabulary
+from topomap.errors import InputError
+from topomap.kernels.inverted import InvertedIndex
 from topomap.kernels.nn import to_words
 from topomap.kernels.tree import descend_binary, tfidf_rows
 
@@ -138,3 +142,96 @@ def test_tfidf_on_real_sized_rows():
     words = rng.zipf(1.3, off[-1]).astype(np.int64) % 70_000
     idf = np.log(3000 / rng.integers(1, 3000, 70_000)).astype(np.float32)
     _assert_same(tfidf_rows(words, off, idf), _reference_tfidf(words, off, idf))
+
+
+# -- inverted index ------------------------------------------------------------------------------
+
+
+def _bow_rows(rng: np.random.Generator, n: int, n_words: int, density: float) -> sp.csr_matrix:
+    m = sp.random(n, n_words, density=density, format="csr", random_state=rng, dtype=np.float32)
+    norms = np.sqrt(np.asarray(m.multiply(m).sum(axis=1)).ravel())
+    return sp.csr_matrix(sp.diags(1 / np.maximum(norms, 1e-30)).astype(np.float32) @ m)
+
+
+@pytest.mark.parametrize("density", [0.002, 0.05, 0.5])
+def test_inverted_index_scores_are_scipys_product_bit_for_bit(density):
+    rng = np.random.default_rng(int(density * 1000))
+    db = _bow_rows(rng, 300, 2000, density)
+    q = _bow_rows(rng, 40, 2000, density)
+    index = InvertedIndex(db)
+    ref = (q @ db.T).toarray()
+    got = index.scores(q)
+    assert got.dtype == ref.dtype == np.float32
+    np.testing.assert_array_equal(got, ref)
+    for i in range(0, 40, 7):  # one row at a time, and as another sparse format
+        np.testing.assert_array_equal(index.scores(q[i]), ref[i : i + 1])
+        coo = sp.coo_matrix(q[i])
+        np.testing.assert_array_equal(index.scores(coo), (coo @ db.T).toarray())
+
+
+def test_inverted_index_top_is_a_stable_sort_of_the_scores():
+    rng = np.random.default_rng(4)
+    db = _bow_rows(rng, 200, 50, 0.1)
+    db = sp.vstack([db, db[:20]]).tocsr()  # exact ties: duplicated rows
+    q = db[::9]
+    index = InvertedIndex(db)
+    s = index.scores(q)
+    for k in (1, 5, 220, 500):
+        ref = np.argsort(-s, axis=1, kind="stable")[:, : min(k, 220)]
+        np.testing.assert_array_equal(index.top(q, k), ref)
+
+
+def test_inverted_index_rejects_a_query_of_another_width():
+    index = InvertedIndex(sp.csr_matrix(np.eye(3, dtype=np.float32)))
+    with pytest.raises(InputError, match="4 words, the index 3"):
+        index.scores(sp.csr_matrix(np.ones((1, 4), np.float32)))
+    with pytest.raises(InputError, match="2-D sparse"):
+        InvertedIndex(np.eye(3))  # type: ignore[arg-type]
+
+
+# -- the vocabulary tree's use of them ------------------------------------------------------------
+
+
+def test_one_row_csr_is_what_the_constructor_builds():
+    rng = np.random.default_rng(5)
+    data = rng.random(7).astype(np.float32)
+    indices = np.sort(rng.choice(100, 7, replace=False)).astype(np.int32)
+    indptr = np.array([0, 7], np.int32)
+    ref = sp.csr_matrix((data, indices, indptr), shape=(1, 100))
+    got = vocabulary._csr(data, indices, indptr, 100)
+    assert vocabulary._csr_direct()  # this SciPy takes the direct form
+    assert type(got) is type(ref) and vars(got).keys() == vars(ref).keys()
+    assert got.shape == ref.shape and got.dtype == ref.dtype and got.indices.dtype == np.int32
+    got.check_format(full_check=True)
+    assert (got != ref).nnz == 0 and np.array_equal(
+        (got @ ref.T).toarray(), (ref @ ref.T).toarray()
+    )
+
+
+def test_one_parent_check_agrees_with_sorting_every_row():
+    def by_sorting(children: np.ndarray, n_nodes: int) -> bool:
+        s = np.sort(children, axis=1)
+        distinct = np.ones(s.shape, bool)
+        distinct[:, 1:] = s[:, 1:] != s[:, :-1]
+        parents = np.bincount(s[distinct], minlength=n_nodes)
+        return len(parents) == n_nodes and bool((parents == 1).all())
+
+    rng = np.random.default_rng(6)
+    seen = set()
+    for _ in range(2000):
+        p, k, n = int(rng.integers(1, 5)), int(rng.integers(1, 4)), int(rng.integers(1, 10))
+        if rng.random() < 0.5:  # a real tree's table: a shuffled, padded run of ids per row
+            if n < p or n > p * k:
+                continue
+            sizes = np.ones(p, int) + np.bincount(rng.integers(0, p, n - p), minlength=p)
+            if sizes.max() > k:
+                continue
+            ids = np.split(rng.permutation(n), np.cumsum(sizes)[:-1])
+            ch = np.stack([rng.permutation(np.r_[r, rng.choice(r, k - len(r))]) for r in ids])
+        else:
+            ch = rng.integers(0, n, (p, k))
+        ch = ch.astype(np.int32)
+        expected = by_sorting(ch, n)
+        seen.add(expected)
+        assert vocabulary._one_parent_each(ch, n) == expected, (ch, n)
+    assert seen == {True, False}

@@ -71,6 +71,8 @@ _MAX_PADDING = 16
 _SMALL_TABLES = 256 << 20
 # Fewest descent blocks in one task of a distributed descent.
 _DESCENT_TASK_CHUNKS = 8
+# Offsets checked as Python integers up to this length (NumPy calls cost ~1 µs each).
+_FEW_OFFSETS = 16
 
 
 # --------------------------------------------------------------------------------------------
@@ -105,13 +107,20 @@ def _as_offsets(offsets: np.ndarray, m: int, what: str = "offsets") -> np.ndarra
     if o.dtype.kind not in "iu":
         raise InputError(None, f"{what} must be integers, got dtype {o.dtype}")
     o = o.astype(np.int64, copy=False)
-    if o[0] != 0 or o[-1] != m:
+    if len(o) <= _FEW_OFFSETS:  # a few images (one per call): Python integers are cheaper
+        v = o.tolist()
+        first, last = v[0], v[-1]
+        decreasing = any(b < a for a, b in itertools.pairwise(v))
+    else:
+        first, last = int(o[0]), int(o[-1])
+        decreasing = bool(np.any(o[1:] < o[:-1]))
+    if first != 0 or last != m:
         raise InputError(
             None,
             f"{what} must start at 0 and end at the number of descriptors ({m}), "
-            f"got {int(o[0])} … {int(o[-1])}",
+            f"got {first} … {last}",
         )
-    if len(o) > 1 and np.any(o[1:] < o[:-1]):
+    if decreasing:
         raise InputError(None, f"{what} must be non-decreasing")
     return o
 
@@ -134,6 +143,51 @@ def _tree() -> ModuleType:
     from topomap.kernels import tree
 
     return tree
+
+
+def _csr(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, n_cols: int) -> sp.csr_matrix:
+    """A csr_matrix of valid CSR arrays (sorted indices < ``n_cols``, one index dtype), as
+    SciPy's constructor would build it, without its checks for a single row when this SciPy
+    allows.
+
+    The constructor re-derives the index dtype and re-checks the arrays in Python: 22 µs a
+    call, a fifth of the 0.1 ms budget of transforming one image. Arrays from
+    :func:`~topomap.kernels.tree.tfidf_rows` are valid by construction, so when this SciPy's
+    csr_matrix holds exactly the attributes the constructor is known to set (checked once
+    against the constructor, :func:`_csr_direct`), a one-row matrix gets them directly
+    (~1 µs); otherwise the constructor builds it.
+    """
+    shape = (len(indptr) - 1, n_cols)
+    if shape[0] == 1 and _csr_direct():
+        return _csr_set(data, indices, indptr, shape)
+    return sp.csr_matrix((data, indices, indptr), shape=shape)
+
+
+def _csr_set(
+    data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, shape: tuple[int, int]
+) -> sp.csr_matrix:
+    m = sp.csr_matrix.__new__(sp.csr_matrix)
+    fields = {"_shape": shape, "maxprint": _CSR_STATE["maxprint"]}
+    m.__dict__.update(fields, indices=indices, indptr=indptr, data=data)
+    return m
+
+
+_CSR_STATE: dict[str, Any] = {}  # "direct": whether _csr_set may be used, "maxprint"
+
+
+def _csr_direct() -> bool:
+    """Whether :func:`_csr_set` gives what SciPy's constructor does (decided on first use)."""
+    if "direct" not in _CSR_STATE:
+        parts = (np.ones(1, np.float32), np.zeros(1, np.int32), np.array([0, 1], np.int32))
+        ref = sp.csr_matrix(parts, shape=(1, 3))
+        ok = list(vars(ref)) == ["_shape", "maxprint", "indices", "indptr", "data"]
+        if ok:
+            _CSR_STATE["maxprint"] = ref.maxprint
+            m = _csr_set(*parts, (1, 3))
+            ok = vars(m).keys() == vars(ref).keys() and (m != ref).nnz == 0
+            ok = ok and m.shape == ref.shape and bool(m.has_sorted_indices)
+        _CSR_STATE["direct"] = ok
+    return bool(_CSR_STATE["direct"])
 
 
 @dataclass(frozen=True)
@@ -782,10 +836,7 @@ class VocabularyTree:
         """:meth:`transform` from every descriptor's word and the images' offsets."""
         indptr, indices, data = _tree().tfidf_rows(words, off, self.idf_)
         idx_dtype = np.int32 if self.n_words_ < 2**31 else np.int64
-        return sp.csr_matrix(
-            (data, indices.astype(idx_dtype), indptr.astype(idx_dtype)),
-            shape=(len(off) - 1, self.n_words_),
-        )
+        return _csr(data, indices.astype(idx_dtype), indptr.astype(idx_dtype), self.n_words_)
 
     # -- files --------------------------------------------------------------------------------
 
@@ -995,13 +1046,15 @@ def _descend_task(x: np.ndarray, tree: VocabularyTree) -> np.ndarray:
 def _one_parent_each(children: np.ndarray, n_nodes: int) -> bool:
     """Whether the child table names every one of ``n_nodes`` nodes under exactly one parent.
 
-    Padding slots repeat a real child of the same parent, so each row's distinct ids count.
+    Padding slots repeat a real child of the same parent, so a node may appear several times,
+    but in one row only: each node records the last row naming it, and every entry must then
+    name a node whose record is its own row (ids already checked to be in range). Two passes
+    over the table; sorting every row, as the check did before, cost 5x more when loading.
     """
-    s = np.sort(children, axis=1)
-    distinct = np.ones(s.shape, bool)
-    distinct[:, 1:] = s[:, 1:] != s[:, :-1]
-    parents = np.bincount(s[distinct], minlength=n_nodes)  # ids already checked in range
-    return len(parents) == n_nodes and bool((parents == 1).all())
+    rows = np.arange(len(children), dtype=np.int32)[:, None]
+    parent = np.full(n_nodes, -1, np.int32)
+    parent[children] = rows
+    return bool((parent >= 0).all()) and bool((parent[children] == rows).all())
 
 
 # --------------------------------------------------------------------------------------------

@@ -11,8 +11,11 @@ the whole of :meth:`~topomap.vocabulary.VocabularyTree.transform` 0.52 against 0
 * :func:`descend_binary`: each descriptor's word, ties to the lowest node id (as
   :func:`~topomap.kernels.nn.nearest_slot_binary`, which trains the tree).
 * :func:`tfidf_rows`: the L2-normalised TF-IDF rows of images from their descriptors' words,
-  with the same float64 operations in the same order as the NumPy form in
-  :mod:`topomap.vocabulary`, so the vectors are identical bit for bit.
+  with the same float64 operations in the same order as the NumPy form it replaces (kept as
+  the reference of ``tests/test_tree_kernels.py``), so the vectors are identical bit for bit.
+* :func:`add_postings`: the scores of :class:`~topomap.kernels.inverted.InvertedIndex`, a
+  query's posting lists added in order (``np.add.at`` keeps that order too, but took 0.56 ms
+  a query on bow_bench against this loop's 0.03 ms).
 
 The functions are compiled on their first call and cached on disk (``cache=True``: numba's
 ``__pycache__`` next to this file, or its user cache directory when the package is not
@@ -46,7 +49,7 @@ from numba.extending import intrinsic
 
 from topomap.kernels.nn import to_words
 
-__all__ = ["descend_binary", "tfidf_rows", "to_words"]
+__all__ = ["add_postings", "descend_binary", "tfidf_rows", "to_words"]
 
 
 def _ctpop(typingctx: Any, x: Any) -> Any:
@@ -187,3 +190,34 @@ def tfidf_rows(
                 data[p] = np.float32(weights[p] / norm)
         indptr[i + 1] = pos
     return indptr, indices[:pos], data[:pos]
+
+
+@njit(cache=True, nogil=True)
+def add_postings(
+    q_indptr: np.ndarray,
+    q_indices: np.ndarray,
+    q_data: np.ndarray,
+    indptr: np.ndarray,
+    images: np.ndarray,
+    weights: np.ndarray,
+    out: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Add every query entry's posting list into its row of scores.
+
+    For query row r, entry (w, v) in stored order, posting p of word w:
+    ``out[r, images[p]] += v * weights[p]`` in the dtype of ``out`` (float32 rows: a
+    float32 product and a float32 sum, the arithmetic of SciPy's sparse product).
+
+    Parameters
+    ----------
+    q_indptr, q_indices, q_data : CSR arrays of the (B, n_words) queries
+    indptr, images, weights : CSR arrays of the (n_words, N) database by word
+    out : (B, N)
+        Scores, zero before the call.
+    """
+    for r in range(len(q_indptr) - 1):
+        for e in range(q_indptr[r], q_indptr[r + 1]):
+            w = q_indices[e]
+            v = q_data[e]
+            for p in range(indptr[w], indptr[w + 1]):
+                out[r, images[p]] += v * weights[p]

@@ -14,7 +14,9 @@ Nodes are numbered level by level: level ``l`` (1 … L) has ``n_l`` nodes, thei
 ``level_centres_[l - 1]`` (``(n_l, D)``) and ``level_children_[l - 1][p, b]`` is the id, at
 level ``l``, of branch ``b`` of node ``p`` of level ``l - 1`` (level 0 is the root alone). The
 level-L nodes are the words. Two conventions make the tree a set of rectangular arrays, so that
-descending it is a few array operations per level and saving it is a handful of ``.npy`` files:
+descending it is a fixed loop of L levels (compiled for binary descriptors,
+:mod:`topomap.kernels.tree`; a few array operations per level for float ones) and saving it is
+a handful of ``.npy`` files:
 
 * a node with ``c < K`` children fills its unused branch slots with its first child, so a
   descriptor never picks a padding slot (ties go to the lowest slot);
@@ -394,7 +396,9 @@ class VocabularyTree:
     level_children_ : tuple of L arrays (n_{l-1}, K) int32
         Child tables (see the module docstring for the padding and pass-through rules).
     descent_chunk : int
-        Descriptors sent down the tree together (a tuning knob; the words do not depend on it).
+        Descriptors sent down the tree together (float trees), and the unit in which rows
+        are shared out among threads and workers (a tuning knob; the words do not depend
+        on it).
 
     Notes
     -----
@@ -672,8 +676,9 @@ class VocabularyTree:
     def words(self, descriptors: np.ndarray) -> np.ndarray:
         """Word id of every descriptor: the leaf reached by descending the tree.
 
-        Descriptors go down in blocks (~2000), all of a block one level at a time, so the
-        cost is a few array operations per level and block, not a Python loop per descriptor.
+        Binary descriptors go down in one compiled loop, all of them one level at a time
+        (:func:`~topomap.kernels.tree.descend_binary`); float ones in blocks of rows, a few
+        array operations per level and block. Never a Python loop per descriptor.
 
         Parameters
         ----------

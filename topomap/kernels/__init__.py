@@ -8,6 +8,10 @@
 - :mod:`topomap.kernels.kmeans`: k-means (L2) / k-majority (Hamming) from k-means++ seeds,
   on one set of rows, on many small groups or on a few large ones, all through one Lloyd
   loop; cluster centres (means, bitwise majorities).
+- :mod:`topomap.kernels.tree`: compiled (numba) loops of the vocabulary tree: the descent of
+  binary descriptors, TF-IDF rows, posting-list sums (imported on first use).
+- :mod:`topomap.kernels.inverted`: an inverted index of BoW rows, scoring a query against
+  only the images that share its words.
 
 Every kernel takes packed-bit ``uint8`` rows (binary descriptors) or float rows, is
 deterministic given its ``numpy.random.Generator``, and breaks ties towards the lowest index.

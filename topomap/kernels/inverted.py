@@ -11,8 +11,8 @@ The scores are those of SciPy's ``(query @ database.T).toarray()`` bit for bit: 
 products added in float32 in the query's word order (SciPy's sparse product adds a row's
 terms in that order too), through the compiled loop
 :func:`~topomap.kernels.tree.add_postings`. bow_bench, one 200-word query against 3000
-images, CPU time on one core (``benchmarks/bench_vocabulary.py``): 0.05 ms against 0.21 ms
-for SciPy's product with a prebuilt transpose.
+images, scores and top 10, CPU time on one core (``benchmarks/bench_vocabulary.py``): 0.098
+ms against 0.219 ms with SciPy's product and a prebuilt transpose.
 
 Examples
 --------

@@ -4,9 +4,11 @@ A vocabulary tree descends 300 ORB descriptors of one image through L = 5 levels
 centres: 15,000 Hamming distances of 4 ``uint64`` words, a few microseconds of arithmetic.
 In NumPy every level costs about ten whole-array calls, and one image per call spends its
 time in their overhead. Compiled loops do the arithmetic only. bow_bench (ORB-300, K = 10,
-L = 5, 72,676 words), CPU time on one core, one image per call, the same words bit for bit
-(``benchmarks/bench_vocabulary.py``): the NumPy descent 0.37 ms a call, this one 0.02 ms;
-the whole of :meth:`~topomap.vocabulary.VocabularyTree.transform` 0.52 against 0.06 ms.
+L = 5, 72,676 words), CPU time on one core, the same words and vectors bit for bit
+(``benchmarks/bench_vocabulary.py --baseline``, one run on a busy machine):
+:meth:`~topomap.vocabulary.VocabularyTree.transform` of one image per call 0.674 ms with the
+NumPy descent and TF-IDF, 0.095 ms with these; all 3000 images in one call 0.190 against
+0.044 ms an image.
 
 * :func:`descend_binary`: each descriptor's word, ties to the lowest node id (as
   :func:`~topomap.kernels.nn.nearest_slot_binary`, which trains the tree).
@@ -15,7 +17,7 @@ the whole of :meth:`~topomap.vocabulary.VocabularyTree.transform` 0.52 against 0
   the reference of ``tests/test_tree_kernels.py``), so the vectors are identical bit for bit.
 * :func:`add_postings`: the scores of :class:`~topomap.kernels.inverted.InvertedIndex`, a
   query's posting lists added in order (``np.add.at`` keeps that order too, but took 0.56 ms
-  a query on bow_bench against this loop's 0.03 ms).
+  a query on bow_bench against this loop's 0.06 ms).
 
 The functions are compiled on their first call and cached on disk (``cache=True``: numba's
 ``__pycache__`` next to this file, or its user cache directory when the package is not

@@ -874,3 +874,44 @@ def test_localization_accuracy():
     assert json.loads(json.dumps(s.to_dict()))["columns"][-1] == "unknown"
     with pytest.raises(InputError):
         localization_accuracy([0], ["a", "b"], places)
+
+
+@pytest.mark.parametrize("seeder", ["sorted", "grouped", "single"])
+@pytest.mark.parametrize("power", [1, 2])
+def test_binary_seeding_draws_with_probability_d_to_the_power(seeder, power):
+    # every group holds A (no bit), B (1 bit) and C (3 bits); after a first seed A the second
+    # is C with probability 3^p / (1 + 3^p): 0.75 with D, 0.9 with D^2
+    n_groups = 3000
+    rows = np.stack([with_bits(0), with_bits(1), with_bits(3)])
+    q = NN.prep_queries(rows, True)
+    rng = np.random.default_rng(5)
+    if seeder == "sorted":
+        x = np.tile(q, (n_groups, 1))
+        group = np.repeat(np.arange(n_groups), 3)
+        chosen, _ = KM.sorted_plusplus(x, group, n_groups, 2, True, rng, power=power)
+        first, second = chosen % 3
+    elif seeder == "grouped":
+        x = np.broadcast_to(q, (n_groups, *q.shape)).copy()
+        valid = np.ones((n_groups, 3), bool)
+        ks = np.full(n_groups, 2)
+        first, second = KM.grouped_plusplus(x, valid, ks, True, rng, power=power).T
+    else:
+        pairs = [KM.plusplus_seeds(rows, 2, True, rng, power=power) for _ in range(n_groups)]
+        first, second = np.array(pairs).T
+    after_a = second[first == 0]
+    assert len(after_a) > 800
+    expected = 3**power / (1 + 3**power)
+    assert abs(np.mean(after_a == 2) - expected) < 0.04
+
+
+def test_the_tree_seeds_with_d_and_the_other_seeders_with_d_squared_by_default():
+    rng = np.random.default_rng(7)
+    x = NN.prep_queries(rng.integers(0, 256, (300, 32), dtype=np.uint8), True)
+    group = np.repeat(np.arange(3), 100)
+
+    def seeds(**kw: int) -> np.ndarray:
+        return KM.sorted_plusplus(x, group, 3, 8, True, np.random.default_rng(0), **kw)[0]
+
+    assert KM.TREE_SEED_POWER == 1 and KM.BINARY_SEED_POWER == 2
+    np.testing.assert_array_equal(seeds(), seeds(power=1))
+    assert not np.array_equal(seeds(), seeds(power=2))

@@ -17,16 +17,20 @@ ends with:
   of a vocabulary tree), seeded all at once (:func:`sorted_plusplus`), with the exact
   distances (:func:`nearest_slots`) the tree's descent uses, in threads.
 
-Seeding is k-means++ with probability D^2 (squared Hamming or squared L2 distance to the
-nearest seed so far), except for the binary nodes of a vocabulary tree, seeded with D
-(DBoW2's rule, :func:`sorted_plusplus`); D was measured worse for the per-region
-vocabularies (1600-frame synthetic map, 134 sunny / night queries, three seeds: query
-descriptors voting as their exact nearest map descriptor 78.3 / 74.3 % with D against
-78.8 / 74.6 % with D^2, mean distance to the nearest own-region word 24.05 against 23.48
-bits), so each keeps its own. The two group seeders also draw their random numbers in a
-different order (one draw per group and round over all groups, or per batch of padded
-groups): every stored tree and map depends on that order, so neither is expressed through
-the other.
+Seeding is k-means++: the next seed is drawn with probability proportional to D^p, D the
+distance to the nearest seed so far (:func:`seed_weights`, the one weight rule of every
+seeder). Float rows take squared L2 (p = 2). Binary rows take p = :data:`BINARY_SEED_POWER`
+= 2 (squared Hamming) in :func:`kmeans` and the per-region vocabularies, and p =
+:data:`TREE_SEED_POWER` = 1 (DBoW2's rule) in the nodes of a vocabulary tree. D was
+measured worse for the per-region vocabularies (1600-frame synthetic map, 134 sunny / night
+queries, three seeds: query descriptors voting as their exact nearest map descriptor 78.3 /
+74.3 % with D against 78.8 / 74.6 % with D^2, mean distance to the nearest own-region word
+24.05 against 23.48 bits); ``benchmarks/bench_tree_seeding.py`` measures D^2 in the tree.
+The three seeders draw their random numbers in different orders over different layouts
+(one ``rng.integers`` start then one draw a round for one set; one draw per group and round
+over groups of sorted rows, with per-level cumulative sums; one per batch of padded
+groups, with per-group sums), and every stored tree and map depends on those orders and
+sums, so the draws are not expressed through one another.
 
 Examples
 --------
@@ -70,6 +74,7 @@ __all__ = [
     "BINARY_SEED_POWER",
     "GROUP_BATCH",
     "SEED_BATCH",
+    "TREE_SEED_POWER",
     "centre_update",
     "cluster_centres",
     "group_distances",
@@ -82,14 +87,19 @@ __all__ = [
     "padded",
     "padded_centres",
     "plusplus_seeds",
+    "seed_weights",
     "size_batches",
     "sorted_kmeans",
     "sorted_plusplus",
 ]
 
-#: Exponent p of the seeding weights D^p of binary rows (module docstring; 1 is DBoW2's rule,
-#: ``benchmarks/bench_region_vocabularies.py`` compares the two).
+#: Exponent p of the seeding weights D^p of binary rows in :func:`kmeans` and
+#: :func:`grouped_kmeans` (module docstring; ``benchmarks/bench_region_vocabularies.py``
+#: compares 1, DBoW2's rule, and 2).
 BINARY_SEED_POWER = 2
+#: The same exponent for the binary nodes of a vocabulary tree (:func:`sorted_kmeans`): DBoW2's
+#: D (``benchmarks/bench_tree_seeding.py`` compares it with D^2).
+TREE_SEED_POWER = 1
 # Elements of one padded (groups x rows x centres) distance array in grouped k-means.
 GROUP_BATCH = 1 << 18
 # Padded (groups x rows) elements seeded together by k-means++: its steps touch one distance
@@ -155,8 +165,39 @@ def cluster_centres(
     return ks[starts], np.ascontiguousarray(centres).view(np.uint64)
 
 
-def plusplus_seeds(data: np.ndarray, k: int, binary: bool, rng: np.random.Generator) -> np.ndarray:
-    """k-means++ seeding (D^2 sampling in Hamming or L2): indices of k distinct rows."""
+def seed_weights(d: np.ndarray, binary: bool, power: int) -> np.ndarray:
+    """k-means++ sampling weights D^p of distances ``d`` to the nearest seed (float64).
+
+    Binary rows: ``d`` is the Hamming distance and the weight ``d ** power``. Float rows: ``d``
+    is the squared L2 distance already, taken as is (D^2).
+
+    Examples
+    --------
+    >>> seed_weights(np.array([0.0, 1.0, 3.0]), True, 2).tolist()
+    [0.0, 1.0, 9.0]
+    >>> seed_weights(np.array([0.0, 1.0, 3.0]), True, 1).tolist()
+    [0.0, 1.0, 3.0]
+    >>> seed_weights(np.array([4.0]), False, 1).tolist()  # squared L2 is D^2 whatever power
+    [4.0]
+    """
+    if not binary or power == 1:
+        return d
+    return d * d if power == 2 else d**power
+
+
+def plusplus_seeds(
+    data: np.ndarray,
+    k: int,
+    binary: bool,
+    rng: np.random.Generator,
+    *,
+    power: int | None = None,
+) -> np.ndarray:
+    """k-means++ seeding (D^p sampling in Hamming, D^2 in L2): indices of k distinct rows.
+
+    ``power``: p for binary rows (default :data:`BINARY_SEED_POWER`).
+    """
+    p = BINARY_SEED_POWER if power is None else power
     q = prep_queries(data, binary)
     rows = Rows(data, binary)
     n = len(data)
@@ -167,7 +208,7 @@ def plusplus_seeds(data: np.ndarray, k: int, binary: bool, rng: np.random.Genera
     def weights(index: np.ndarray | slice) -> np.ndarray:
         d = distances(q[index], rows).astype(np.float64)
         if binary:
-            return d * d if BINARY_SEED_POWER == 2 else d**BINARY_SEED_POWER
+            return seed_weights(d, True, p)
         return np.maximum(d + rows.sq[index, None], 0.0)  # squared L2 already is D^2
 
     w_all = weights(slice(None)) if table else None
@@ -397,12 +438,20 @@ def nearest_slots(
 
 
 def sorted_plusplus(
-    x: np.ndarray, group: np.ndarray, n_groups: int, k: int, binary: bool, rng: np.random.Generator
+    x: np.ndarray,
+    group: np.ndarray,
+    n_groups: int,
+    k: int,
+    binary: bool,
+    rng: np.random.Generator,
+    *,
+    power: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """k-means++ seeds in every group of rows sorted by group, all groups each round.
 
-    The next seed of a group is drawn with probability proportional to the distance to its
-    nearest seed so far: D for Hamming (the k-medians analogue DBoW2 uses), D² for L2; one
+    The next seed of a group is drawn with probability proportional to :func:`seed_weights`
+    of the distance to its nearest seed so far: D^p for Hamming (p = ``power``, default
+    :data:`TREE_SEED_POWER` = 1, the k-medians analogue DBoW2 uses), D² for L2; one
     draw per group every round, so the stream does not depend on the data. A group whose
     remaining weight is 0 has no distinct row left and keeps fewer seeds. The layout suits a
     few large groups (the nodes of a vocabulary tree level); :func:`grouped_plusplus` pads
@@ -419,6 +468,8 @@ def sorted_plusplus(
         Seeds wanted per group.
     binary : bool
     rng : numpy.random.Generator
+    power : int or None
+        Exponent p of the binary weights D^p (None: :data:`TREE_SEED_POWER`).
 
     Returns
     -------
@@ -436,10 +487,14 @@ def sorted_plusplus(
     >>> n_seeds.tolist(), sorted(x[chosen[:2, 1], 0].tolist())
     ([2, 2], [7.0, 8.0])
     """
+    p = TREE_SEED_POWER if power is None else power
     sizes = np.bincount(group, minlength=n_groups)
     ends = np.cumsum(sizes)
     starts = ends - sizes
-    dist = hamming_rows if binary else sqdist_rows
+
+    def dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return seed_weights(hamming_rows(a, b), True, p) if binary else sqdist_rows(a, b)
+
     chosen = np.empty((k, n_groups), np.intp)
     chosen[0] = starts + np.minimum((rng.random(n_groups) * sizes).astype(np.intp), sizes - 1)
     mind = dist(x, x[chosen[0]][group])
@@ -469,6 +524,7 @@ def sorted_kmeans(
     *,
     sample: int | None = None,
     workers: int = 1,
+    power: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """k-means / k-majority with up to ``k`` centres in every group of rows sorted by group.
 
@@ -493,6 +549,9 @@ def sorted_kmeans(
         A group with more rows fits its centres on a seeded sample of this many of them
         (>= ``k``), then every row goes to its nearest centre.
     workers : int
+    power : int or None
+        Exponent of the binary seeding weights (:func:`sorted_plusplus`; None:
+        :data:`TREE_SEED_POWER`).
 
     Returns
     -------
@@ -521,10 +580,10 @@ def sorted_kmeans(
         rank[order] = np.arange(len(x)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
         fit = np.flatnonzero(rank < sample)
         centres = sorted_kmeans(
-            x[fit], group[fit], n_groups, k, binary, rng, n_iter, workers=workers
+            x[fit], group[fit], n_groups, k, binary, rng, n_iter, workers=workers, power=power
         )[0]
         return centres, nearest_slots(x, group, centres, binary, workers=workers)
-    chosen, n_seeds = sorted_plusplus(x, group, n_groups, k, binary, rng)
+    chosen, n_seeds = sorted_plusplus(x, group, n_groups, k, binary, rng, power=power)
     centres = x[chosen]  # (K, G, .)
     pad = np.arange(k)[:, None] >= n_seeds[None, :]
     ends = np.cumsum(sizes)
@@ -676,14 +735,22 @@ def grouped_nearest(
 
 
 def grouped_plusplus(
-    x: np.ndarray, valid: np.ndarray, ks: np.ndarray, binary: bool, rng: np.random.Generator
+    x: np.ndarray,
+    valid: np.ndarray,
+    ks: np.ndarray,
+    binary: bool,
+    rng: np.random.Generator,
+    *,
+    power: int | None = None,
 ) -> np.ndarray:
     """k-means++ seeding in L groups at once: (L, max k) row indices, -1 past each k.
 
     ``x`` (L, n, .) prepared rows, ``valid`` (L, n) marks real rows (the rest is padding),
     ``ks`` (L,) seeds wanted per group (<= its rows). Step j draws the j-th seed of every
-    group, with probability D^2 as :func:`plusplus_seeds`.
+    group, with probability :func:`seed_weights` (binary: D^``power``, default
+    :data:`BINARY_SEED_POWER`) as :func:`plusplus_seeds`.
     """
+    p = BINARY_SEED_POWER if power is None else power
     n_groups, n = valid.shape
     gid = np.arange(n_groups)
     chosen = np.full((n_groups, int(ks.max())), -1, np.int64)
@@ -695,7 +762,7 @@ def grouped_plusplus(
             break
         d = group_distances(x, x[gid, i][:, None], binary)[:, :, 0].astype(np.float64)
         if binary:
-            d = d * d if BINARY_SEED_POWER == 2 else d**BINARY_SEED_POWER
+            d = seed_weights(d, True, p)
         else:  # true squared L2: add back |x|^2
             d = np.maximum(d + np.einsum("lnd,lnd->ln", x, x), 0.0)
         # groups that already have all their seeds keep drawing: harmless, never recorded

@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 from topomap.errors import InputError
 from topomap.io.labels import frame_name, labels_for, read_labels, write_labels
 from topomap.io.sequences import (
+    Sidecars,
     associate,
     detect_format,
     kitti_to_topomap,
@@ -357,7 +358,7 @@ def test_tum_depth_folder_is_not_matched_by_name(tmp_path):
     (tmp_path / "groundtruth.txt").write_text("1.0 0 0 0 0 0 0 1\n")
     assert read_sequence(tmp_path).depth_paths is None
     png(tmp_path / "mine" / "1.00.png", 5000, dtype=np.uint16)
-    seq = read_tum(tmp_path, depth=tmp_path / "mine")
+    seq = read_tum(tmp_path, sidecars=Sidecars(depth=tmp_path / "mine"))
     assert float(seq.depth(0)[0, 0]) == pytest.approx(1.0)
 
 

@@ -129,6 +129,31 @@ def _check_reader(name: str, reader: SequenceReader, tmp_path: Path) -> None:
     assert list(again.names) == list(seq.names), "same input -> same sequence"
     if seq.timestamps is not None:
         assert np.all(np.diff(np.asarray(seq.timestamps)) > 0)
+    _check_sidecars(reader, path, seq.names, tmp_path / f"{name}-sidecars")
+
+
+def _check_sidecars(reader: SequenceReader, path: Path, names: tuple, folder: Path) -> None:
+    """Labels and masks given through ReadOptions are attached by frame name, or refused.
+
+    (``read_sequence`` refuses them for a format with ``no_sidecars``, before its reader.)
+    """
+    if reader.no_sidecars:
+        return
+    folder.mkdir()
+    labels = folder / "labels.txt"
+    labels.write_text("".join(f"{n} P{i % 2}\n" for i, n in enumerate(names)))
+    seq = reader.read(path, ReadOptions(labels=labels))
+    assert seq.labels == tuple(f"P{i % 2}" for i in range(len(names)))
+    masks = folder / "masks"
+    masks.mkdir()
+    for n in names:
+        assert cv2.imwrite(str(masks / f"{n}.png"), np.zeros((48, 64), np.uint8))
+    try:
+        seq = reader.read(path, ReadOptions(masks=masks, validate=True))
+    except InputError as exc:  # a format without masks says so
+        assert "mask" in str(exc)
+        return
+    assert seq.mask_paths is not None and [p.stem for p in seq.mask_paths] == list(names)
 
 
 def _check_detector(name: str, factory: Callable, tmp_path: Path) -> None:

@@ -282,7 +282,7 @@ def read_sequence(
     )
     if poses is not None and not reader.takes_poses:
         raise InputError(poses, f"fmt {fmt!r} takes no pose file (use fmt='csv', 'kitti' or 'tum')")
-    if reader.no_sidecars and any(v is not None for v in (labels, masks, depth)):
+    if reader.no_sidecars and options.sidecars().given():
         raise InputError(path, reader.no_sidecars)
     if reader.source == "folder" and not path.is_dir():
         raise InputError(path, f"fmt {fmt!r} reads a folder, this is a file")

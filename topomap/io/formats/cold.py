@@ -9,8 +9,10 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.io.formats.common import (
+    NO_SIDECARS,
     Frames,
     SequenceReader,
+    Sidecars,
     assemble,
     check_finite,
     check_increasing,
@@ -55,15 +57,13 @@ def looks_like_cold_list(path: Path) -> bool:
 def read_cold_folder(
     path: Path,
     *,
-    labels: Path | None = None,
-    masks: Path | None = None,
-    depth: Path | None = None,
-    validate: bool = False,
+    sidecars: Sidecars = NO_SIDECARS,
 ) -> Sequence:
     """Images named ``t<time>_x<x>_y<y>_a<heading>.<ext>`` (COLD): poses from the names.
 
     Frames are ordered by the time in their names. Positions are (x, y, 0); labels come from
-    ``labels.txt`` or COLD's ``places.lst`` in the sequence folder when present.
+    ``sidecars.labels``, else ``labels.txt`` or COLD's ``places.lst`` in the sequence folder
+    when present (``sidecars``: as :func:`~topomap.io.formats.folder.read_image_folder`).
 
     Examples
     --------
@@ -95,7 +95,7 @@ def read_cold_folder(
         check_increasing(values[:, 0], image_dir, lambda i: f"file {paths[i].name}")
         return Frames(paths, values[:, 0], planar(values[:, 1], values[:, 2]), values[:, 3])
 
-    return read_located(path, frames_of, labels=labels, masks=masks, depth=depth, validate=validate)
+    return read_located(path, frames_of, sidecars)
 
 
 def read_cold_list(path: Path, *, images: Path | None = None) -> Sequence:
@@ -142,7 +142,7 @@ def read_cold_list(path: Path, *, images: Path | None = None) -> Sequence:
 
 #: ``fmt="cold"`` of :func:`topomap.io.sequences.read_sequence`
 READER = SequenceReader(
-    lambda p, o: read_cold_folder(p, validate=o.validate, **o.sidecars()),
+    lambda p, o: read_cold_folder(p, sidecars=o.sidecars()),
     "folder",
     takes_poses=False,
     description="COLD images named t<time>_x<x>_y<y>_a<heading>",

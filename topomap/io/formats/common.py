@@ -13,7 +13,7 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple, TypedDict, overload
+from typing import NamedTuple, overload
 
 import cv2
 import numpy as np
@@ -122,12 +122,46 @@ def locate_images(path: Path) -> tuple[Path, Path]:
     raise InputError(path, f"several image folders ({listed}): pass the one to read")
 
 
-class Sidecars(TypedDict):
-    """Label file and mask / depth folders replacing a sequence folder's own."""
+@dataclass(frozen=True)
+class Sidecars:
+    """The files a reader attaches beside the frames, replacing a sequence folder's own.
 
-    labels: Path | None
-    masks: Path | None
-    depth: Path | None
+    Every reader of image files takes one (``sidecars=``); :func:`read_sequence
+    <topomap.io.sequences.read_sequence>` builds it from its keyword arguments
+    (:meth:`ReadOptions.sidecars`).
+
+    Attributes
+    ----------
+    labels : Path or None
+        A ``<frame name> <label>`` file instead of the folder's ``labels.txt`` (or COLD's
+        ``places.lst``).
+    masks, depth : Path or None
+        Folders of semantic masks / depth maps named like the frames, instead of the
+        folder's ``masks/`` and ``depth/``.
+    validate : bool
+        Check every image, mask and depth file up front (existence and a decodable header)
+        instead of when it is first read.
+
+    Examples
+    --------
+    >>> Sidecars(masks=Path("m")).given()
+    ('masks',)
+    >>> Sidecars(validate=True).given()
+    ()
+    """
+
+    labels: Path | None = None
+    masks: Path | None = None
+    depth: Path | None = None
+    validate: bool = False
+
+    def given(self) -> tuple[str, ...]:
+        """Names of the files given (``labels``, ``masks``, ``depth``), in that order."""
+        return tuple(k for k in ("labels", "masks", "depth") if getattr(self, k) is not None)
+
+
+#: no file given: a reader attaches what it finds in the sequence folder
+NO_SIDECARS = Sidecars()
 
 
 @dataclass(frozen=True)
@@ -149,8 +183,8 @@ class ReadOptions:
     base_frame: str | None = None
 
     def sidecars(self) -> Sidecars:
-        """``labels``, ``masks`` and ``depth`` as keyword arguments."""
-        return Sidecars(labels=self.labels, masks=self.masks, depth=self.depth)
+        """``labels``, ``masks``, ``depth`` and ``validate`` as the readers take them."""
+        return Sidecars(self.labels, self.masks, self.depth, self.validate)
 
 
 @dataclass(frozen=True)
@@ -192,16 +226,13 @@ class Frames(NamedTuple):
 def read_located(
     path: Path,
     frames_of: Callable[[Path, Path, list[Path]], Frames],
-    *,
-    labels: Path | None = None,
-    masks: Path | None = None,
-    depth: Path | None = None,
-    validate: bool = False,
+    sidecars: Sidecars = NO_SIDECARS,
 ) -> Sequence:
     """The sequence of the images :func:`locate_images` finds for ``path``.
 
     ``frames_of(root, image_dir, paths)`` orders the image paths (natural name order) and
-    gives their times and poses; the sidecars of ``root`` are attached (:func:`assemble`).
+    gives their times and poses; ``sidecars``, else those of ``root``, are attached
+    (:func:`assemble`).
 
     Examples
     --------
@@ -222,10 +253,7 @@ def read_located(
         timestamps=frames.timestamps,
         positions=frames.positions,
         headings=frames.headings,
-        labels=labels,
-        masks=masks,
-        depth=depth,
-        validate=validate,
+        sidecars=sidecars,
     )
 
 
@@ -293,17 +321,15 @@ def assemble(
     names: tuple[str, ...] | None = None,
     positions: np.ndarray | None = None,
     headings: np.ndarray | None = None,
-    labels: Path | None = None,
+    sidecars: Sidecars = NO_SIDECARS,
     label_values: tuple[str, ...] | None = None,
-    masks: Path | None = None,
-    depth: Path | None = None,
     depth_scale: float = 1000.0,
     video_path: Path | None = None,
-    validate: bool = False,
     auto_depth: bool = True,
     projection: str = "perspective",
 ) -> Sequence:
-    """Attach sidecars (explicit paths, else found in ``root``), check, build the Sequence."""
+    """Attach sidecars (``sidecars``, else found in ``root``), check, build the Sequence."""
+    labels, masks, depth = sidecars.labels, sidecars.masks, sidecars.depth
     if names is None:
         names = tuple(frame_name(p.name) for p in image_paths)
         seen: dict[str, Path] = {}
@@ -335,7 +361,7 @@ def assemble(
     depth_paths = None if depth_dir is None else _match_sidecar(depth_dir, names, "depth")
     if label_file is not None:
         label_values = labels_for(label_file, names)
-    if validate:
+    if sidecars.validate:
         for group, what in ((image_paths, "image"), (mask_paths, "mask"), (depth_paths, "depth")):
             for p in group or ():
                 _validate_file(p, what)

@@ -9,8 +9,10 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.io.formats.common import (
+    NO_SIDECARS,
     Frames,
     SequenceReader,
+    Sidecars,
     check_increasing,
     parse_number,
     read_located,
@@ -167,15 +169,13 @@ def read_csv_sequence(
     path: Path,
     poses: Path | None = None,
     *,
-    labels: Path | None = None,
-    masks: Path | None = None,
-    depth: Path | None = None,
-    validate: bool = False,
+    sidecars: Sidecars = NO_SIDECARS,
 ) -> Sequence:
     """Images plus a pose CSV (``name,x,y,heading``, optional ``timestamp``, ``z``) by name.
 
     ``poses`` defaults to ``poses.csv`` in the sequence folder. Every image needs a row and
     every row an image. Without a ``timestamp`` column timestamps are the frame index.
+    ``sidecars``: as :func:`~topomap.io.formats.folder.read_image_folder`.
 
     Examples
     --------
@@ -192,12 +192,12 @@ def read_csv_sequence(
         pose_file = Path(poses) if poses is not None else root / "poses.csv"
         return Frames(paths, *poses_by_name(read_pose_csv(pose_file), paths))
 
-    return read_located(path, frames_of, labels=labels, masks=masks, depth=depth, validate=validate)
+    return read_located(path, frames_of, sidecars)
 
 
 #: ``fmt="csv"`` of :func:`topomap.io.sequences.read_sequence`
 READER = SequenceReader(
-    lambda p, o: read_csv_sequence(p, o.poses, validate=o.validate, **o.sidecars()),
+    lambda p, o: read_csv_sequence(p, o.poses, sidecars=o.sidecars()),
     "folder",
     takes_poses=True,
     description="images with poses.csv (name, timestamp, x, y, z, heading)",

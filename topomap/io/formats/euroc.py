@@ -39,8 +39,10 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.io.formats.common import (
+    NO_SIDECARS,
     ReadOptions,
     SequenceReader,
+    Sidecars,
     assemble,
     check_increasing,
     check_offset,
@@ -102,10 +104,7 @@ def read_euroc(
     max_time_diff: float = 0.02,
     time_offset: float = 0.0,
     unmatched: str = "error",
-    labels: Path | None = None,
-    masks: Path | None = None,
-    depth: Path | None = None,
-    validate: bool = False,
+    sidecars: Sidecars = NO_SIDECARS,
 ) -> Sequence:
     """Read a EuRoC / ASL sequence folder (module docstring).
 
@@ -121,10 +120,10 @@ def read_euroc(
         Seconds added to the pose times before the association (camera-to-pose clock offset).
     unmatched : {"error", "drop"}
         Frames without a pose that close: an error naming the first, or left out.
-    labels, masks, depth : path, optional
-        A label file and mask / depth folders (matched by frame name, the nanosecond stamp).
-    validate : bool
-        Check every image up front.
+    sidecars : Sidecars
+        A label file and mask / depth folders (matched by frame name, the nanosecond stamp),
+        and whether to check every file up front
+        (:class:`~topomap.io.formats.common.Sidecars`).
     """
     path = Path(path)
     check_unmatched(unmatched)
@@ -191,17 +190,14 @@ def read_euroc(
         timestamps=times[keep],
         positions=positions,
         headings=headings,
-        labels=labels,
-        masks=masks,
-        depth=depth,
-        validate=validate,
+        sidecars=sidecars,
     )
 
 
 def _read(path: Path, o: ReadOptions) -> Sequence:
     return read_euroc(
         path, max_time_diff=o.max_time_diff, time_offset=o.time_offset, unmatched=o.unmatched,
-        validate=o.validate, **o.sidecars(),
+        sidecars=o.sidecars(),
     )  # fmt: skip
 
 

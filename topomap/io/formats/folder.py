@@ -6,23 +6,27 @@ from pathlib import Path
 
 import numpy as np
 
-from topomap.io.formats.common import Frames, SequenceReader, read_located
+from topomap.io.formats.common import (
+    NO_SIDECARS,
+    Frames,
+    SequenceReader,
+    Sidecars,
+    read_located,
+)
 from topomap.types import Sequence
 
 
 def read_image_folder(
     path: Path,
     *,
-    labels: Path | None = None,
-    masks: Path | None = None,
-    depth: Path | None = None,
-    validate: bool = False,
+    sidecars: Sidecars = NO_SIDECARS,
 ) -> Sequence:
     """A folder of images, in natural name order, without poses.
 
     ``path`` holds the images, or one image sub-folder (``images/``, ``image_l/``, …).
-    Timestamps are the frame index. Sidecars (``masks/``, ``depth/``, ``labels.txt``,
-    ``classes.json``) in the sequence folder are attached.
+    Timestamps are the frame index. ``sidecars`` (:class:`~topomap.io.formats.common.Sidecars`),
+    else those in the sequence folder (``masks/``, ``depth/``, ``labels.txt``,
+    ``classes.json``), are attached.
 
     Examples
     --------
@@ -37,16 +41,13 @@ def read_image_folder(
     return read_located(
         path,
         lambda root, image_dir, paths: Frames(paths, np.arange(len(paths), dtype=np.float64)),
-        labels=labels,
-        masks=masks,
-        depth=depth,
-        validate=validate,
+        sidecars,
     )
 
 
 #: ``fmt="folder"`` of :func:`topomap.io.sequences.read_sequence`
 READER = SequenceReader(
-    lambda p, o: read_image_folder(p, validate=o.validate, **o.sidecars()),
+    lambda p, o: read_image_folder(p, sidecars=o.sidecars()),
     "folder",
     takes_poses=False,
     description="a folder of images, in natural name order, no poses",

@@ -8,8 +8,10 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.io.formats.common import (
+    NO_SIDECARS,
     Frames,
     SequenceReader,
+    Sidecars,
     check_increasing,
     numeric_rows,
     read_located,
@@ -51,17 +53,15 @@ def read_kitti(
     poses: Path | None = None,
     *,
     times: Path | None = None,
-    labels: Path | None = None,
-    masks: Path | None = None,
-    depth: Path | None = None,
-    validate: bool = False,
+    sidecars: Sidecars = NO_SIDECARS,
 ) -> Sequence:
     """KITTI odometry: images (sorted) and ``poses.txt`` with one 3×4 pose per image.
 
     ``path`` is the sequence folder (images in it or in ``image_l/``, ``image_0/``,
     ``image_2/``, …) or the image folder. ``poses`` defaults to ``poses.txt`` in the sequence
     folder; ``times`` (one time per line) to its ``times.txt``, else the frame index.
-    Axes: see :func:`kitti_to_topomap` (x = tx, y = tz, z = −ty).
+    Axes: see :func:`kitti_to_topomap` (x = tx, y = tz, z = −ty). ``sidecars``: as
+    :func:`~topomap.io.formats.folder.read_image_folder`.
 
     Examples
     --------
@@ -96,12 +96,12 @@ def read_kitti(
             check_increasing(timestamps, time_file, lambda i: f"line {lines[i]}")
         return Frames(paths, timestamps, positions, headings)
 
-    return read_located(path, frames_of, labels=labels, masks=masks, depth=depth, validate=validate)
+    return read_located(path, frames_of, sidecars)
 
 
 #: ``fmt="kitti"`` of :func:`topomap.io.sequences.read_sequence`
 READER = SequenceReader(
-    lambda p, o: read_kitti(p, o.poses, validate=o.validate, **o.sidecars()),
+    lambda p, o: read_kitti(p, o.poses, sidecars=o.sidecars()),
     "folder",
     takes_poses=True,
     description="KITTI odometry layout (poses.txt of 3x4 matrices, times.txt)",

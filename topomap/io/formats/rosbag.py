@@ -49,8 +49,10 @@ import numpy as np
 from topomap.errors import InputError
 from topomap.io.featurecache import default_cache_dir
 from topomap.io.formats.common import (
+    NO_SIDECARS,
     ReadOptions,
     SequenceReader,
+    Sidecars,
     assemble,
     check_increasing,
     check_offset,
@@ -273,8 +275,7 @@ def read_rosbag(
     time_offset: float = 0.0,
     unmatched: str = "error",
     frames_dir: Path | None = None,
-    labels: Path | None = None,
-    validate: bool = False,
+    sidecars: Sidecars = NO_SIDECARS,
 ) -> Sequence:
     """Read the frames (and poses) of a ROS 1 or ROS 2 bag (module docstring).
 
@@ -297,12 +298,14 @@ def read_rosbag(
         Frames without a pose that close: an error naming the first, or left out.
     frames_dir : path or None
         Where the decoded frames go (default: a cache folder keyed by the bag).
-    labels : path or None
-        A ``<frame name> <label>`` file (frame names ``000000``, ...).
-    validate : bool
-        Check every decoded frame file up front.
+    sidecars : Sidecars
+        A ``<frame name> <label>`` file (frame names ``000000``, ...), and whether to check
+        every decoded frame file up front (:class:`~topomap.io.formats.common.Sidecars`);
+        masks and depth are not read from bags.
     """
     path = Path(path)
+    if sidecars.masks is not None or sidecars.depth is not None:
+        raise InputError(path, "masks and depth are not read from bags")
     check_unmatched(unmatched)
     reader = _reader(path)
     try:
@@ -423,8 +426,7 @@ def read_rosbag(
         timestamps=times[keep],
         positions=positions,
         headings=headings,
-        labels=labels,
-        validate=validate,
+        sidecars=sidecars,
     )
 
 
@@ -571,8 +573,6 @@ def write_test_bag(
 
 
 def _read(path: Path, o: ReadOptions) -> Sequence:
-    if o.masks is not None or o.depth is not None:
-        raise InputError(path, "masks and depth are not read from bags")
     return read_rosbag(
         path,
         image_topic=o.image_topic,
@@ -582,8 +582,7 @@ def _read(path: Path, o: ReadOptions) -> Sequence:
         max_time_diff=o.max_time_diff,
         time_offset=o.time_offset,
         unmatched=o.unmatched,
-        labels=o.labels,
-        validate=o.validate,
+        sidecars=o.sidecars(),
     )
 
 

@@ -9,7 +9,9 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.io.formats.common import (
+    NO_SIDECARS,
     SequenceReader,
+    Sidecars,
     assemble,
     list_images,
     scan_images,
@@ -81,17 +83,15 @@ def read_topomap_folder(
     path: Path,
     *,
     poses: Path | None = None,
-    labels: Path | None = None,
-    masks: Path | None = None,
-    depth: Path | None = None,
-    validate: bool = False,
+    sidecars: Sidecars = NO_SIDECARS,
 ) -> Sequence:
     """The topomap sequence folder of ``docs/FORMATS.md`` (what ``topomap simulate`` writes).
 
     ``images/`` is required; ``poses.csv`` (or ``poses=``, e.g. ``gt_poses.csv``), ``masks/``,
     ``depth/``, ``labels.txt``, ``classes.json`` and ``manifest.json`` (``depth_scale``) are
     optional. Poses match images by name; without a ``timestamp`` column, or without poses,
-    timestamps are the frame index.
+    timestamps are the frame index. ``sidecars``: as
+    :func:`~topomap.io.formats.folder.read_image_folder`.
 
     Examples
     --------
@@ -125,20 +125,15 @@ def read_topomap_folder(
         timestamps=timestamps,
         positions=positions,
         headings=headings,
-        labels=labels,
-        masks=masks,
-        depth=depth,
+        sidecars=sidecars,
         depth_scale=meta.get("depth_scale", 1000.0),
-        validate=validate,
         projection=projection_of(root / "manifest.json", meta),
     )
 
 
 #: ``fmt="topomap"`` of :func:`topomap.io.sequences.read_sequence`
 READER = SequenceReader(
-    lambda p, o: read_topomap_folder(
-        topomap_root(p), poses=o.poses, validate=o.validate, **o.sidecars()
-    ),
+    lambda p, o: read_topomap_folder(topomap_root(p), poses=o.poses, sidecars=o.sidecars()),
     "folder",
     takes_poses=True,
     description="topomap sequence folder (what topomap simulate writes)",

@@ -9,7 +9,9 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.io.formats.common import (
+    NO_SIDECARS,
     SequenceReader,
+    Sidecars,
     assemble,
     check_increasing,
     check_offset,
@@ -117,11 +119,8 @@ def read_tum(
     time_offset: float = 0.0,
     unmatched: str = "error",
     forward_axis: str = "x",
-    labels: Path | None = None,
-    masks: Path | None = None,
-    depth: Path | None = None,
     depth_scale: float = 5000.0,
-    validate: bool = False,
+    sidecars: Sidecars = NO_SIDECARS,
 ) -> Sequence:
     """A TUM trajectory (``timestamp tx ty tz qx qy qz qw``) and images associated by time.
 
@@ -141,10 +140,13 @@ def read_tum(
     forward_axis : {"x", "z"}
         Body axis whose direction is the heading: "x" for robot body frames (yaw), "z" for
         camera optical frames (TUM RGB-D ground truth is the colour camera's optical frame).
-    depth, depth_scale
-        A folder of depth maps named like the images, in ``depth_scale`` units per metre
-        (TUM RGB-D: 5000). TUM's own ``depth/`` folder is not attached automatically: its
-        maps have their own timestamps, so they do not share the images' names.
+    depth_scale : float
+        Units per metre of the depth maps of ``sidecars.depth`` (TUM RGB-D: 5000).
+    sidecars : Sidecars
+        As :func:`~topomap.io.formats.folder.read_image_folder`; ``depth`` is a folder of
+        depth maps named like the images. TUM's own ``depth/`` folder is not attached
+        automatically: its maps have their own timestamps, so they do not share the images'
+        names.
 
     Examples
     --------
@@ -191,12 +193,9 @@ def read_tum(
         timestamps=img_t[keep],
         positions=xyz[index],
         headings=heading_from_rotation(rotations[index], forward_axis),
-        labels=labels,
-        masks=masks,
-        depth=depth,
+        sidecars=sidecars,
         auto_depth=False,
         depth_scale=depth_scale,
-        validate=validate,
     )
 
 
@@ -208,8 +207,7 @@ READER = SequenceReader(
         max_time_diff=o.max_time_diff,
         time_offset=o.time_offset,
         unmatched=o.unmatched,
-        validate=o.validate,
-        **o.sidecars(),
+        sidecars=o.sidecars(),
     ),
     "folder",
     takes_poses=True,

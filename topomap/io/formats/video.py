@@ -10,7 +10,9 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.io.formats.common import (
+    NO_SIDECARS,
     SequenceReader,
+    Sidecars,
     assemble,
     check_increasing,
 )
@@ -30,9 +32,7 @@ def read_video(
     path: Path,
     *,
     poses: Path | None = None,
-    labels: Path | None = None,
-    masks: Path | None = None,
-    depth: Path | None = None,
+    sidecars: Sidecars = NO_SIDECARS,
 ) -> Sequence:
     """A video file; frames are named ``frame_000000``, ``frame_000001``, ….
 
@@ -40,7 +40,8 @@ def read_video(
     the container's frame times (``CAP_PROP_POS_MSEC``), else index / fps, else the index.
     ``poses`` is a CSV with one row per frame: matched by ``name`` when it has that column,
     else in row order; its ``timestamp`` column, when present, replaces the video times (it
-    is the robot's clock). ``masks``/``depth``/``labels`` use the frame names.
+    is the robot's clock). ``sidecars`` (:class:`~topomap.io.formats.common.Sidecars`):
+    labels, masks and depth by frame name.
 
     Examples
     --------
@@ -100,16 +101,14 @@ def read_video(
         timestamps=times,
         positions=positions,
         headings=headings,
-        labels=labels,
-        masks=masks,
-        depth=depth,
+        sidecars=sidecars,
         video_path=path,
     )
 
 
 #: ``fmt="video"`` of :func:`topomap.io.sequences.read_sequence`
 READER = SequenceReader(
-    lambda p, o: read_video(p, poses=o.poses, **o.sidecars()),
+    lambda p, o: read_video(p, poses=o.poses, sidecars=o.sidecars()),
     "file",
     takes_poses=True,
     description="a video file (every frame; poses from a pose file)",

@@ -78,19 +78,16 @@ def make_queries(
     return out
 
 
-def place_regions(
-    desc: np.ndarray, offsets: np.ndarray, n: int, n_regions: int, n_base: int = 273
+def base_places(
+    desc: np.ndarray, offsets: np.ndarray, n: int, n_base: int = 273
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Region of each of the first ``n`` images, consistent with places.
+    """Place of each of the first ``n`` images: the base image (0 .. n_base-1) it matches.
 
-    An image's place is the base image (0 .. n_base-1) it matches: feature voting with the
-    base images as 273 candidate places, a vote share >= 0.1 (27x the uniform share; the
-    shares are bimodal, with a gap between 0.06 and 0.1). Crops and brightness changes
-    match; flips do not (ORB is not mirror-invariant) and stay places of their own. Places,
-    in base order (= sequence order), are cut into ``n_regions`` blocks of about equal frame
-    counts. Returns the regions and a mask of the images whose place is resolved (base
-    images and matched variants); flips of one base are twins of each other that this does
-    not resolve, so they make ambiguous queries.
+    Feature voting with the base images as 273 candidate places, a vote share >= 0.1 (27x
+    the uniform share; the shares are bimodal, with a gap between 0.06 and 0.1). Crops and
+    brightness changes match; flips do not (ORB is not mirror-invariant) and stay places of
+    their own. Returns the places and a mask of the images whose place is resolved (base
+    images and matched variants).
     """
     place = np.arange(n)
     n_base = min(n_base, n)
@@ -105,6 +102,21 @@ def place_regions(
             if r.confidence >= 0.1:
                 place[i] = r.region
                 resolved[i] = True
+    return place, resolved
+
+
+def place_regions(
+    desc: np.ndarray, offsets: np.ndarray, n: int, n_regions: int, n_base: int = 273
+) -> tuple[np.ndarray, np.ndarray]:
+    """Region of each of the first ``n`` images, consistent with places.
+
+    An image's place is the base image it matches (:func:`base_places`). Places, in base
+    order (= sequence order), are cut into ``n_regions`` blocks of about equal frame counts.
+    Returns the regions and a mask of the images whose place is resolved (base images and
+    matched variants); flips of one base are twins of each other that this does not
+    resolve, so they make ambiguous queries.
+    """
+    place, resolved = base_places(desc, offsets, n, n_base)
     _, inverse, counts = np.unique(place, return_inverse=True, return_counts=True)
     start = np.cumsum(counts) - counts  # frames before each place
     place_region = np.minimum(start * n_regions // n, n_regions - 1)

@@ -25,6 +25,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from benchcommon import interleaved_batches
 
 from topomap.datasets import shared_data_dir
 from topomap.features import extract_features
@@ -54,19 +55,8 @@ def timed(
     locs: dict[str, MapLocalizer], feats: FeatureSet, rounds: int = 4
 ) -> tuple[dict[str, np.ndarray], dict[str, float]]:
     """Predicted regions and ms/query of every method, interleaved in ``rounds`` slices."""
-    pred: dict[str, list[int]] = {name: [] for name in locs}
-    seconds = dict.fromkeys(locs, 0.0)
-    for part in np.array_split(np.arange(len(feats)), rounds):
-        if len(part) == 0:
-            continue
-        sub = feats.subset(part)
-        for name, loc in locs.items():
-            t = time.perf_counter()
-            res = loc.localize_features(sub)
-            seconds[name] += time.perf_counter() - t
-            pred[name] += [r.region for r in res]
-    ms = {name: 1000 * s / max(1, len(feats)) for name, s in seconds.items()}
-    return {name: np.array(p) for name, p in pred.items()}, ms
+    results, ms, _ = interleaved_batches(locs, feats, rounds)
+    return {name: np.array([r.region for r in res]) for name, res in results.items()}, ms
 
 
 def synthetic(work: Path, frames: int, step: int) -> None:

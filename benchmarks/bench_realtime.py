@@ -32,7 +32,6 @@ Timing is one core: BLAS, OpenMP (faiss) and OpenCV limited to ``--threads``.
 from __future__ import annotations
 
 import argparse
-import itertools
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -46,14 +45,15 @@ from threadpoolctl import threadpool_limits
 # runnable from a checkout without installing the package
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from benchcommon import interleaved_batches
+
 from topomap.features import extract_features, extract_image, make_detector, to_grey
 from topomap.io.mapfile import load_map, save_map
 from topomap.io.sequences import read_sequence
-from topomap.kernels.index import BLOCK, ExactIndex, IVFIndex
+from topomap.kernels.index import BLOCK, ExactIndex, IVFIndex, cell_distances, probed_cells
 from topomap.kernels.nn import Best, Rows, distances
 from topomap.localize import MapLocalizer, localization_accuracy, regions_to_places
 from topomap.mapping import MapConfig, build_map
-from topomap.types import FeatureSet
 
 METHODS = {
     "bow": {"method": "bow"},
@@ -97,25 +97,12 @@ class NumpyIVF:
         if len(q) == 0:
             return
         n_cells = self.centres.n
-        dc = np.empty((len(q), n_cells), np.float64)
-        qb = max(16, BLOCK // max(n_cells, 1))
-        for a in range(0, len(q), qb):
-            dc[a : a + qb] = distances(q[a : a + qb], self.centres)
         p = min(self.n_probe, n_cells)
         if p < n_cells:
-            probes = np.argpartition(dc, p - 1, axis=1)[:, :p]
+            probes = np.argpartition(cell_distances(q, self.centres), p - 1, axis=1)[:, :p]
         else:
             probes = np.broadcast_to(np.arange(n_cells), (len(q), n_cells))
-        cell = probes.ravel()
-        qid = np.repeat(np.arange(len(q)), probes.shape[1])
-        o = np.argsort(cell, kind="stable")
-        cell, qid = cell[o], qid[o]
-        bounds = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1], True])
-        for g0, g1 in itertools.pairwise(bounds):
-            c = cell[g0]
-            s, e = int(self.starts[c]), int(self.starts[c + 1])
-            if s < e:
-                yield qid[g0:g1], s, e
+        yield from probed_cells(probes, self.starts)
 
     def search(self, q: np.ndarray, two: bool) -> Best:
         best = Best.empty(len(q))
@@ -186,27 +173,6 @@ def stream(
             cpu[name].append(1e3 * (time.thread_time() - c))
             out[name].append(res)
     return out, wall, cpu
-
-
-def batch(
-    locs: dict[str, MapLocalizer], feats: FeatureSet, rounds: int = 4
-) -> tuple[dict[str, list[Any]], dict[str, float], dict[str, float]]:
-    """localize_features of every localizer, interleaved in ``rounds`` slices of frames;
-    results and wall / CPU ms per frame."""
-    out: dict[str, list[Any]] = {k: [] for k in locs}
-    wall = dict.fromkeys(locs, 0.0)
-    cpu = dict.fromkeys(locs, 0.0)
-    for part in np.array_split(np.arange(len(feats)), rounds):
-        if len(part) == 0:
-            continue
-        sub = feats.subset(part)
-        for name, loc in locs.items():
-            c, t = time.thread_time(), time.perf_counter()
-            out[name] += loc.localize_features(sub)
-            wall[name] += time.perf_counter() - t
-            cpu[name] += time.thread_time() - c
-    n = max(1, len(feats))
-    return out, {k: 1e3 * v / n for k, v in wall.items()}, {k: 1e3 * v / n for k, v in cpu.items()}
 
 
 # ---------------------------------------------------------------- kernels
@@ -329,7 +295,7 @@ def main(argv: list[str] | None = None) -> int:
                     f(image)
             streamed, wall, cpu = stream(fns, images)
             feats = extract_features(sub, locs["faiss"].feature_config, cache_dir=cache, quiet=True)
-            batched, b_wall, b_cpu = batch(locs, feats)
+            batched, b_wall, b_cpu = interleaved_batches(locs, feats)
             assert streamed["faiss"] == batched["faiss"], "streamed and batch results differ"
             preds = {k: np.array([r.region for r in v]) for k, v in batched.items()}
             agree = 100.0 * float(np.mean(preds["numpy"] == preds["faiss"]))

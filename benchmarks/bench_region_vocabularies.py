@@ -19,15 +19,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+from benchcommon import simulated_runs
 
 import topomap.kernels.kmeans as kmeans
 from topomap.features import FeatureConfig, extract_features
-from topomap.io.sequences import read_sequence
 from topomap.kernels.index import ExactIndex
 from topomap.kernels.nn import prep_queries
 from topomap.mapping import MapConfig, build_map
 from topomap.region_vocabularies import fit_region_vocabularies
-from topomap.sim import simulate
 
 
 def main() -> None:
@@ -38,17 +37,7 @@ def main() -> None:
     ap.add_argument("--work", type=Path, help="keep rendered worlds here (default: temp dir)")
     args = ap.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="bench-rv-"))
-    runs = {
-        "map": {"condition": "cloudy", "traverse": 0},
-        "sunny": {"condition": "sunny", "traverse": 1},
-        "night": {"condition": "night", "traverse": 1},
-    }
-    seqs = {}
-    for name, kw in runs.items():
-        out = work / name
-        if not out.exists():
-            simulate(out, frames=args.frames, quiet=True, **kw)
-        seqs[name] = read_sequence(out)
+    seqs = simulated_runs(work, args.frames)
     cache = work / "cache"
     feats = extract_features(seqs["map"], FeatureConfig(), cache_dir=cache, quiet=True)
     topo = build_map(seqs["map"], MapConfig(seed=0), features=feats, quiet=True)

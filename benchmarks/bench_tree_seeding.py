@@ -43,6 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_localize import base_places  # noqa: E402
+from benchcommon import simulated_runs  # noqa: E402
 
 import topomap.kernels.kmeans as kmeans  # noqa: E402
 from topomap.datasets import shared_data_dir  # noqa: E402
@@ -111,22 +112,10 @@ def freiburg(
     from topomap.evaluation import clustering_report
     from topomap.evaluation.localization import localization_accuracy, regions_to_places
     from topomap.features import FeatureConfig, extract_features
-    from topomap.io.sequences import read_sequence
     from topomap.localize.maplocalizer import MapLocalizer
     from topomap.mapping import PRESETS, build_map
-    from topomap.sim import simulate
 
-    runs = {
-        "map": {"condition": "cloudy", "traverse": 0},
-        "sunny": {"condition": "sunny", "traverse": 1},
-        "night": {"condition": "night", "traverse": 1},
-    }
-    seqs = {}
-    for name, kw in runs.items():
-        out = work / f"{name}-{frames}"
-        if not out.exists():
-            simulate(out, frames=frames, quiet=True, **kw)
-        seqs[name] = read_sequence(out)
+    seqs = simulated_runs(work / f"freiburg-{frames}", frames)
     cache = work / "cache"
     feats = {
         n: extract_features(s, FeatureConfig(), cache_dir=cache, quiet=True)

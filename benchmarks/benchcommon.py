@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import time
 from typing import Any
 
 import numpy as np
@@ -62,3 +63,47 @@ def join_sequences(parts: list[Any], source: str, *, prefix: bool = False) -> An
         source=source,
         projection=projection,
     )
+
+
+def interleaved_batches(
+    locs: dict[str, Any], feats: Any, rounds: int = 4
+) -> tuple[dict[str, list[Any]], dict[str, float], dict[str, float]]:
+    """``localize_features`` of every localizer, interleaved in ``rounds`` slices of the
+    frames of ``feats`` (so that a busy machine slows all alike); results and wall / CPU
+    (this thread's) ms per frame."""
+    out: dict[str, list[Any]] = {k: [] for k in locs}
+    wall = dict.fromkeys(locs, 0.0)
+    cpu = dict.fromkeys(locs, 0.0)
+    for part in np.array_split(np.arange(len(feats)), rounds):
+        if len(part) == 0:
+            continue
+        sub = feats.subset(part)
+        for name, loc in locs.items():
+            c, t = time.thread_time(), time.perf_counter()
+            out[name] += loc.localize_features(sub)
+            wall[name] += time.perf_counter() - t
+            cpu[name] += time.thread_time() - c
+    n = max(1, len(feats))
+    return out, {k: 1e3 * v / n for k, v in wall.items()}, {k: 1e3 * v / n for k, v in cpu.items()}
+
+
+#: the synthetic world's mapping run and two later runs of the route under other light
+MAP_AND_QUERY_RUNS = {
+    "map": {"condition": "cloudy", "traverse": 0},
+    "sunny": {"condition": "sunny", "traverse": 1},
+    "night": {"condition": "night", "traverse": 1},
+}
+
+
+def simulated_runs(work: Any, frames: int, runs: dict[str, dict] = MAP_AND_QUERY_RUNS) -> dict:
+    """``{name: Sequence}`` of the runs, simulated into ``work/<name>`` unless already there."""
+    from topomap.io.sequences import read_sequence
+    from topomap.sim import simulate
+
+    seqs = {}
+    for name, kw in runs.items():
+        out = work / name
+        if not out.exists():
+            simulate(out, frames=frames, quiet=True, **kw)
+        seqs[name] = read_sequence(out)
+    return seqs

@@ -54,7 +54,7 @@ from topomap.kernels.nn import (
     to_words,
 )
 
-__all__ = ["SEARCHES", "ExactIndex", "IVFIndex", "make_index"]
+__all__ = ["SEARCHES", "ExactIndex", "IVFIndex", "cell_distances", "make_index", "probed_cells"]
 
 SEARCHES = ("exact", "approx")
 
@@ -73,6 +73,54 @@ def _best(d: np.ndarray, i: np.ndarray, two: bool) -> Best:
 def _group_bounds(groups: np.ndarray, n_groups: int) -> np.ndarray:
     """Row ranges of groups 0 .. n_groups-1 from a non-decreasing group of every row."""
     return np.searchsorted(groups, np.arange(n_groups + 1))
+
+
+def cell_distances(q: np.ndarray, centres: Rows) -> np.ndarray:
+    """(n, cells) float64 distances of prepared queries to the cell centres, in blocks.
+
+    As :func:`~topomap.kernels.nn.distances` (Hamming, or squared L2 up to a per-query
+    constant), blocks of queries keeping every temporary near ``BLOCK`` elements.
+
+    Examples
+    --------
+    >>> from topomap.kernels.nn import prep_queries
+    >>> c = np.array([[0.0, 0.0], [3.0, 4.0]], np.float32)
+    >>> q = prep_queries(np.array([[3.0, 4.0]], np.float32), False)
+    >>> d = cell_distances(q, Rows(c, False))
+    >>> int(d.argmin(axis=1)[0]), d.shape
+    (1, (1, 2))
+    """
+    n_cells = centres.n
+    dc = np.empty((len(q), n_cells), np.float64)
+    qb = max(16, BLOCK // max(n_cells, 1))
+    for a in range(0, len(q), qb):
+        dc[a : a + qb] = distances(q[a : a + qb], centres)
+    return dc
+
+
+def probed_cells(probes: np.ndarray, starts: np.ndarray) -> Iterator[tuple[np.ndarray, int, int]]:
+    """(queries, first row, end row) of every probed, non-empty cell, in cell order.
+
+    ``probes`` (n, p): the cells each query searches; ``starts`` (cells + 1,): where each
+    cell's rows begin in the cell-by-cell row order. Each cell's queries come as one block,
+    so a cell's rows are compared with all its queries at once.
+
+    Examples
+    --------
+    >>> probes = np.array([[2, 0], [0, 1]])
+    >>> [(qs.tolist(), s, e) for qs, s, e in probed_cells(probes, np.array([0, 3, 3, 5]))]
+    [([0, 1], 0, 3), ([0], 3, 5)]
+    """
+    cell = probes.ravel()
+    qid = np.repeat(np.arange(len(probes)), probes.shape[1])
+    o = np.argsort(cell, kind="stable")
+    cell, qid = cell[o], qid[o]
+    bounds = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1], True])
+    for g0, g1 in itertools.pairwise(bounds):
+        c = cell[g0]
+        s, e = int(starts[c]), int(starts[c + 1])
+        if s < e:
+            yield qid[g0:g1], s, e
 
 
 class ExactIndex:
@@ -167,30 +215,16 @@ class IVFIndex:
         if self.hamming is not None:
             return self.hamming.probes(_bytes(q), self.n_probe)
         n_cells = self.centres.n
-        dc = np.empty((len(q), n_cells), np.float64)
-        qb = max(16, BLOCK // max(n_cells, 1))
-        for a in range(0, len(q), qb):
-            dc[a : a + qb] = distances(q[a : a + qb], self.centres)
         p = min(self.n_probe, n_cells)
         if p == n_cells:
             return np.broadcast_to(np.arange(n_cells), (len(q), n_cells))
-        return np.argsort(dc, axis=1, kind="stable")[:, :p]
+        return np.argsort(cell_distances(q, self.centres), axis=1, kind="stable")[:, :p]
 
     def _probed(self, q: np.ndarray) -> Iterator[tuple[np.ndarray, int, int]]:
         """(queries, first row, end row) of every probed cell: one dense block each."""
         if len(q) == 0:
             return
-        probes = self._probes(q)
-        cell = probes.ravel()
-        qid = np.repeat(np.arange(len(q)), probes.shape[1])
-        o = np.argsort(cell, kind="stable")
-        cell, qid = cell[o], qid[o]
-        bounds = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1], True])
-        for g0, g1 in itertools.pairwise(bounds):
-            c = cell[g0]
-            s, e = int(self.starts[c]), int(self.starts[c + 1])
-            if s < e:
-                yield qid[g0:g1], s, e
+        yield from probed_cells(self._probes(q), self.starts)
 
     def search(self, q: np.ndarray, two: bool) -> Best:
         if self.hamming is not None:

@@ -478,6 +478,18 @@ def test_back_merge_share_drops_stray_bridges() -> None:
         back_merge(c, p, g, share=1.5)
 
 
+def assert_groups_whole(regions: np.ndarray, pieces: np.ndarray, groups: np.ndarray) -> None:
+    """Every group of pieces lies in one region."""
+    for k in np.unique(groups):
+        assert np.unique(regions[np.isin(pieces, np.flatnonzero(groups == k))]).size == 1
+
+
+def assert_refines(coarse: np.ndarray, fine: np.ndarray) -> None:
+    """``fine`` (numbered 0..) splits regions of ``coarse`` but never joins two."""
+    pairs = set(zip(coarse.tolist(), fine.tolist(), strict=True))
+    assert len(pairs) == fine.max() + 1
+
+
 @settings(max_examples=100, deadline=None)
 @given(
     c=st.lists(st.integers(0, 3), min_size=1, max_size=40),
@@ -491,15 +503,12 @@ def test_back_merge_share_properties(c: list[int], seed: int, share: float) -> N
     r = back_merge(comm, p, g, share=share)
     union = back_merge(comm, p, g)
     # Same group => same region, always; regions refine the paper's union.
-    for k in np.unique(g):
-        assert np.unique(r[np.isin(p, np.flatnonzero(g == k))]).size == 1
-    assert len({(a, b) for a, b in zip(union.tolist(), r.tolist(), strict=True)}) == r.max() + 1
+    assert_groups_whole(r, p, g)
+    assert_refines(union, r)
     # tying groups to their largest community only refines "any" in turn
     largest = back_merge(comm, p, g, share=share, ties="largest")
-    for k in np.unique(g):
-        assert np.unique(largest[np.isin(p, np.flatnonzero(g == k))]).size == 1
-    pairs = {(a, b) for a, b in zip(r.tolist(), largest.tolist(), strict=True)}
-    assert len(pairs) == largest.max() + 1
+    assert_groups_whole(largest, p, g)
+    assert_refines(r, largest)
 
 
 def test_back_merge_largest_ties_keep_a_split_room_out_of_the_corridor() -> None:
@@ -762,9 +771,8 @@ def test_split_regions_properties(c: list[int], seed: int, contact: float) -> No
     r = back_merge(comm, p, g, share=0.3)
     out = split_regions(r, p, g, pos, contact=contact)
     # a refinement of the input that never splits a group, numbered by first frame
-    assert len({(a, b) for a, b in zip(r.tolist(), out.tolist(), strict=True)}) == out.max() + 1
-    for k in np.unique(g):
-        assert np.unique(out[np.isin(p, np.flatnonzero(g == k))]).size == 1
+    assert_refines(r, out)
+    assert_groups_whole(out, p, g)
     _, first = np.unique(out, return_index=True)
     assert np.all(np.diff(first) > 0)
     # more contact never splits more (contact 0 is no split at all); splitting again changes

@@ -267,20 +267,17 @@ def test_build_with_a_given_vocabulary_gives_the_same_vectors(world, tmp_path):
     )
 
 
-def test_given_vocabulary_must_fit_the_detector(world):
-    with pytest.raises(InputError, match="trained on binary descriptors of width 32"):
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"detector": "sift"}, "trained on binary descriptors of width 32"),
+        ({"signature": "thumbnail"}, "tfidf-bow"),
+    ],
+)
+def test_given_vocabulary_must_fit_the_detector_and_signature(world, change, match):
+    with pytest.raises(InputError, match=match):
         build_map(
-            world.first,
-            replace(CONFIG, detector="sift"),
-            vocabulary=world.topo.vocabulary,
-            quiet=True,
-        )
-    with pytest.raises(InputError, match="tfidf-bow"):
-        build_map(
-            world.first,
-            replace(CONFIG, signature="thumbnail"),
-            vocabulary=world.topo.vocabulary,
-            quiet=True,
+            world.first, replace(CONFIG, **change), vocabulary=world.topo.vocabulary, quiet=True
         )
 
 

@@ -141,34 +141,49 @@ def test_refine_distance_zero_and_no_switch_are_identity() -> None:
 
 
 @pytest.mark.parametrize(
-    ("communities", "positions", "distance", "match"),
+    ("stage", "metres"), [(refine_boundaries, "distance"), (delay_switches, "lead")]
+)
+@pytest.mark.parametrize(
+    ("communities", "positions", "value", "match"),
     [
         (np.zeros(3, int), np.zeros((4, 2)), 1.0, "positions must be"),
         (np.zeros(3, int), np.zeros((3, 4)), 1.0, "positions must be"),
         (np.zeros(3), np.zeros((3, 2)), 1.0, "integer"),
         (np.zeros(3, int), np.array([[0, 0], [np.nan, 0], [1, 0]]), 1.0, "NaN"),
-        (np.zeros(3, int), np.zeros((3, 2)), -1.0, "distance"),
+        (np.zeros(3, int), np.array([[0, 0], [np.inf, 0], [1, 0]]), 1.0, "NaN"),
+        (np.zeros(3, int), np.zeros((3, 2)), -0.5, "{metres}"),
+        (np.zeros(3, int), np.zeros((3, 2)), float("nan"), "{metres}"),
     ],
 )
-def test_refine_bad_input(communities, positions, distance, match) -> None:
-    with pytest.raises(InputError, match=match):
-        refine_boundaries(communities, positions, distance=distance)
+def test_switch_stages_refuse_bad_input(
+    stage, metres, communities, positions, value, match
+) -> None:
+    with pytest.raises(InputError, match=match.format(metres=metres)):
+        stage(communities, positions, **{metres: value})
+
+
+@st.composite
+def walks(draw: st.DrawFn, min_frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """Communities 0..4 of the frames of a random walk (0.3 m steps) and its positions."""
+    c = draw(arrays(np.int64, st.integers(min_frames, 80), elements=st.integers(0, 4)))
+    rng = np.random.default_rng(draw(st.integers(0, 2**16)))
+    return c, np.cumsum(rng.normal(0, 0.3, (c.size, 2)), axis=0)
+
+
+def path_length(positions: np.ndarray) -> np.ndarray:
+    """Metres driven up to every frame."""
+    return np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(positions, axis=0), axis=1))]
 
 
 @settings(max_examples=60, deadline=None)
-@given(
-    c=arrays(np.int64, st.integers(2, 80), elements=st.integers(0, 4)),
-    seed=st.integers(0, 2**16),
-    distance=st.floats(0.0, 3.0),
-)
-def test_refine_properties(c: np.ndarray, seed: int, distance: float) -> None:
-    rng = np.random.default_rng(seed)
-    positions = np.cumsum(rng.normal(0, 0.3, (c.size, 2)), axis=0)
+@given(walk=walks(2), distance=st.floats(0.0, 3.0))
+def test_refine_properties(walk: tuple[np.ndarray, np.ndarray], distance: float) -> None:
+    c, positions = walk
     out = refine_boundaries(c, positions, distance=distance, passes=1)
     assert out.shape == c.shape and out.dtype == np.int64
     assert set(out.tolist()) <= set(c.tolist())  # ids come from the input
     # frames farther than `distance` of path from every switch keep their community
-    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(positions, axis=0), axis=1))]
+    s = path_length(positions)
     sw = np.flatnonzero(c[1:] != c[:-1])
     at = 0.5 * (s[sw] + s[sw + 1])
     settled = np.all(np.abs(s[:, None] - at[None, :]) > distance, axis=1)
@@ -213,34 +228,14 @@ def test_delay_keeps_the_community_while_turning_on_the_spot() -> None:
     np.testing.assert_array_equal(delay_switches(c, positions, lead=0.0), c)
 
 
-@pytest.mark.parametrize(
-    ("communities", "positions", "lead", "match"),
-    [
-        (np.zeros(3, int), np.zeros((4, 2)), 1.0, "positions must be"),
-        (np.zeros(3), np.zeros((3, 2)), 1.0, "integer"),
-        (np.zeros(3, int), np.array([[0, 0], [np.inf, 0], [1, 0]]), 1.0, "NaN"),
-        (np.zeros(3, int), np.zeros((3, 2)), -0.5, "lead"),
-        (np.zeros(3, int), np.zeros((3, 2)), float("nan"), "lead"),
-    ],
-)
-def test_delay_bad_input(communities, positions, lead, match) -> None:
-    with pytest.raises(InputError, match=match):
-        delay_switches(communities, positions, lead=lead)
-
-
 @settings(max_examples=60, deadline=None)
-@given(
-    c=arrays(np.int64, st.integers(1, 80), elements=st.integers(0, 4)),
-    seed=st.integers(0, 2**16),
-    lead=st.floats(0.0, 3.0),
-)
-def test_delay_properties(c: np.ndarray, seed: int, lead: float) -> None:
-    rng = np.random.default_rng(seed)
-    positions = np.cumsum(rng.normal(0, 0.3, (c.size, 2)), axis=0)
+@given(walk=walks(1), lead=st.floats(0.0, 3.0))
+def test_delay_properties(walk: tuple[np.ndarray, np.ndarray], lead: float) -> None:
+    c, positions = walk
     out = delay_switches(c, positions, lead=lead)
     assert out.shape == c.shape and out.dtype == np.int64
     # every frame takes the community of a frame at most `lead` metres of path behind it
-    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(positions, axis=0), axis=1))]
+    s = path_length(positions)
     assert set(out.tolist()) <= set(c.tolist()) and out[0] == c[0]
     # a frame whose last `lead` metres of path lie in one community keeps it
     for t in range(c.size):

@@ -149,9 +149,8 @@ def detect_format(path: Path, *, poses: Path | None = None, pose_format: str = "
 
     Examples
     --------
-    >>> import tempfile, cv2, numpy as np
-    >>> d = Path(tempfile.mkdtemp())
-    >>> _ = cv2.imwrite(str(d / "t1_x0_y0_a0.png"), np.zeros((4, 4), np.uint8))
+    >>> from topomap.io.formats.common import write_test_images
+    >>> d = write_test_images(["t1_x0_y0_a0"])
     >>> detect_format(d)
     'cold'
     >>> _ = (d / "poses.csv").write_text("name,x,y\\nt1_x0_y0_a0,0,0\\n")
@@ -246,10 +245,8 @@ def read_sequence(
 
     Examples
     --------
-    >>> import tempfile, cv2, numpy as np
-    >>> d = Path(tempfile.mkdtemp())
-    >>> for n in ("t1_x0_y0_a0", "t2_x1_y0_a0"):
-    ...     _ = cv2.imwrite(str(d / f"{n}.jpeg"), np.zeros((4, 4, 3), np.uint8))
+    >>> from topomap.io.formats.common import write_test_images
+    >>> d = write_test_images(["t1_x0_y0_a0", "t2_x1_y0_a0"], suffix=".jpeg", shape=(4, 4, 3))
     >>> s = read_sequence(d)
     >>> len(s), s.positions[:, 0].tolist()
     (2, [0.0, 1.0])

@@ -67,10 +67,9 @@ def read_cold_folder(
 
     Examples
     --------
-    >>> import tempfile, cv2, numpy as np
-    >>> d = Path(tempfile.mkdtemp())
-    >>> for n in ("t2.5_x1_y-2_a0.5", "t10_x3_y4_a-1e-1"):
-    ...     _ = cv2.imwrite(str(d / f"{n}.jpeg"), np.zeros((4, 4, 3), np.uint8))
+    >>> from topomap.io.formats.common import write_test_images
+    >>> d = write_test_images(
+    ...     ["t2.5_x1_y-2_a0.5", "t10_x3_y4_a-1e-1"], suffix=".jpeg", shape=(4, 4, 3))
     >>> s = read_cold_folder(d)
     >>> s.timestamps.tolist(), s.positions.tolist(), s.headings.tolist()
     ([2.5, 10.0], [[1.0, -2.0, 0.0], [3.0, 4.0, 0.0]], [0.5, -0.1])

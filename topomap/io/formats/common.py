@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,10 +62,7 @@ def list_images(folder: Path) -> list[Path]:
 
     Examples
     --------
-    >>> import tempfile, cv2, numpy as np
-    >>> d = Path(tempfile.mkdtemp())
-    >>> for n in ("10", "2"):
-    ...     _ = cv2.imwrite(str(d / f"{n}.png"), np.zeros((4, 4), np.uint8))
+    >>> d = write_test_images(["10", "2"])
     >>> [p.name for p in list_images(d)]
     ['2.png', '10.png']
     """
@@ -75,6 +73,33 @@ def list_images(folder: Path) -> list[Path]:
     if not paths:
         raise InputError(folder, f"no images in the folder (looked for {suffix_list()})")
     return paths
+
+
+def write_test_images(
+    names: list[str],
+    folder: Path | None = None,
+    *,
+    sub: str = "",
+    suffix: str = ".png",
+    shape: tuple[int, ...] = (4, 4),
+) -> Path:
+    """Black images ``<name><suffix>`` of ``shape`` in ``folder / sub``, for examples and tests.
+
+    ``folder`` defaults to a new temporary folder; returns ``folder``.
+
+    Examples
+    --------
+    >>> d = write_test_images(["b", "a"], sub="images")
+    >>> sorted(p.name for p in (d / "images").iterdir())
+    ['a.png', 'b.png']
+    """
+    folder = Path(tempfile.mkdtemp()) if folder is None else Path(folder)
+    target = folder / sub
+    target.mkdir(parents=True, exist_ok=True)
+    for name in names:
+        if not cv2.imwrite(str(target / f"{name}{suffix}"), np.zeros(shape, np.uint8)):
+            raise InputError(target / f"{name}{suffix}", "cannot write the image")
+    return folder
 
 
 def suffix_list() -> str:
@@ -236,10 +261,7 @@ def read_located(
 
     Examples
     --------
-    >>> import tempfile, cv2, numpy as np
-    >>> d = Path(tempfile.mkdtemp())
-    >>> for n in ("b", "a"):
-    ...     _ = cv2.imwrite(str(d / f"{n}.png"), np.zeros((4, 4), np.uint8))
+    >>> d = write_test_images(["b", "a"])
     >>> s = read_located(d, lambda root, image_dir, paths: Frames(paths, np.array([5.0, 7.0])))
     >>> s.names, s.timestamps.tolist()
     (('a', 'b'), [5.0, 7.0])

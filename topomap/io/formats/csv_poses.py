@@ -179,10 +179,8 @@ def read_csv_sequence(
 
     Examples
     --------
-    >>> import tempfile, cv2, numpy as np
-    >>> d = Path(tempfile.mkdtemp())
-    >>> for n in ("a", "b"):
-    ...     _ = cv2.imwrite(str(d / f"{n}.png"), np.zeros((4, 4), np.uint8))
+    >>> from topomap.io.formats.common import write_test_images
+    >>> d = write_test_images(["a", "b"])
     >>> _ = (d / "poses.csv").write_text("name,x,y,heading\\nb.png,1,1,0\\na.png,0,0,0\\n")
     >>> read_csv_sequence(d).positions[:, 0].tolist()
     [0.0, 1.0]

@@ -30,10 +30,8 @@ def read_image_folder(
 
     Examples
     --------
-    >>> import tempfile, cv2, numpy as np
-    >>> d = Path(tempfile.mkdtemp())
-    >>> for n in ("b", "a"):
-    ...     _ = cv2.imwrite(str(d / f"{n}.png"), np.zeros((4, 4), np.uint8))
+    >>> from topomap.io.formats.common import write_test_images
+    >>> d = write_test_images(["b", "a"])
     >>> s = read_image_folder(d)
     >>> s.names, s.timestamps.tolist(), s.positions
     (('a', 'b'), [0.0, 1.0], None)

@@ -65,10 +65,8 @@ def read_kitti(
 
     Examples
     --------
-    >>> import tempfile, cv2, numpy as np
-    >>> d = Path(tempfile.mkdtemp())
-    >>> for n in ("000000", "000001"):
-    ...     _ = cv2.imwrite(str(d / f"{n}.png"), np.zeros((4, 4), np.uint8))
+    >>> from topomap.io.formats.common import write_test_images
+    >>> d = write_test_images(["000000", "000001"])
     >>> _ = (d / "poses.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\\n1 0 0 0 0 1 0 0 0 0 1 5\\n")
     >>> read_kitti(d).positions.tolist()
     [[0.0, 0.0, 0.0], [0.0, 5.0, 0.0]]

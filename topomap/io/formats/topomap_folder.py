@@ -95,11 +95,8 @@ def read_topomap_folder(
 
     Examples
     --------
-    >>> import tempfile, cv2, numpy as np
-    >>> d = Path(tempfile.mkdtemp())
-    >>> (d / "images").mkdir()
-    >>> for n in ("f0", "f1"):
-    ...     _ = cv2.imwrite(str(d / "images" / f"{n}.png"), np.zeros((4, 4), np.uint8))
+    >>> from topomap.io.formats.common import write_test_images
+    >>> d = write_test_images(["f0", "f1"], sub="images")
     >>> _ = (d / "poses.csv").write_text("name,timestamp,x,y,heading\\nf1,1,2,0,0\\nf0,0,0,0,0\\n")
     >>> s = read_topomap_folder(d)
     >>> s.names, s.positions[:, 0].tolist(), s.timestamps.tolist()

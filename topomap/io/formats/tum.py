@@ -150,10 +150,8 @@ def read_tum(
 
     Examples
     --------
-    >>> import tempfile, cv2, numpy as np
-    >>> d = Path(tempfile.mkdtemp())
-    >>> for n in ("1.00", "2.00"):
-    ...     _ = cv2.imwrite(str(d / f"{n}.png"), np.zeros((4, 4), np.uint8))
+    >>> from topomap.io.formats.common import write_test_images
+    >>> d = write_test_images(["1.00", "2.00"])
     >>> _ = (d / "groundtruth.txt").write_text("0.99 1 2 0 0 0 0 1\\n2.01 3 4 0 0 0 1 0\\n")
     >>> s = read_tum(d)
     >>> s.timestamps.tolist(), s.positions[:, :2].tolist(), np.round(s.headings, 6).tolist()

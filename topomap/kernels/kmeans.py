@@ -25,7 +25,10 @@ seeder). Float rows take squared L2 (p = 2). Binary rows take p = :data:`BINARY_
 measured worse for the per-region vocabularies (1600-frame synthetic map, 134 sunny / night
 queries, three seeds: query descriptors voting as their exact nearest map descriptor 78.3 /
 74.3 % with D against 78.8 / 74.6 % with D^2, mean distance to the nearest own-region word
-24.05 against 23.48 bits); ``benchmarks/bench_tree_seeding.py`` measures D^2 in the tree.
+24.05 against 23.48 bits); in the tree D^2 improved nothing
+(``benchmarks/bench_tree_seeding.py``, three seeds: on ``bow_bench`` 2 % fewer words, 0.1 bits
+farther from held-out descriptors, TF-IDF Recall@1 85.36 against 85.39 %; on 1600-frame
+bag-of-words maps of the synthetic world BoW localization 0.75-1 point lower).
 The three seeders draw their random numbers in different orders over different layouts
 (one ``rng.integers`` start then one draw a round for one set; one draw per group and round
 over groups of sorted rows, with per-level cumulative sums; one per batch of padded

@@ -9,8 +9,10 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.io.formats.common import (
+    NO_SIDECARS,
     Frames,
     SequenceReader,
+    Sidecars,
     assemble,
     check_finite,
     check_increasing,
@@ -55,22 +57,19 @@ def looks_like_cold_list(path: Path) -> bool:
 def read_cold_folder(
     path: Path,
     *,
-    labels: Path | None = None,
-    masks: Path | None = None,
-    depth: Path | None = None,
-    validate: bool = False,
+    sidecars: Sidecars = NO_SIDECARS,
 ) -> Sequence:
     """Images named ``t<time>_x<x>_y<y>_a<heading>.<ext>`` (COLD): poses from the names.
 
     Frames are ordered by the time in their names. Positions are (x, y, 0); labels come from
-    ``labels.txt`` or COLD's ``places.lst`` in the sequence folder when present.
+    ``sidecars.labels``, else ``labels.txt`` or COLD's ``places.lst`` in the sequence folder
+    when present (``sidecars``: as :func:`~topomap.io.formats.folder.read_image_folder`).
 
     Examples
     --------
-    >>> import tempfile, cv2, numpy as np
-    >>> d = Path(tempfile.mkdtemp())
-    >>> for n in ("t2.5_x1_y-2_a0.5", "t10_x3_y4_a-1e-1"):
-    ...     _ = cv2.imwrite(str(d / f"{n}.jpeg"), np.zeros((4, 4, 3), np.uint8))
+    >>> from topomap.io.formats.common import write_test_images
+    >>> d = write_test_images(
+    ...     ["t2.5_x1_y-2_a0.5", "t10_x3_y4_a-1e-1"], suffix=".jpeg", shape=(4, 4, 3))
     >>> s = read_cold_folder(d)
     >>> s.timestamps.tolist(), s.positions.tolist(), s.headings.tolist()
     ([2.5, 10.0], [[1.0, -2.0, 0.0], [3.0, 4.0, 0.0]], [0.5, -0.1])
@@ -95,7 +94,7 @@ def read_cold_folder(
         check_increasing(values[:, 0], image_dir, lambda i: f"file {paths[i].name}")
         return Frames(paths, values[:, 0], planar(values[:, 1], values[:, 2]), values[:, 3])
 
-    return read_located(path, frames_of, labels=labels, masks=masks, depth=depth, validate=validate)
+    return read_located(path, frames_of, sidecars)
 
 
 def read_cold_list(path: Path, *, images: Path | None = None) -> Sequence:
@@ -142,7 +141,7 @@ def read_cold_list(path: Path, *, images: Path | None = None) -> Sequence:
 
 #: ``fmt="cold"`` of :func:`topomap.io.sequences.read_sequence`
 READER = SequenceReader(
-    lambda p, o: read_cold_folder(p, validate=o.validate, **o.sidecars()),
+    lambda p, o: read_cold_folder(p, sidecars=o.sidecars()),
     "folder",
     takes_poses=False,
     description="COLD images named t<time>_x<x>_y<y>_a<heading>",

@@ -6,30 +6,32 @@ from pathlib import Path
 
 import numpy as np
 
-from topomap.io.formats.common import Frames, SequenceReader, read_located
+from topomap.io.formats.common import (
+    NO_SIDECARS,
+    Frames,
+    SequenceReader,
+    Sidecars,
+    read_located,
+)
 from topomap.types import Sequence
 
 
 def read_image_folder(
     path: Path,
     *,
-    labels: Path | None = None,
-    masks: Path | None = None,
-    depth: Path | None = None,
-    validate: bool = False,
+    sidecars: Sidecars = NO_SIDECARS,
 ) -> Sequence:
     """A folder of images, in natural name order, without poses.
 
     ``path`` holds the images, or one image sub-folder (``images/``, ``image_l/``, …).
-    Timestamps are the frame index. Sidecars (``masks/``, ``depth/``, ``labels.txt``,
-    ``classes.json``) in the sequence folder are attached.
+    Timestamps are the frame index. ``sidecars`` (:class:`~topomap.io.formats.common.Sidecars`),
+    else those in the sequence folder (``masks/``, ``depth/``, ``labels.txt``,
+    ``classes.json``), are attached.
 
     Examples
     --------
-    >>> import tempfile, cv2, numpy as np
-    >>> d = Path(tempfile.mkdtemp())
-    >>> for n in ("b", "a"):
-    ...     _ = cv2.imwrite(str(d / f"{n}.png"), np.zeros((4, 4), np.uint8))
+    >>> from topomap.io.formats.common import write_test_images
+    >>> d = write_test_images(["b", "a"])
     >>> s = read_image_folder(d)
     >>> s.names, s.timestamps.tolist(), s.positions
     (('a', 'b'), [0.0, 1.0], None)
@@ -37,16 +39,13 @@ def read_image_folder(
     return read_located(
         path,
         lambda root, image_dir, paths: Frames(paths, np.arange(len(paths), dtype=np.float64)),
-        labels=labels,
-        masks=masks,
-        depth=depth,
-        validate=validate,
+        sidecars,
     )
 
 
 #: ``fmt="folder"`` of :func:`topomap.io.sequences.read_sequence`
 READER = SequenceReader(
-    lambda p, o: read_image_folder(p, validate=o.validate, **o.sidecars()),
+    lambda p, o: read_image_folder(p, sidecars=o.sidecars()),
     "folder",
     takes_poses=False,
     description="a folder of images, in natural name order, no poses",

@@ -22,7 +22,7 @@ from topomap.io.retrieval_files import (
     read_matches,
     write_matches,
 )
-from topomap.retrieval import Matches, retrieve, top_k
+from topomap.retrieval import Matches, retrieve, search, top_k
 from topomap.types import Sequence
 
 
@@ -68,6 +68,33 @@ def test_top_k_breaks_ties_by_index():
     assert np.allclose(sc, [[0.7, 0.7, 0.5], [1.0, 0.0, 0.0]])
     with pytest.raises(InputError, match="NaN"):
         top_k(np.array([[np.nan, 1.0]]), 1)
+
+
+def test_top_k_equals_a_full_stable_sort_with_many_ties():
+    rng = np.random.default_rng(4)
+    s = rng.integers(-3, 4, (40, 500)).astype(np.float32)  # 7 values: ties everywhere
+    s[:, ::7] = -0.0  # and -0.0 tied with 0.0
+    for k in (1, 5, 60, 200, 500):
+        full = np.argsort(-s, axis=1, kind="stable")[:, :k]
+        idx, sc = top_k(s, k)
+        assert np.array_equal(idx, full), k
+        assert np.array_equal(sc, np.take_along_axis(s, full, axis=1)), k
+
+
+def test_search_blocks_give_the_result_of_one_block():
+    from topomap.signatures import create_signature
+
+    rng = np.random.default_rng(5)
+    db = rng.standard_normal((300, 64)).astype(np.float32)
+    q = np.concatenate([db[::7] + 0.01, rng.standard_normal((20, 64)).astype(np.float32)])
+    sig = create_signature("thumbnail")
+    idx1, sc1 = search(sig, q, db, 4, block=len(q))
+    assert np.array_equal(idx1[:43, 0], np.arange(0, 300, 7))  # each finds its own row
+    for block in (1, 7, 64):
+        idx, sc = search(sig, q, db, 4, block=block)
+        assert np.array_equal(idx, idx1) and np.array_equal(sc, sc1), block
+    with pytest.raises(InputError, match="k must be"):
+        search(sig, q, db, 0)
 
 
 def test_retrieve_finds_the_same_place(tmp_path):

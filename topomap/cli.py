@@ -365,6 +365,31 @@ def _workers(text: str) -> int:
     return n
 
 
+def add_engine_options(sp: argparse.ArgumentParser, work: str) -> None:
+    """``--workers N`` and ``--scheduler ADDRESS``: where the parallel ``work`` of a command runs.
+
+    Examples
+    --------
+    >>> p = argparse.ArgumentParser()
+    >>> add_engine_options(p, "the features")
+    >>> p.parse_args(["--workers", "2"]).workers, p.parse_args([]).scheduler
+    (2, None)
+    """
+    sp.add_argument(
+        "--workers",
+        type=_workers,
+        metavar="N",
+        help=f"run {work} on a local Dask cluster of N single-threaded worker processes (the "
+        "same output bytes); needs dask[distributed]",
+    )
+    sp.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run it on the running Dask cluster of this scheduler (e.g. tcp://10.0.0.5:8786); "
+        "its workers need this topomap version and the image paths",
+    )
+
+
 def cmd_build(args: argparse.Namespace) -> int:
     from topomap.io.configfile import config_to_json, config_to_toml
     from topomap.io.mapfile import save_map
@@ -702,14 +727,17 @@ def cmd_retrieve(args: argparse.Namespace) -> int:
         signature = create_signature(args.signature, **params)
     except TypeError as exc:  # an unknown or misspelt parameter
         raise InputError(None, f"signature {args.signature!r}: {exc}") from None
-    m = retrieve(
-        db,
-        q,
-        signature,
-        k=args.k,
-        sequence=args.seqslam,
-        sequence_params=seq_params,
-    )
+    with _engine(args) as engine:
+        m = retrieve(
+            db,
+            q,
+            signature,
+            k=args.k,
+            sequence=args.seqslam,
+            sequence_params=seq_params,
+            engine=engine,
+            quiet=args.quiet,
+        )
     write_matches(args.output, m)
     ms = m.timings
     total = sum(ms.values()) * 1000 / max(1, len(q))
@@ -1080,6 +1108,11 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["end", "centre"],
         default="end",
         help="--seqslam: the query frame ends or centres its sequence",
+    )
+    add_engine_options(
+        rt,
+        "the local features, frame-local signatures (thumbnail, hog, colour-thumbnail) and "
+        "the similarity blocks",
     )
     add_reader_options(rt)
 

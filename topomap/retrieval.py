@@ -15,9 +15,11 @@ from typing import Any
 
 import numpy as np
 
+from topomap.engine import Engine
 from topomap.errors import InputError
-from topomap.signatures.base import FrameData, Signature, create_signature
-from topomap.signatures.state import transform_database
+from topomap.progress import progress
+from topomap.signatures.base import FrameData, Matrix, Signature, create_signature
+from topomap.signatures.state import transform_frames
 from topomap.types import Sequence
 
 #: Distances (metres) of Flores' AR@1 when the caller names none.
@@ -105,6 +107,10 @@ def _frames(data: FrameData | Sequence) -> FrameData:
 def top_k(similarity: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Per row, the ``k`` best columns (ties by lower index) and their scores.
 
+    The order is that of a stable sort of every row by decreasing score, but only the
+    columns scoring at least the row's ``k``-th best value are sorted (found with
+    ``np.partition``): O(N) per row instead of O(N log N), the same result, bit for bit.
+
     Examples
     --------
     >>> idx, sc = top_k(np.array([[0.1, 0.9, 0.9, 0.3]]), 3)
@@ -117,8 +123,107 @@ def top_k(similarity: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     k = min(k, s.shape[1])
     if not np.all(np.isfinite(s)):
         raise InputError(None, "the similarity matrix has NaN or infinite entries")
-    order = np.argsort(-s, axis=1, kind="stable")[:, :k]
-    return order.astype(np.int64), np.take_along_axis(s, order, axis=1)
+    if k == 0 or 4 * k >= s.shape[1]:
+        order = np.argsort(-s, axis=1, kind="stable")[:, :k]
+        return order.astype(np.int64), np.take_along_axis(s, order, axis=1)
+    # the k-th best value of each row; every column at least as good is a candidate (ties
+    # at the k-th value included), and the candidates come in column order, so a stable
+    # sort of them by decreasing score is the full sort's first k
+    kth = -np.partition(-s, k - 1, axis=1)[:, k - 1]
+    order = np.empty((len(s), k), np.int64)
+    for r in range(len(s)):
+        cand = np.flatnonzero(s[r] >= kth[r])
+        order[r] = cand[np.argsort(-s[r, cand], kind="stable")[:k]]
+    return order, np.take_along_axis(s, order, axis=1)
+
+
+def search(
+    signature: Signature,
+    queries: Matrix,
+    database: Matrix,
+    k: int = 10,
+    *,
+    block: int = 512,
+    engine: Engine | None = None,
+    quiet: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` best database rows of every query row by ``signature.similarity``.
+
+    Queries are scored ``block`` rows at a time, so the memory of the search is that of the
+    two signature matrices plus one ``(block, N)`` similarity block (and the signature's own
+    temporaries: the thumbnail's SAD kernel keeps a uint8 copy of the database, a quarter of
+    its float32 size), never the whole ``(M, N)`` matrix.
+
+    Parameters
+    ----------
+    signature : Signature
+        A fitted signature (its ``similarity`` scores the blocks).
+    queries, database : (M, D), (N, D) matrices
+        Rows of ``signature.transform`` (dense or sparse).
+    k : int
+        Rows kept per query (at most N).
+    block : int
+        Queries per similarity block. A block's scores depend only on its rows and the
+        database, so the result is the same for any ``engine``.
+    engine : Engine or None
+        A distributed engine (:class:`topomap.engine.DaskEngine`) scores the blocks on its
+        workers, one task per block, the database sent to each worker once; None (or a
+        local engine): here, one block after the other.
+    quiet : bool
+        No progress bar.
+
+    Returns
+    -------
+    indices : (M, k) int64
+        Best first, ties by lower index.
+    scores : (M, k)
+        The similarity of each.
+
+    Examples
+    --------
+    >>> from topomap.signatures import create_signature
+    >>> sig = create_signature("thumbnail")
+    >>> db = np.array([[0.0, 1.0], [1.0, 1.0], [0.0, 0.0]], np.float32)
+    >>> idx, sc = search(sig, db[[1, 0]], db, k=2, block=1)
+    >>> idx.tolist(), sc.tolist()
+    ([[1, 0], [0, 1]], [[-0.0, -0.5], [-0.0, -0.5]])
+    """
+    if k < 1:
+        raise InputError(None, f"k must be >= 1, got {k}")
+    n_db, n_q = _rows(database), _rows(queries)
+    kk = min(k, n_db)
+    block = max(1, int(block))
+    starts = list(range(0, n_q, block))
+    if engine is not None and engine.distributed and len(starts) > 1:
+        parts = [queries[s : s + block] for s in starts]
+        done = engine.map(
+            _search_task,
+            parts,
+            shared={"signature": signature, "database": database, "k": kk, "n_db": n_db},
+            desc="search",
+            quiet=quiet,
+        )
+    else:
+        bar = progress(starts, desc="search", total=len(starts), quiet=quiet or len(starts) < 2)
+        done = [_search_task(queries[s : s + block], signature, database, kk, n_db) for s in bar]
+    if not done:
+        return np.zeros((0, kk), np.int64), np.zeros((0, kk), np.float32)
+    return np.concatenate([i for i, _ in done]), np.concatenate([sc for _, sc in done])
+
+
+def _rows(m: Matrix) -> int:
+    return int(m.shape[0])
+
+
+def _search_task(
+    queries: Matrix, signature: Signature, database: Matrix, k: int, n_db: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """One block of :func:`search` (a task of a distributed engine)."""
+    sim = np.asarray(signature.similarity(queries, database))
+    expected = (_rows(queries), n_db)
+    if sim.shape != expected:
+        raise InputError(None, f"signature {signature.name!r} gave {sim.shape}, not {expected}")
+    return top_k(sim, k)
 
 
 def retrieve(
@@ -131,6 +236,8 @@ def retrieve(
     block: int = 512,
     sequence: int | None = None,
     sequence_params: dict[str, Any] | None = None,
+    engine: Engine | None = None,
+    quiet: bool = True,
     **params: Any,
 ) -> Matches:
     """Rank the database frames for every query (single images, or sequences SeqSLAM-style).
@@ -153,6 +260,16 @@ def retrieve(
     sequence_params : dict or None
         Passed to :func:`topomap.sequence.seqslam` (``v_min``, ``v_max``, ``n_velocities``,
         ``enhance_window``, ``anchor``).
+    engine : Engine or None
+        A distributed engine (:class:`topomap.engine.DaskEngine`, ``topomap retrieve
+        --workers N``) runs on its workers: the local features of a signature that needs
+        them (chunks of frames, :func:`topomap.features.extract_features`), the rows of a
+        frame-local signature (thumbnail, hog, colour-thumbnail; chunks of frames,
+        :func:`topomap.signatures.transform_frames`) and the similarity blocks with their
+        top-k (:func:`search`). Fitting the signature and sequence matching stay here. The
+        matches are the same, bit for bit, as without it.
+    quiet : bool
+        No progress bars.
 
     Returns
     -------
@@ -189,12 +306,15 @@ def retrieve(
         raise InputError(db_data.sequence.source or None, "the database has no frames")
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
+    if engine is not None and engine.distributed:
+        db_data = _with_features(sig, db_data, engine, quiet)
+        q_data = _with_features(sig, q_data, engine, quiet)
     if fit:
         sig.fit(db_data)
     t1 = time.perf_counter()
-    db_vecs = transform_database(sig, db_data)
+    db_vecs = transform_frames(sig, db_data, engine)
     t2 = time.perf_counter()
-    q_vecs = sig.transform(q_data)
+    q_vecs = transform_frames(sig, q_data, engine, database=False)
     t3 = time.perf_counter()
     idx_parts, score_parts = [], []
     if sequence is not None:
@@ -207,12 +327,8 @@ def retrieve(
         score_parts.append(
             np.asarray(m.ranked_similarity, dtype=np.float32).reshape(len(q_data), -1)
         )
-    for s in range(0, len(q_data) if sequence is None else 0, block):
-        sim = np.asarray(sig.similarity(q_vecs[s : s + block], db_vecs))
-        expected = (min(block, len(q_data) - s), len(db_data))
-        if sim.shape != expected:
-            raise InputError(None, f"signature {sig.name!r} gave {sim.shape}, not {expected}")
-        i, sc = top_k(sim, k)
+    if sequence is None:
+        i, sc = search(sig, q_vecs, db_vecs, k, block=block, engine=engine, quiet=quiet)
         idx_parts.append(i)
         score_parts.append(sc)
     t4 = time.perf_counter()
@@ -239,13 +355,35 @@ def retrieve(
     )
 
 
+def _with_features(sig: Signature, data: FrameData, engine: Engine, quiet: bool) -> FrameData:
+    """``data`` with the local features a signature would extract itself, extracted by the
+    workers of ``engine`` (the same features: :func:`topomap.signatures.common.frame_features`
+    extracts with the signature's ``detector`` and ``n_features`` and the sequence's camera)."""
+    detector, n_features = getattr(sig, "detector", None), getattr(sig, "n_features", None)
+    if (
+        "features" not in sig.needs
+        or data.features is not None
+        or not isinstance(detector, str)
+        or not isinstance(n_features, int)
+    ):
+        return data
+    from topomap.features import FeatureConfig, extract_features
+
+    config = FeatureConfig(detector, n_features, data.sequence.projection)
+    features = extract_features(data.sequence, config, quiet=quiet, engine=engine)
+    return FrameData(data.sequence, features)
+
+
 def _distances(
-    qpos: np.ndarray, dpos: np.ndarray, indices: np.ndarray, block: int = 1024
+    qpos: np.ndarray, dpos: np.ndarray, indices: np.ndarray, cells: int = 1 << 22
 ) -> tuple[np.ndarray, np.ndarray]:
+    """Metres to each retrieved frame, and to the nearest database frame (queries in blocks
+    of at most ``cells`` query-frame pairs: a few tens of MB whatever the database size)."""
     qpos = np.asarray(qpos, np.float64)
     dpos = np.asarray(dpos, np.float64)
     dist = np.linalg.norm(qpos[:, None, :] - dpos[indices], axis=2)
     nearest = np.empty(len(qpos))
+    block = max(1, cells // max(1, len(dpos)))
     for s in range(0, len(qpos), block):
         d = np.linalg.norm(qpos[s : s + block, None, :] - dpos[None, :, :], axis=2)
         nearest[s : s + block] = d.min(axis=1)

@@ -136,9 +136,15 @@ def image_rows(
     (6, 3)
     """
     seq = data.sequence
-    bar = progress(range(len(seq)), desc=desc, total=len(seq), quiet=quiet)
-    rows = [encode(seq.image(i)) for i in bar]
-    return np.array(rows, dtype=np.float32).reshape(len(seq), width)
+    out = np.empty((len(seq), width), dtype=np.float32)  # filled row by row: one copy
+    for i in progress(range(len(seq)), desc=desc, total=len(seq), quiet=quiet):
+        row = np.asarray(encode(seq.image(i)), dtype=np.float32).reshape(-1)
+        if row.shape != (width,):
+            raise InputError(
+                seq.source or None, f"{desc}: frame {i} gave {row.size} values, not {width}"
+            )
+        out[i] = row
+    return out
 
 
 def check_choice(what: str, value: str, choices: tuple[str, ...]) -> None:

@@ -49,14 +49,20 @@ def transform_database(signature: Signature, data: FrameData) -> Matrix:
 
 
 def transform_frames(
-    signature: Signature, data: FrameData, engine: Engine | None = None, *, chunk: int = FRAME_CHUNK
+    signature: Signature,
+    data: FrameData,
+    engine: Engine | None = None,
+    *,
+    chunk: int = FRAME_CHUNK,
+    database: bool = True,
 ) -> Matrix:
     """:func:`transform_database`, on chunks of ``chunk`` frames on a distributed ``engine``.
 
     Only for signatures with ``frame_local = True`` (module docstring) and sequences of image
     files; anything else, and any ``engine`` that is None or local, encodes the frames here
     in one call. A chunk carries its frames' paths (and features, when the signature needs
-    them), never decoded images. The rows are the same either way.
+    them), never decoded images. The rows are the same either way. ``database=False``
+    encodes query frames (``signature.transform``) instead of database frames.
 
     Examples
     --------
@@ -76,7 +82,7 @@ def transform_frames(
         or seq.video_path is not None
         or len(data) <= chunk
     ):
-        return transform_database(signature, data)
+        return transform_database(signature, data) if database else signature.transform(data)
     worker_copy = copy.copy(signature)
     if hasattr(worker_copy, "quiet"):
         worker_copy.quiet = True  # no progress bars on the workers
@@ -87,15 +93,17 @@ def transform_frames(
         index = np.arange(s, min(s + chunk, len(data)))
         features = data.features.subset(index) if with_features and data.features else None
         parts.append(FrameData(seq.subset(index), features))
-    rows = engine.map(_transform_task, parts, shared={"signature": worker_copy})
+    rows = engine.map(
+        _transform_task, parts, shared={"signature": worker_copy, "database": database}
+    )
     if all(sp.issparse(r) for r in rows):
         return sp.csr_matrix(sp.vstack(rows, format="csr"))
     return np.concatenate([np.asarray(r) for r in rows])
 
 
-def _transform_task(data: FrameData, signature: Signature) -> Matrix:
+def _transform_task(data: FrameData, signature: Signature, database: bool = True) -> Matrix:
     """One chunk of :func:`transform_frames` (a task of a distributed build)."""
-    return transform_database(signature, data)
+    return transform_database(signature, data) if database else signature.transform(data)
 
 
 def signature_to_arrays(signature: Signature) -> tuple[dict[str, Any], dict[str, np.ndarray]]:

@@ -463,7 +463,10 @@ def cmd_extend(args: argparse.Namespace) -> int:
         min_new=args.min_new,
         seed=args.seed,
     )
-    res = extend_map(topo, seq, config, cache_dir=_cache_dir(args), quiet=args.quiet)
+    with _engine(args) as engine:
+        res = extend_map(
+            topo, seq, config, cache_dir=_cache_dir(args), quiet=args.quiet, engine=engine
+        )
     save_map(res.map, args.output)
     joined = len(seq) - int(np.isin(res.map.regions[len(topo) :], res.new_regions).sum())
     _say(
@@ -505,19 +508,26 @@ def cmd_vocabulary_train(args: argparse.Namespace) -> int:
         projection = seq.projection if args.projection == "auto" else args.projection
         return FeatureConfig(args.detector, args.n_features, projection)
 
-    feats = concatenate(
-        [
-            extract_features(s, config_of(s), cache_dir=_cache_dir(args), quiet=args.quiet)
-            for s in seqs
-        ]
-    )
-    tree = VocabularyTree(
-        args.branching,
-        args.levels,
-        seed=args.seed,
-        max_descriptors=args.vocabulary_descriptors,
-        quiet=args.quiet,
-    ).fit(feats.descriptors, feats.offsets)
+    with _engine(args) as engine:
+        feats = concatenate(
+            [
+                extract_features(
+                    s, config_of(s), cache_dir=_cache_dir(args), quiet=args.quiet, engine=engine
+                )
+                for s in seqs
+            ]
+        )
+        tree = VocabularyTree(
+            args.branching,
+            args.levels,
+            seed=args.seed,
+            max_descriptors=args.vocabulary_descriptors,
+            quiet=args.quiet,
+        )
+        if engine is None:
+            tree.fit(feats.descriptors, feats.offsets)
+        else:  # the same tree as fit(), the IDF's descent of every descriptor on the workers
+            tree.fit_transform(feats.descriptors, feats.offsets, engine=engine)
     save_vocabulary(tree, args.output)
     _say(f"{tree.n_words_} words from {len(feats)} frames", args.output)
     _say(f"wrote {args.output}", args.output)
@@ -621,7 +631,10 @@ def cmd_localize(args: argparse.Namespace) -> int:
     )
     seq = read_sequence_from(args.query, args)
     _check_outputs([args.output], [], [seq])
-    results = loc.localize_sequence(seq, cache_dir=_cache_dir(args), quiet=args.quiet)
+    with _engine(args) as engine:
+        results = loc.localize_sequence(
+            seq, cache_dir=_cache_dir(args), quiet=args.quiet, engine=engine
+        )
     places = None if topo.labels is None else regions_to_places(topo.regions, topo.labels)
     write_localization_csv(args.output, seq.names, results, places)
     n_unknown = sum(r.unknown for r in results)
@@ -956,6 +969,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="seconds: shorter unrecognised runs are not new places",
     )
     ex.add_argument("--seed", type=int, default=0, help="seed of the alignment")
+    add_engine_options(
+        ex,
+        "the features, the vocabulary descent, the build of new places and the per-region words",
+    )
     add_reader_options(ex)
 
     mm = add("merge-maps", cmd_merge_maps, "merge two maps of one building into one")
@@ -1003,6 +1020,7 @@ def build_parser() -> argparse.ArgumentParser:
     vt.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
     vt.add_argument("--no-cache", action="store_true", help="do not cache features")
     vt.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    add_engine_options(vt, "the features and the descent of every descriptor for the IDF")
     add_reader_options(vt)
     ve = add_vocabulary("export", "write a map's vocabulary tree to a vocabulary file")
     ve.set_defaults(func=cmd_vocabulary_export)
@@ -1065,6 +1083,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_reader_options(lo)
     lo.add_argument("--cache-dir", type=Path, help="feature cache (default: ~/.cache/topomap)")
     lo.add_argument("--no-cache", action="store_true", help="do not cache features")
+    add_engine_options(lo, "the query frames' features (the voting runs here)")
 
     el = add(
         "evaluate-localization",

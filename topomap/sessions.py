@@ -42,6 +42,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
+from topomap.engine import Engine
 from topomap.errors import InputError
 from topomap.features import concatenate, extract_features
 from topomap.mapping import MapConfig, build_map_timed, region_keyframes, region_transitions
@@ -748,6 +749,7 @@ def extend_map(
     features: FeatureSet | None = None,
     cache_dir: Path | None = None,
     quiet: bool = False,
+    engine: Engine | None = None,
 ) -> ExtendResult:
     """Add the traverse ``seq`` to the map ``topo`` as a new session (module docstring).
 
@@ -765,6 +767,11 @@ def extend_map(
         Feature cache.
     quiet : bool
         No progress bars.
+    engine : Engine or None
+        A distributed engine (:class:`topomap.engine.DaskEngine`, ``topomap extend
+        --workers N``) runs on its workers what a build runs there: the new frames' features,
+        their descent through the map's vocabulary tree, the build of the new places and the
+        per-region words for the new descriptors. The same map, bit for bit, as without it.
 
     Returns
     -------
@@ -794,12 +801,20 @@ def extend_map(
     lap = timer.lap
     fcfg = mcfg.feature_config  # the map's detector, f and projection
     if features is None:
-        features = extract_features(seq, fcfg, cache_dir=cache_dir, quiet=quiet)
+        features = extract_features(seq, fcfg, cache_dir=cache_dir, quiet=quiet, engine=engine)
     elif len(features) != len(seq):
         raise InputError(None, f"{len(features)} feature frames for {len(seq)} sequence frames")
     lap("features")
     m = _match_and_align(
-        topo, mcfg, features, seq.positions, seq.headings, seq.timestamps, seq.source, config
+        topo,
+        mcfg,
+        features,
+        seq.positions,
+        seq.headings,
+        seq.timestamps,
+        seq.source,
+        config,
+        engine=engine,
     )
     timer.wall.update(m.timings)
     timer.restart()
@@ -823,6 +838,7 @@ def extend_map(
             features=features.subset(novel),
             vocabulary=topo.vocabulary,
             quiet=True,
+            engine=engine,
         ).map
         labels[novel] = sub.regions + n_old_regions
         new_regions = tuple(range(n_old_regions, n_old_regions + sub.n_regions))
@@ -857,6 +873,7 @@ def extend_map(
         sessions=[session],
         seed=config.seed,
         quiet=quiet,
+        engine=engine,
     )
     lap("region vocabularies")
     return ExtendResult(extended, m.alignment, m.known, new_regions, dict(timer.wall))
@@ -887,6 +904,8 @@ def _match_and_align(
     timestamps: np.ndarray,
     source: str,
     config: ExtendConfig,
+    *,
+    engine: Engine | None = None,
 ) -> _Matched:
     """Steps 1-4 of the module docstring for frames given by their features and odometry."""
     assert topo.vocabulary is not None and topo.features is not None
@@ -901,7 +920,9 @@ def _match_and_align(
             "the new frames' features are not of the map's detector "
             f"({mcfg.detector}): extract them with the map's settings",
         )
-    sig, words = topo.vocabulary.transform_words(features.descriptors, features.offsets)
+    sig, words = topo.vocabulary.transform_words(
+        features.descriptors, features.offsets, engine=engine
+    )
     lap("bow")
 
     # 2. the new frames' most similar map frames vote for regions
@@ -1002,6 +1023,7 @@ def _compose(
     sessions: list[dict[str, Any]],
     seed: int,
     quiet: bool,
+    engine: Engine | None = None,
 ) -> TopoMap:
     """The map with the new frames (their regions, communities, sub-build groups) appended."""
     assert topo.features is not None and topo.positions is not None
@@ -1050,6 +1072,7 @@ def _compose(
         seed=seed,
         paths=topo.vocabulary.ancestors(matched.words),
         quiet=quiet,
+        engine=engine,
     )
     comm = communities.copy()
     unset = comm < 0  # frames of new regions without a community of their own: one per region

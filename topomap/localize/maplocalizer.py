@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from topomap.engine import Engine
 from topomap.errors import InputError, TopomapWarning
 from topomap.localize.results import Localization
 from topomap.localize.voting import FeatureVotingLocalizer, RegionBowLocalizer
@@ -148,15 +149,25 @@ class MapLocalizer:
         return self._localizer.localize(feats.descriptors)
 
     def localize_sequence(
-        self, seq: Sequence, *, cache_dir: Path | None = None, quiet: bool = False
+        self,
+        seq: Sequence,
+        *,
+        cache_dir: Path | None = None,
+        quiet: bool = False,
+        engine: Engine | None = None,
     ) -> list[Localization]:
         """Localize every frame of ``seq`` (features extracted, optionally cached).
 
         Warns (:class:`~topomap.errors.TopomapWarning`) when the query frames are not the
         size of the map's: local features depend on scale, and such queries localize worse.
+        A distributed ``engine`` (:class:`topomap.engine.DaskEngine`, ``topomap localize
+        --workers N``) extracts the features on its workers (chunks of frames, the same
+        features); the voting runs here.
         """
         from topomap.features import extract_features
 
-        feats = extract_features(seq, self.feature_config, cache_dir=cache_dir, quiet=quiet)
+        feats = extract_features(
+            seq, self.feature_config, cache_dir=cache_dir, quiet=quiet, engine=engine
+        )
         warn_size_mismatch(self.topo.image_size, feats.image_sizes, seq.source or None)
         return self.localize_features(feats, quiet=quiet)

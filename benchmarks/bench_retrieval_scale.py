@@ -219,10 +219,14 @@ def one_size(args: argparse.Namespace, n: int) -> dict[str, Any]:
         fclock = Clock()
         with fclock:
             _, fidx = index.search(q, args.k)
+        fdist = np.linalg.norm(qpos[:, :2] - dpos[fidx[:, 0], :2], axis=1)
         out["faiss_l1"] = {
             **fclock.as_dict(),
             "ms_per_query": round(1000 * fclock.wall / len(q), 3),
             "top1_same_as_search": round(float(np.mean(fidx[:, 0] == idx[:, 0])), 4),
+            "recall_at_1_within_m": {
+                f"{d:g}": round(float(np.mean(fdist < d)), 4) for d in args.within
+            },
         }
         del index
     return out

@@ -375,14 +375,15 @@ def add_engine_options(sp: argparse.ArgumentParser, work: str) -> None:
     >>> p.parse_args(["--workers", "2"]).workers, p.parse_args([]).scheduler
     (2, None)
     """
-    sp.add_argument(
+    where = sp.add_mutually_exclusive_group()
+    where.add_argument(
         "--workers",
         type=_workers,
         metavar="N",
         help=f"run {work} on a local Dask cluster of N single-threaded worker processes (the "
         "same output bytes); needs dask[distributed]",
     )
-    sp.add_argument(
+    where.add_argument(
         "--scheduler",
         metavar="ADDRESS",
         help="run it on the running Dask cluster of this scheduler (e.g. tcp://10.0.0.5:8786); "

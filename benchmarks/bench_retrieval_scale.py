@@ -18,9 +18,10 @@ them and one ``(block, N)`` similarity block. Each size runs in a fresh process.
 wall and CPU seconds of rendering, of the thumbnail transform (database and queries) and of
 the search, ms per query, peak RSS of the whole process and of the search alone (the kernel's
 high-water mark reset before it), and Recall@1 within d metres of the true poses (a query's
-top match closer than d; the distance of the nearest database frame is reported too). ``--faiss`` also
-times faiss's exact L1 flat index on the same rows (the thumbnail's metric; faiss has no
-SIMD kernel for it) and reports how often its top match is ours.
+top match closer than d; the distance of the nearest database frame is reported too).
+``--faiss`` also times faiss's exact L1 flat index on the same rows (the thumbnail's metric,
+in float32 without the SAD kernel's rounding to 256 levels), how often its top match is ours
+and its Recall@1 within d.
 
 Usage (from the project root)::
 

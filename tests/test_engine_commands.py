@@ -16,6 +16,7 @@ import pytest
 from topomap.cli import main
 
 distributed = pytest.importorskip("distributed")
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")

@@ -806,7 +806,9 @@ EXAMPLES = {
     "localize": "topomap localize out/world.topomap out/sunny -o out/sunny.csv",
     "evaluate-localization": "topomap evaluate-localization out/sunny.csv "
     "--labels out/sunny/labels.txt",
-    "retrieve": "topomap retrieve out/world out/sunny --signature thumbnail -o out/matches.csv",
+    "retrieve": "topomap retrieve out/world out/sunny --signature thumbnail -o out/matches.csv\n"
+    "  topomap retrieve out/world out/sunny --signature thumbnail --workers 2 "
+    "-o out/matches.csv   # on a local Dask cluster",
     "evaluate-retrieval": "topomap evaluate-retrieval out/matches.csv --radius 1.5 --within 1 2",
     "extend": "topomap extend out/world.topomap out/sunny -o out/two-sessions.topomap",
     "merge-maps": "topomap merge-maps out/world.topomap out/sunny.topomap -o out/both.topomap",

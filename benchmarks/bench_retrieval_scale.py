@@ -14,7 +14,8 @@ never written as images (about 15 GB of PNGs with masks and depth) nor held in m
 The search is :func:`topomap.retrieval.search`, the blocked top-k of ``topomap retrieve``:
 ``--block`` queries at a time against the whole database (the SAD kernel of the thumbnail
 signature, then the partition top-k), so its memory is the database rows, a uint8 copy of
-them and one ``(block, N)`` similarity block. Each size runs in a fresh process. Reported:
+them and one ``(block, N)`` similarity block (whose top-k is checked against a full stable
+sort for the first block). Each size runs in a fresh process. Reported:
 wall and CPU seconds of rendering, of the thumbnail transform (database and queries) and of
 the search, ms per query, peak RSS of the whole process and of the search alone (the kernel's
 high-water mark reset before it), and Recall@1 within d metres of the true poses (a query's
@@ -165,6 +166,11 @@ def one_size(args: argparse.Namespace, n: int) -> dict[str, Any]:
     with clock:
         idx, scores = search(sig, q, db, args.k, block=args.block, quiet=args.quiet)
     search_peak = _status("VmHWM") if reset else 0
+    # the partition top-k against a full stable sort of the first block's similarities
+    first = min(args.block, len(q))
+    full = np.argsort(-sig.similarity(q[:first], db), axis=1, kind="stable")[:, : args.k]
+    same_as_sort = bool(np.array_equal(full, idx[:first]))
+    del full
 
     # the query -> retrieved and query -> nearest database frame distances, in blocks
     qpos = np.c_[qrun.poses[:, :2], np.zeros(len(q))]
@@ -200,6 +206,7 @@ def one_size(args: argparse.Namespace, n: int) -> dict[str, Any]:
         "search": clock.as_dict(),
         "search_ms_per_query": round(1000 * clock.wall / len(q), 3),
         "search_cpu_ms_per_query": round(1000 * clock.cpu / len(q), 3),
+        "top_k_same_as_full_sort": same_as_sort,
         "database_rows_mib": round(db.nbytes / 2**20, 1),
         "rss_before_search_mib": round(rss_before / 2**20, 1),
         "search_peak_rss_mib": round(search_peak / 2**20, 1) if reset else None,

@@ -126,10 +126,12 @@ def top_k(similarity: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     if k == 0 or 4 * k >= s.shape[1]:
         order = np.argsort(-s, axis=1, kind="stable")[:, :k]
         return order.astype(np.int64), np.take_along_axis(s, order, axis=1)
-    # the k-th best value of each row; every column at least as good is a candidate (ties
-    # at the k-th value included), and the candidates come in column order, so a stable
-    # sort of them by decreasing score is the full sort's first k
-    kth = -np.partition(-s, k - 1, axis=1)[:, k - 1]
+    # the k-th best value of each row (one partitioned copy of the block); every column at
+    # least as good is a candidate (ties at the k-th value included), and the candidates
+    # come in column order, so a stable sort of them by decreasing score is the full sort's
+    # first k
+    n = s.shape[1]
+    kth = np.partition(s, n - k, axis=1)[:, n - k]
     order = np.empty((len(s), k), np.int64)
     for r in range(len(s)):
         cand = np.flatnonzero(s[r] >= kth[r])

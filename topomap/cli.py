@@ -366,6 +366,32 @@ def _workers(text: str) -> int:
     return n
 
 
+def add_engine_options(sp: argparse.ArgumentParser, work: str) -> None:
+    """``--workers N`` and ``--scheduler ADDRESS``: where the parallel ``work`` of a command runs.
+
+    Examples
+    --------
+    >>> p = argparse.ArgumentParser()
+    >>> add_engine_options(p, "the features")
+    >>> p.parse_args(["--workers", "2"]).workers, p.parse_args([]).scheduler
+    (2, None)
+    """
+    where = sp.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers",
+        type=_workers,
+        metavar="N",
+        help=f"run {work} on a local Dask cluster of N single-threaded worker processes (the "
+        "same output bytes); needs dask[distributed]",
+    )
+    where.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run it on the running Dask cluster of this scheduler (e.g. tcp://10.0.0.5:8786); "
+        "its workers need this topomap version and the image paths",
+    )
+
+
 def cmd_build(args: argparse.Namespace) -> int:
     from topomap.io.configfile import config_to_json, config_to_toml
     from topomap.io.mapfile import save_map
@@ -439,7 +465,10 @@ def cmd_extend(args: argparse.Namespace) -> int:
         min_new=args.min_new,
         seed=args.seed,
     )
-    res = extend_map(topo, seq, config, cache_dir=_cache_dir(args), quiet=args.quiet)
+    with _engine(args) as engine:
+        res = extend_map(
+            topo, seq, config, cache_dir=_cache_dir(args), quiet=args.quiet, engine=engine
+        )
     save_map(res.map, args.output)
     joined = len(seq) - int(np.isin(res.map.regions[len(topo) :], res.new_regions).sum())
     _say(
@@ -481,19 +510,26 @@ def cmd_vocabulary_train(args: argparse.Namespace) -> int:
         projection = seq.projection if args.projection == "auto" else args.projection
         return FeatureConfig(args.detector, args.n_features, projection)
 
-    feats = concatenate(
-        [
-            extract_features(s, config_of(s), cache_dir=_cache_dir(args), quiet=args.quiet)
-            for s in seqs
-        ]
-    )
-    tree = VocabularyTree(
-        args.branching,
-        args.levels,
-        seed=args.seed,
-        max_descriptors=args.vocabulary_descriptors,
-        quiet=args.quiet,
-    ).fit(feats.descriptors, feats.offsets)
+    with _engine(args) as engine:
+        feats = concatenate(
+            [
+                extract_features(
+                    s, config_of(s), cache_dir=_cache_dir(args), quiet=args.quiet, engine=engine
+                )
+                for s in seqs
+            ]
+        )
+        tree = VocabularyTree(
+            args.branching,
+            args.levels,
+            seed=args.seed,
+            max_descriptors=args.vocabulary_descriptors,
+            quiet=args.quiet,
+        )
+        if engine is None:
+            tree.fit(feats.descriptors, feats.offsets)
+        else:  # the same tree as fit(), the IDF's descent of every descriptor on the workers
+            tree.fit_transform(feats.descriptors, feats.offsets, engine=engine)
     save_vocabulary(tree, args.output)
     _say(f"{tree.n_words_} words from {len(feats)} frames", args.output)
     _say(f"wrote {args.output}", args.output)
@@ -597,7 +633,10 @@ def cmd_localize(args: argparse.Namespace) -> int:
     )
     seq = read_sequence_from(args.query, args)
     _check_outputs([args.output], [], [seq])
-    results = loc.localize_sequence(seq, cache_dir=_cache_dir(args), quiet=args.quiet)
+    with _engine(args) as engine:
+        results = loc.localize_sequence(
+            seq, cache_dir=_cache_dir(args), quiet=args.quiet, engine=engine
+        )
     places = None if topo.labels is None else regions_to_places(topo.regions, topo.labels)
     write_localization_csv(args.output, seq.names, results, places)
     n_unknown = sum(r.unknown for r in results)
@@ -703,14 +742,17 @@ def cmd_retrieve(args: argparse.Namespace) -> int:
         signature = create_signature(args.signature, **params)
     except TypeError as exc:  # an unknown or misspelt parameter
         raise InputError(None, f"signature {args.signature!r}: {exc}") from None
-    m = retrieve(
-        db,
-        q,
-        signature,
-        k=args.k,
-        sequence=args.seqslam,
-        sequence_params=seq_params,
-    )
+    with _engine(args) as engine:
+        m = retrieve(
+            db,
+            q,
+            signature,
+            k=args.k,
+            sequence=args.seqslam,
+            sequence_params=seq_params,
+            engine=engine,
+            quiet=args.quiet,
+        )
     write_matches(args.output, m)
     ms = m.timings
     total = sum(ms.values()) * 1000 / max(1, len(q))
@@ -765,7 +807,9 @@ EXAMPLES = {
     "localize": "topomap localize out/world.topomap out/sunny -o out/sunny.csv",
     "evaluate-localization": "topomap evaluate-localization out/sunny.csv "
     "--labels out/sunny/labels.txt",
-    "retrieve": "topomap retrieve out/world out/sunny --signature thumbnail -o out/matches.csv",
+    "retrieve": "topomap retrieve out/world out/sunny --signature thumbnail -o out/matches.csv\n"
+    "  topomap retrieve out/world out/sunny --signature thumbnail --workers 2 "
+    "-o out/matches.csv   # on a local Dask cluster",
     "evaluate-retrieval": "topomap evaluate-retrieval out/matches.csv --radius 1.5 --within 1 2",
     "extend": "topomap extend out/world.topomap out/sunny -o out/two-sessions.topomap",
     "merge-maps": "topomap merge-maps out/world.topomap out/sunny.topomap -o out/both.topomap",
@@ -929,6 +973,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="seconds: shorter unrecognised runs are not new places",
     )
     ex.add_argument("--seed", type=int, default=0, help="seed of the alignment")
+    add_engine_options(
+        ex,
+        "the features, the vocabulary descent, the build of new places and the per-region words",
+    )
     add_reader_options(ex)
 
     mm = add("merge-maps", cmd_merge_maps, "merge two maps of one building into one")
@@ -976,6 +1024,7 @@ def build_parser() -> argparse.ArgumentParser:
     vt.add_argument("--cache-dir", type=Path, help="feature cache (default ~/.cache/topomap)")
     vt.add_argument("--no-cache", action="store_true", help="do not cache features")
     vt.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    add_engine_options(vt, "the features and the descent of every descriptor for the IDF")
     add_reader_options(vt)
     ve = add_vocabulary("export", "write a map's vocabulary tree to a vocabulary file")
     ve.set_defaults(func=cmd_vocabulary_export)
@@ -1038,6 +1087,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_reader_options(lo)
     lo.add_argument("--cache-dir", type=Path, help="feature cache (default: ~/.cache/topomap)")
     lo.add_argument("--no-cache", action="store_true", help="do not cache features")
+    add_engine_options(lo, "the query frames' features (the voting runs here)")
 
     el = add(
         "evaluate-localization",
@@ -1081,6 +1131,11 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["end", "centre"],
         default="end",
         help="--seqslam: the query frame ends or centres its sequence",
+    )
+    add_engine_options(
+        rt,
+        "the local features, frame-local signatures (thumbnail, hog, colour-thumbnail) and "
+        "the similarity blocks",
     )
     add_reader_options(rt)
 

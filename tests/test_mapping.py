@@ -216,7 +216,7 @@ def test_camera_lead_and_back_merge_ties_are_config_fields():
     assert restored.lead == 0.0 and restored.back_merge_ties == "any"
     assert MapConfig.from_dict(MapConfig().to_dict()) == MapConfig()
     assert MapConfig().lead == 0.7 and PRESETS["paper"].lead == 0.0
-    assert MapConfig().back_merge_ties == "any"
+    assert MapConfig().back_merge_ties == "overlap"
     for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(InputError, match="lead"):
             MapConfig(lead=bad)

@@ -1226,7 +1226,7 @@ def split_regions(
 ROBUST_SHARE = 0.25
 #: Back-merge ties of :func:`regions_from_communities` with the robust merge and of the default
 #: build (:func:`back_merge`, ``ties``; the paper's union has no ties to choose).
-ROBUST_TIES = "any"
+ROBUST_TIES = "overlap"
 #: Contact (metres) of :func:`split_regions` in :func:`regions_from_communities`: the robust
 #: merge's ``max_offset`` scale. Same training set: 0.864 / 0.875 / 0.880 at 0.5 / 1 / 1.5 m,
 #: but 1.5 m lowers the real Louvain dumps of training worlds 0-9 (0.454 -> 0.441).

@@ -126,10 +126,11 @@ BACK_MERGE_TIES = ("largest", "any", "overlap")
 #: Default ``along`` of :func:`back_merge` with ``ties="overlap"``: the share of the smaller
 #: side's path that must lie within ``contact`` of the other side for a group to bridge two
 #: communities. Chosen on random buildings (world seeds 0-39, the default build's communities,
-#: boundaries and groups): 0.1 / 0.2 / 0.25 / 0.3 / 0.35 / 0.4 / 0.45 / 0.5 give mean ARI
-#: 0.834 / 0.834 / 0.840 / 0.840 / 0.856 / 0.856 / 0.856 / 0.854 against 0.834 with ``"any"``
-#: (0.5: one building worse); 0.4 is the middle of the plateau. The five COLD trajectories,
-#: clean and with 5 % of frames in wrong runs, are unchanged from 0.1 to 0.4.
+#: boundaries and groups): 0.1-0.25 / 0.3 / 0.35-0.5 / 0.6 give mean ARI 0.834 / 0.840 /
+#: 0.856 / 0.854 against 0.834 with ``"any"`` (0.6: one building worse); 0.4 lies inside the
+#: plateau. The five COLD trajectories, clean and with 5 % of frames in wrong runs, are
+#: unchanged; over COLD's 24 heading over-segmentations saarbruecken seq2 falls from 0.945
+#: to 0.918 (mean), the other four are unchanged.
 BRIDGE_ALONG = 0.4
 #: With ``ties="overlap"`` a frame whose nearest frame of the other side is driven the other way
 #: (headings' cosine below -0.8) lies along it within this many times ``contact``: the two

@@ -89,6 +89,88 @@ def sim(work: Path, frames: int, traverse: int, condition: str) -> Path:
     return out
 
 
+def streamed(work: Path, traverse: int, condition: str, cache: Path) -> Path:
+    """One 1600-frame traverse as a features file of its own (``--stream``): rendered to a
+    temporary folder, its features extracted (the extraction timed as in
+    :func:`extraction_seconds`), frames, poses, labels and features written to
+    ``WORK/stream/<name>.bundle`` and the rendered folder deleted, so 31 traverses (49,600
+    frames) need about 0.5 GB of disk instead of 7.6 GB of PNGs. A traverse already rendered
+    in ``WORK`` (and extracted into ``cache``) is read from there instead."""
+    import shutil
+
+    from topomap.features import CACHE_VERSION, FeatureConfig, extract_features
+    from topomap.io.featurecache import save_feature_chunk
+    from topomap.io.sequences import read_sequence
+
+    name = f"fr_{condition}_t{traverse}_f{ROUTE}"
+    out = work / "stream" / f"{name}.bundle"
+    meta = out.with_suffix(".json")
+    if out.is_file() and meta.is_file():
+        return out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    record = work / "extraction.json"
+    folder = work / name
+    rendered_here = not (folder / "manifest.json").is_file()
+    if rendered_here:
+        folder = work / "stream" / name
+        t = time.perf_counter()
+        from topomap.sim import simulate
+
+        simulate(
+            folder, frames=ROUTE, traverse=traverse, condition=condition, overwrite=True, quiet=True
+        )
+        print(f"rendered {name} in {time.perf_counter() - t:.0f} s", file=sys.stderr)
+    seq = read_sequence(folder)
+    if rendered_here:  # no feature cache: the folder goes away
+        t = time.perf_counter()
+        fs = extract_features(seq, FeatureConfig(), quiet=True)
+        times = json.loads(record.read_text()) if record.is_file() else {}
+        times[name] = time.perf_counter() - t
+        record.write_text(json.dumps(times, indent=1) + "\n")
+        print(f"extracted {name} in {times[name]:.0f} s", file=sys.stderr)
+    else:
+        extraction_seconds(folder, cache, record)
+        fs = extract_features(seq, FeatureConfig(), cache_dir=cache, quiet=True)
+    save_feature_chunk(out, fs, name, CACHE_VERSION)
+    assert seq.positions is not None and seq.headings is not None and seq.labels is not None
+    meta.write_text(
+        json.dumps(
+            {
+                "names": list(seq.names),
+                "timestamps": seq.timestamps.tolist(),
+                "positions": seq.positions.tolist(),
+                "headings": seq.headings.tolist(),
+                "labels": list(seq.labels),
+                "descriptors": len(fs.descriptors),
+                "width": int(fs.descriptors.shape[1]),
+            }
+        )
+    )
+    if rendered_here:
+        shutil.rmtree(folder)
+    return out
+
+
+def load_streamed(path: Path) -> tuple[Any, Any]:
+    """The (Sequence, FeatureSet) of a :func:`streamed` traverse (no images behind it)."""
+    from topomap.features import CACHE_VERSION
+    from topomap.io.featurecache import load_feature_chunk
+    from topomap.types import Sequence
+
+    m = json.loads(path.with_suffix(".json").read_text())
+    fs = load_feature_chunk(path, path.stem, len(m["names"]), True, m["width"], CACHE_VERSION)
+    seq = Sequence(
+        names=tuple(m["names"]),
+        image_paths=tuple(path.parent / f"{path.stem}-{n}.png" for n in m["names"]),
+        timestamps=np.asarray(m["timestamps"], dtype=np.float64),
+        positions=np.asarray(m["positions"], dtype=np.float64),
+        headings=np.asarray(m["headings"], dtype=np.float64),
+        labels=tuple(m["labels"]),
+        source=str(path.parent / path.stem),
+    )
+    return seq, fs
+
+
 def extraction_seconds(folder: Path, cache: Path, record: Path) -> float:
     """Seconds of the first (uncached) extraction of ``folder``'s features; fills the cache."""
     from topomap.features import FeatureConfig, extract_features
@@ -138,8 +220,14 @@ def build_worker(
     from topomap.timing import peak_rss_bytes
 
     t = time.perf_counter()
-    parts = [read_sequence(Path(f)) for f in folders]
-    feats = [extract_features(p, FeatureConfig(), cache_dir=Path(cache), quiet=True) for p in parts]
+    if all(f.endswith(".bundle") for f in folders):  # --stream: features without images
+        loaded = [load_streamed(Path(f)) for f in folders]
+        parts, feats = [p for p, _ in loaded], [f for _, f in loaded]
+    else:
+        parts = [read_sequence(Path(f)) for f in folders]
+        feats = [
+            extract_features(p, FeatureConfig(), cache_dir=Path(cache), quiet=True) for p in parts
+        ]
     seq = _joined(parts)
     features = concatenate(feats) if len(feats) > 1 else feats[0]
     load_s = time.perf_counter() - t
@@ -208,12 +296,21 @@ def series_rows(
     record = work / "extraction.json"
     rows = []
     for size in sizes:
-        if name == "traverses":
+        if name == "traverses" and args.stream:
+            k = max(1, round(size / ROUTE))
+            conds = [conditions[i % len(conditions)] for i in range(k)]
+            folders = [streamed(work, i, c, cache) for i, c in enumerate(conds)]
+            times = json.loads(record.read_text())
+            extraction = sum(times[f.stem] for f in folders)
+        elif name == "traverses":
             k = max(1, round(size / ROUTE))
             folders = [sim(work, ROUTE, i, conditions[i % len(conditions)]) for i in range(k)]
+            extraction = sum(extraction_seconds(f, cache, record) for f in folders)
         else:
             folders = [sim(work, size, 0, conditions[0])]
-        extraction = sum(extraction_seconds(f, cache, record) for f in folders)
+            extraction = sum(extraction_seconds(f, cache, record) for f in folders)
+        if args.prepare_only:
+            continue
         tag = f"{name}_{len(folders)}x{folders[0].name}"
         row: dict[str, Any] = {"series": name, "extraction_s": extraction}
         t = time.perf_counter()
@@ -320,6 +417,12 @@ def main() -> None:
     )
     ap.add_argument("--work", type=Path, default=Path("/tmp/scale"))
     ap.add_argument("--cache", type=Path, default=None, help="feature cache (WORK/fcache)")
+    ap.add_argument(
+        "--stream",
+        action="store_true",
+        help="traverses series: each traverse rendered, extracted and deleted (features kept)",
+    )
+    ap.add_argument("--prepare-only", action="store_true", help="render and extract, build no map")
     ap.add_argument("--json", action="store_true", help="print JSON instead of the tables")
     ap.add_argument("--json-out", type=Path, default=None, help="also write the JSON here")
     args = ap.parse_args()

@@ -41,6 +41,9 @@ _CONFIG_HELP = {
     "vocabulary_node_sample": "vocabulary tree nodes with more rows fit their centres on a "
     "sample of this many (0: all rows, as DBoW2)",
     "graph": "community graph: knn (sparse) or dense (complete, paper parity)",
+    "graph_search": "how the knn graph finds neighbours: auto (exact below 4000 frames, "
+    "approximate from there when the community signature has a distance), exact (every pair "
+    "scored), approximate (HNSW candidates, scored exactly)",
     "knn": "neighbours per frame in knn mode",
     "context": "temporal context: sum each frame's signature over this many frames either side "
     "before the similarity (0 = paper)",
@@ -137,12 +140,19 @@ def deprecated_alias(
 
 def _add_config_options(p: argparse.ArgumentParser) -> None:
     """One option per :class:`~topomap.mapping.MapConfig` field, its default the field's."""
-    from topomap.mapping import MAP_PROJECTIONS, MERGE_METHODS, PRESETS, MapConfig
+    from topomap.mapping import (
+        GRAPH_SEARCHES,
+        MAP_PROJECTIONS,
+        MERGE_METHODS,
+        PRESETS,
+        MapConfig,
+    )
     from topomap.merge import BACK_MERGE_TIES, LINKAGES
 
     # enumerated options (registries' names are checked when used: their error lists them)
     choices = {
         "graph": ("knn", "dense"),
+        "graph_search": GRAPH_SEARCHES,
         "merge": MERGE_METHODS,
         "linkage": LINKAGES,
         "back_merge_ties": BACK_MERGE_TIES,

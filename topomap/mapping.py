@@ -32,6 +32,7 @@ from topomap.region_vocabularies import fit_region_vocabularies
 from topomap.signatures import FrameData, create_signature
 from topomap.signatures.bow import TfidfBowSignature
 from topomap.similarity import (
+    approximate_knn_graph,
     context_similarity_matrix,
     dense_graph,
     knn_graph,
@@ -44,6 +45,13 @@ from topomap.types import FeatureSet, Sequence, TopoMap
 from topomap.vocabulary import VocabularyTree
 
 MERGE_METHODS = ("robust", "paper", "distance", "none")
+#: ``MapConfig.graph_search``.
+GRAPH_SEARCHES = ("auto", "exact", "approximate")
+#: ``graph_search="auto"`` searches approximately from this many frames on. Below it the
+#: exact graph costs little (1.7 CPU s at 3200 frames against 0.9 s approximate, 16.7 s
+#: against 2.7 s at 8000; ``benchmarks/bench_scale.py``) and default builds of a few
+#: thousand frames keep the maps they had before the approximate search existed.
+APPROXIMATE_FROM = 4000
 #: ``MapConfig.projection``: the sequence's own camera, or one of the feature projections.
 MAP_PROJECTIONS = ("auto", *PROJECTIONS)
 
@@ -100,6 +108,16 @@ class MapConfig:
         The community graph (§3): ``knn`` (default: each frame keeps its ``knn`` most
         similar frames, symmetrised; memory O(N k)) or ``dense`` (complete graph, paper
         parity).
+    graph_search : str
+        How the ``knn`` graph finds each frame's neighbours: ``auto`` (default: ``exact``
+        below :data:`APPROXIMATE_FROM` frames, ``approximate`` from there on when the
+        community signature declares a distance, as ``colour-histogram`` does), ``exact``
+        (every pair of frames scored: O(N^2)) or ``approximate`` (candidates from an HNSW
+        search by the signature's distance, scored exactly:
+        :func:`topomap.similarity.approximate_knn_graph`; 99.9 % of the exact graph's edges at
+        16,000 frames). A map records the search its build ran, and only when it is
+        ``approximate``: maps built by the exact search are the same files as before the
+        option existed.
     knn : int
         Neighbours per frame in ``knn`` mode. Default 50, with ``resolution`` 0.2 chosen on
         random buildings (world seeds 0-39: k 40 / 50 / 70 at resolution 0.2 gave mean ARI
@@ -199,6 +217,7 @@ class MapConfig:
     vocabulary_descriptors: int = 200_000
     vocabulary_node_sample: int = 5000
     graph: str = "knn"
+    graph_search: str = "auto"
     knn: int = 50
     context: int = 2
     backend: str = "leiden"
@@ -238,6 +257,10 @@ class MapConfig:
             )
         if self.graph not in ("dense", "knn"):
             raise InputError(None, f"graph must be 'dense' or 'knn', got {self.graph!r}")
+        if self.graph_search not in GRAPH_SEARCHES:
+            raise InputError(
+                None, f"graph_search must be one of {GRAPH_SEARCHES}, got {self.graph_search!r}"
+            )
         if self.merge not in MERGE_METHODS:
             raise InputError(None, f"merge must be one of {MERGE_METHODS}, got {self.merge!r}")
         if not _whole(self.context) or self.context < 0:
@@ -277,8 +300,9 @@ class MapConfig:
     def to_dict(self) -> dict[str, Any]:
         """JSON-native dict (what maps store); :meth:`from_dict` inverts it.
 
-        ``projection`` is left out when it is ``perspective`` (what a map without it means),
-        so maps of perspective images keep the bytes they had before the field existed.
+        ``projection`` is left out when it is ``perspective`` and ``graph_search`` when it is
+        ``exact`` (what a map without them means), so maps of perspective images built by
+        the exact search keep the bytes they had before the fields existed.
 
         Examples
         --------
@@ -286,11 +310,15 @@ class MapConfig:
         False
         >>> MapConfig(projection="equirect").to_dict()["projection"]
         'equirect'
+        >>> "graph_search" in MapConfig(graph_search="exact").to_dict()
+        False
         """
         d = asdict(self)
         d["signature_params"] = [list(p) for p in self.signature_params]
         if self.projection == "perspective":
             del d["projection"]
+        if self.graph_search == "exact":
+            del d["graph_search"]
         return d
 
     @classmethod
@@ -307,6 +335,7 @@ class MapConfig:
         d.setdefault("lead", 0.0)
         d.setdefault("back_merge_ties", "any")
         d.setdefault("projection", "perspective")
+        d.setdefault("graph_search", "exact")
         if "signature_params" in d:
             d["signature_params"] = tuple(tuple(p) for p in d["signature_params"])
         return cls(**d)
@@ -488,6 +517,33 @@ def _plugin_signature(
     return vectors, sig.similarity, signature_to_arrays(sig)
 
 
+def graph_search_for(config: MapConfig, n_frames: int, metric: str | None) -> str:
+    """The search a ``knn`` graph of ``n_frames`` frames runs: ``exact`` or ``approximate``.
+
+    ``metric``: the distance the graph's signature declares (``neighbour_metric``), or None.
+
+    Examples
+    --------
+    >>> graph_search_for(MapConfig(), 1600, "l1"), graph_search_for(MapConfig(), 50_000, "l1")
+    ('exact', 'approximate')
+    >>> graph_search_for(MapConfig(), 50_000, None)  # no distance to search by
+    'exact'
+    """
+    if config.graph != "knn" or config.graph_search == "exact":
+        return "exact"
+    if metric is None:
+        if config.graph_search == "approximate":
+            raise InputError(
+                None,
+                "graph_search='approximate' needs a community signature that declares a "
+                "distance (colour-histogram does); use graph_search='exact' or 'auto'",
+            )
+        return "exact"
+    if config.graph_search == "auto" and n_frames < APPROXIMATE_FROM:
+        return "exact"
+    return "approximate"
+
+
 def _plugin_context(signatures: Any, config: MapConfig, name: str) -> Any:
     """A plugin signature's vectors averaged over the temporal context window."""
     if config.context == 0:
@@ -505,16 +561,26 @@ def _plugin_context(signatures: Any, config: MapConfig, name: str) -> Any:
 
 def _plugin_graph(
     vectors: Any, score: Any, config: MapConfig, name: str
-) -> tuple[Any, np.ndarray | None]:
-    """The similarity graph of a plugin signature's vectors (and the dense matrix, if any)."""
+) -> tuple[Any, np.ndarray | None, str]:
+    """The similarity graph of a plugin signature's vectors (and the dense matrix, if any),
+    and the search that found its neighbours."""
     in_context = _plugin_context(vectors, config, name)
+    # ``score`` is the signature's bound ``similarity``: the distance it declares, if any
+    metric = getattr(getattr(score, "__self__", None), "neighbour_metric", None)
+    search = graph_search_for(config, in_context.shape[0], metric)
+    if search == "approximate":
+        assert metric is not None  # graph_search_for searches by a declared distance only
+        graph = approximate_knn_graph(
+            np.asarray(in_context), config.knn, score, metric=metric, seed=config.seed
+        )
+        return graph, None, search
     if config.graph == "knn":
-        return knn_graph(in_context, k=config.knn, similarity=score), None
+        return knn_graph(in_context, k=config.knn, similarity=score), None, search
     s = score(in_context, in_context)
     off = ~np.eye(len(s), dtype=bool)
     similarity = np.zeros_like(s, dtype=np.float32)
     similarity[off] = positive_weights(s[off])
-    return dense_graph(similarity), similarity
+    return dense_graph(similarity), similarity, search
 
 
 def _check_sequence(seq: Sequence, config: MapConfig) -> None:
@@ -598,6 +664,7 @@ def build_map_timed(
     words: np.ndarray | None = None  # every descriptor's word, with the vocabulary tree
     signature_state = None
     own_graph = config.community_signature in ("", config.signature)
+    search = "exact"
     bow = _bow_signature(config, quiet) if config.signature == "tfidf-bow" else None
     if bow is not None and bow.scoring == "balaska":
         if vocabulary is not None:  # a given tree: its words and IDF, nothing trained
@@ -612,6 +679,7 @@ def build_map_timed(
             similarity = context_similarity_matrix(signatures, config.context)
             graph = dense_graph(similarity)
         elif own_graph:
+            search = graph_search_for(config, len(seq), None)  # no distance on the BoW
             graph = knn_graph(signatures, k=config.knn, context=config.context)
     else:
         params = dict(config.signature_params)
@@ -620,13 +688,16 @@ def build_map_timed(
         )
         lap("signature")
         if own_graph:
-            graph, similarity = _plugin_graph(signatures, score, config, config.signature)
+            graph, similarity, search = _plugin_graph(signatures, score, config, config.signature)
     if not own_graph:
         # the communities come from a descriptor of their own (a place, not a view)
         vectors, score, _ = _plugin_signature(
             seq, features, config.community_signature, {}, quiet, engine
         )
-        graph, similarity = _plugin_graph(vectors, score, config, config.community_signature)
+        graph, similarity, search = _plugin_graph(
+            vectors, score, config, config.community_signature
+        )
+    config = replace(config, graph_search=search)  # the map records the search it ran
     lap("graph")
 
     comm = consensus_communities(

@@ -357,14 +357,105 @@ def knn_graph(
         cols.append(c)
         vals.append(s[r, c])
     r, c, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals).astype(np.float64)
+    return _union_graph(n, r, c, w, positive=similarity is not None)
+
+
+def _union_graph(
+    n: int, r: np.ndarray, c: np.ndarray, w: np.ndarray, *, positive: bool
+) -> WeightedGraph:
+    """The undirected graph of directed edges r -> c of weight w (the first of each pair
+    in the given order kept), weights through :func:`positive_weights` when ``positive``."""
     lo_, hi_ = np.minimum(r, c), np.maximum(r, c)
     key = lo_ * n + hi_
     key, first = np.unique(key, return_index=True)
     edges = np.stack([key // n, key % n], axis=1).astype(np.int64)
     w = w[first]
-    if similarity is not None:
+    if positive:
         w = positive_weights(w)
     return WeightedGraph(n, edges, w)
+
+
+#: Nearest rows by distance scored per frame by the approximate kNN graph, as a multiple of
+#: its k (the kernel's own k best among them are kept; see :func:`approximate_knn_graph`).
+CANDIDATES = 2
+
+
+def approximate_knn_graph(
+    vectors: np.ndarray,
+    k: int,
+    similarity: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    *,
+    metric: str,
+    candidates: int = 0,
+    seed: int = 0,
+) -> WeightedGraph:
+    """:func:`knn_graph` with a signature's ``similarity`` from candidates found by HNSW.
+
+    For signatures whose similarity falls as a distance between their rows grows (histogram
+    intersection of L1-normalised rows is 1 - L1 / 2): each frame's ``candidates`` nearest
+    rows by ``metric``, found approximately by :func:`topomap.kernels.hnsw.hnsw_neighbours`
+    in about O(N log N) instead of the O(N^2) of scoring every pair, are scored with
+    ``similarity`` itself, and its ``k`` best kept (ties to the lower frame index), then
+    symmetrised and weighted as :func:`knn_graph` does. So an edge's weight is the exact
+    score, and where the candidates hold a frame's true k nearest its neighbours are the
+    exact graph's; when every frame is a candidate of every other (N <= ``candidates`` + 1)
+    the graph is :func:`knn_graph`'s, bit for bit.
+
+    Parameters
+    ----------
+    vectors : (N, D) dense
+        Signature rows (after any temporal context).
+    k : int
+    similarity : callable
+        ``similarity(a, b)`` -> (len(a), len(b)) scores, higher = more similar; each entry
+        depends on its two rows only.
+    metric : {"l1", "l2"}
+        The distance whose nearest rows are the most similar.
+    candidates : int, default 0
+        Rows scored per frame; 0: :data:`CANDIDATES` x ``k``. At least ``k``.
+    seed : int, default 0
+        Seeds the search graph.
+
+    Returns
+    -------
+    WeightedGraph
+
+    Examples
+    --------
+    >>> from topomap.signatures.colour import intersection_similarity
+    >>> h = np.random.default_rng(0).dirichlet(np.ones(6), 40).astype(np.float32)
+    >>> a = approximate_knn_graph(h, 3, intersection_similarity, metric="l1")
+    >>> e = knn_graph(h, 3, similarity=intersection_similarity)
+    >>> bool(np.array_equal(a.edges, e.edges) and np.array_equal(a.weights, e.weights))
+    True
+    """
+    from topomap.kernels.hnsw import hnsw_neighbours
+
+    _check_vectors(vectors, "vectors")
+    if sp.issparse(vectors):
+        raise InputError(None, "the approximate kNN graph needs dense signature rows")
+    n = vectors.shape[0]
+    if k < 1:
+        raise InputError(None, f"k must be >= 1, got {k}")
+    k = min(k, n - 1)
+    if k <= 0:
+        return WeightedGraph(n, np.zeros((0, 2), np.int64), np.zeros(0))
+    kc = max(k, candidates or CANDIDATES * k)
+    if kc >= n - 1:  # every other frame is a candidate: score them all, no search
+        ids = np.tile(np.arange(n), (n, 1))
+        ids = ids[ids != np.arange(n)[:, None]].reshape(n, n - 1)
+    else:
+        ids = np.sort(hnsw_neighbours(vectors, kc, metric=metric, seed=seed), axis=1)
+    # empty slots (-1) sort first; each row's candidates in frame order, so that ties in
+    # top_k_mask go to the lower frame index as in knn_graph
+    scores = np.full(ids.shape, -np.inf, dtype=np.float32)
+    for i in range(n):
+        row = ids[i]
+        ok = row >= 0
+        scores[i, ok] = np.asarray(similarity(vectors[i : i + 1], vectors[row[ok]]))[0]
+    r, j = np.nonzero(top_k_mask(scores, k) & (ids >= 0))
+    c = ids[r, j]
+    return _union_graph(n, r, c, scores[r, j].astype(np.float64), positive=True)
 
 
 def positive_weights(scores: np.ndarray) -> np.ndarray:

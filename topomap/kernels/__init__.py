@@ -5,6 +5,8 @@
   vocabulary tree's training and descent).
 - :mod:`topomap.kernels.index`: exact (brute force) and inverted-file nearest-neighbour
   indexes over a fixed set of rows.
+- :mod:`topomap.kernels.hnsw`: approximate k nearest neighbours of float rows (L1 or L2)
+  through faiss's HNSW graph, seeded (the similarity graph over long runs of frames).
 - :mod:`topomap.kernels.kmeans`: k-means (L2) / k-majority (Hamming) from k-means++ seeds,
   on one set of rows, on many small groups or on a few large ones, all through one Lloyd
   loop; cluster centres (means, bitwise majorities).

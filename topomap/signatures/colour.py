@@ -62,6 +62,10 @@ class ColourHistogramSignature:
 
     name: ClassVar[str] = "colour-histogram"
     needs: ClassVar[frozenset[str]] = frozenset()
+    #: The similarity falls as the L1 distance of the rows grows (intersection = 1 - L1 / 2
+    #: for rows summing to 1, window means included): the approximate kNN graph
+    #: (:func:`topomap.similarity.approximate_knn_graph`) finds its candidates by L1.
+    neighbour_metric: ClassVar[str] = "l1"
 
     def __init__(
         self, hue_bins: int = 12, saturation_bins: int = 4, value_bins: int = 4, quiet: bool = True

@@ -234,7 +234,8 @@ def l1_similarity(
         out[s : s + block] = -cdist(a[s : s + block], b, metric="cityblock") / width
 
     starts = range(0, len(a), block)
-    n_threads = min(len(starts), workers or os.cpu_count() or 1)
+    # (os.cpu_count() costs ~40 us: half the time of a one-row call)
+    n_threads = 1 if len(starts) == 1 else min(len(starts), workers or os.cpu_count() or 1)
     if n_threads > 1:
         with ThreadPoolExecutor(max_workers=n_threads) as pool:
             list(pool.map(rows, starts))

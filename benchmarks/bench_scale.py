@@ -196,13 +196,16 @@ def _joined(parts: list[Any]) -> Any:
 
 
 def config_of(variant: str, knn: int = 0) -> Any:
-    """``default`` (kNN graph; ``knn`` > 0 overrides its k), ``bow`` (the ``bow`` preset:
+    """``default`` (kNN graph; ``knn`` > 0 overrides its k), ``exact`` (the default with
+    ``graph_search="exact"``: every pair of frames scored), ``bow`` (the ``bow`` preset:
     bag-of-words communities on the complete graph) or ``dense`` (the default with
     ``graph="dense"``, all else unchanged)."""
     from topomap.mapping import PRESETS, MapConfig
 
     if variant == "dense":
         return replace(MapConfig(), graph="dense")
+    if variant == "exact":
+        return replace(MapConfig(), graph_search="exact", knn=knn or MapConfig().knn)
     if variant == "default" and knn > 0:
         return replace(MapConfig(), knn=knn)
     return PRESETS[variant]
@@ -255,6 +258,8 @@ def build_worker(
         "ari": clustering_report(res.map.regions, labels).ari,
         "regions": res.map.n_regions,
         "places": len(set(labels)),
+        "graph_search": res.map.config.get("graph_search", "exact"),
+        "region_labels": res.map.regions.tolist(),
     }
 
 
@@ -291,6 +296,8 @@ def exponent(frames: list[int], values: list[float]) -> float:
 def series_rows(
     name: str, sizes: list[int], conditions: list[str], args: argparse.Namespace
 ) -> list[dict[str, Any]]:
+    from topomap.evaluation import clustering_report
+
     work: Path = args.work
     cache: Path = args.cache
     record = work / "extraction.json"
@@ -318,12 +325,29 @@ def series_rows(
         row.update(
             run_build(folders, cache, "default", work / "maps" / f"{tag}{knn}.topomap", args.knn)
         )
+        regions = row.pop("region_labels")
         row["ratio"] = row["mapping_s"] / extraction
         print(
             f"{name} {row['frames']}: mapping {row['mapping_s']:.1f} s, ARI {row['ari']:.3f} "
             f"({time.perf_counter() - t:.0f} s)",
             file=sys.stderr,
         )
+        if row["frames"] <= args.exact_max and row["graph_search"] != "exact":
+            t = time.perf_counter()
+            exact = run_build(
+                folders, cache, "exact", work / "maps" / f"{tag}{knn}_exact.topomap", args.knn
+            )
+            row["exact"] = {
+                k: exact[k] for k in ("ari", "regions", "mapping_s", "peak_rss_bytes", "stages")
+            }
+            # how alike the two maps are, whatever the places
+            row["exact"]["agreement"] = clustering_report(regions, exact["region_labels"]).ari
+            print(
+                f"{name} {row['frames']} exact: mapping {exact['mapping_s']:.1f} s, "
+                f"ARI {exact['ari']:.3f}, agreement {row['exact']['agreement']:.3f} "
+                f"({time.perf_counter() - t:.0f} s)",
+                file=sys.stderr,
+            )
         if row["frames"] <= args.dense_max:
             t = time.perf_counter()
             dense = run_build(
@@ -385,7 +409,14 @@ def print_table(
                 f" {d['ari']:5.3f} {d['regions']:>5} {d['mapping_s']:6.1f}"
                 f" {d['peak_rss_bytes'] / 2**20:6.0f}"
             )
-        print(line)
+        if "exact" in r:
+            x = r["exact"]
+            line += (
+                f"  exact: ARI {x['ari']:.3f}, {x['regions']} regions, agreement"
+                f" {x['agreement']:.3f}, graph {x['stages']['graph']:.1f} s,"
+                f" mapping {x['mapping_s']:.1f} s"
+            )
+        print(line + f"  [{r['graph_search']}; graph CPU {r['cpu_stages']['graph']:.1f} s]")
     for label, e in (("exponent", ex), ("two largest", top)):
         print(
             f"{label:<15} "
@@ -409,6 +440,12 @@ def main() -> None:
     )
     ap.add_argument("--knn", type=int, default=0, help="k of the default's kNN graph (0: 50)")
     ap.add_argument("--dense-max", type=int, default=8000, help="complete graph up to N frames")
+    ap.add_argument(
+        "--exact-max",
+        type=int,
+        default=16000,
+        help="where the default searched approximately: also the exact kNN graph up to N frames",
+    )
     ap.add_argument(
         "--dense",
         choices=("bow", "dense"),

@@ -429,6 +429,41 @@ def approximate_knn_graph(
     >>> bool(np.array_equal(a.edges, e.edges) and np.array_equal(a.weights, e.weights))
     True
     """
+    n = vectors.shape[0]
+    ids, scores = approximate_knn_lists(
+        vectors, k, similarity, metric=metric, candidates=candidates, seed=seed
+    )
+    found = ids >= 0  # each row's kept frames in frame order: knn_graph's edge order
+    r = np.nonzero(found)[0]
+    return _union_graph(n, r, ids[found], scores[found].astype(np.float64), positive=True)
+
+
+def approximate_knn_lists(
+    vectors: np.ndarray,
+    k: int,
+    similarity: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    *,
+    metric: str,
+    candidates: int = 0,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each frame's ``k`` neighbours of :func:`approximate_knn_graph`, before symmetrising.
+
+    Returns
+    -------
+    ids : (N, min(k, N - 1)) int64
+        Frame indices in increasing order; -1 at the end of a row the search found fewer for.
+    scores : (N, min(k, N - 1)) float32
+        ``similarity`` of each frame and its neighbour; -inf where ``ids`` is -1.
+
+    Examples
+    --------
+    >>> from topomap.signatures.colour import intersection_similarity
+    >>> h = np.array([[1.0, 0.0], [0.9, 0.1], [0.0, 1.0]], np.float32)
+    >>> ids, s = approximate_knn_lists(h, 1, intersection_similarity, metric="l1")
+    >>> ids.tolist(), s.astype(float).round(2).tolist()
+    ([[1], [0], [1]], [[0.9], [0.9], [0.1]])
+    """
     from topomap.kernels.hnsw import hnsw_neighbours
 
     _check_vectors(vectors, "vectors")
@@ -439,7 +474,7 @@ def approximate_knn_graph(
         raise InputError(None, f"k must be >= 1, got {k}")
     k = min(k, n - 1)
     if k <= 0:
-        return WeightedGraph(n, np.zeros((0, 2), np.int64), np.zeros(0))
+        return np.zeros((n, 0), np.int64), np.zeros((n, 0), np.float32)
     kc = max(k, candidates or CANDIDATES * k)
     if kc >= n - 1:  # every other frame is a candidate: score them all, no search
         ids = np.tile(np.arange(n), (n, 1))
@@ -453,9 +488,12 @@ def approximate_knn_graph(
         row = ids[i]
         ok = row >= 0
         scores[i, ok] = np.asarray(similarity(vectors[i : i + 1], vectors[row[ok]]))[0]
-    r, j = np.nonzero(top_k_mask(scores, k) & (ids >= 0))
-    c = ids[r, j]
-    return _union_graph(n, r, c, scores[r, j].astype(np.float64), positive=True)
+    keep = top_k_mask(scores, k) & (ids >= 0)
+    order = np.argsort(~keep, axis=1, kind="stable")[:, :k]  # kept slots first, in order
+    kept = np.take_along_axis(keep, order, axis=1)
+    out_ids = np.where(kept, np.take_along_axis(ids, order, axis=1), -1)
+    out_scores = np.where(kept, np.take_along_axis(scores, order, axis=1), -np.inf)
+    return out_ids, out_scores.astype(np.float32)
 
 
 def positive_weights(scores: np.ndarray) -> np.ndarray:

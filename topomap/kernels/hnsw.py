@@ -47,7 +47,7 @@ def hnsw_neighbours(
     *,
     metric: str = "l1",
     links: int = HNSW_LINKS,
-    ef_search: int = EF_SEARCH,
+    ef_search: int | None = None,
     seed: int = 0,
 ) -> np.ndarray:
     """Each row's ``k`` approximate nearest other rows, nearest first.
@@ -61,8 +61,8 @@ def hnsw_neighbours(
     metric : {"l1", "l2"}
         Distance of the search.
     links : int, default :data:`HNSW_LINKS`
-    ef_search : int, default :data:`EF_SEARCH`
-        Larger finds more of the true neighbours, more slowly.
+    ef_search : int or None
+        Larger finds more of the true neighbours, more slowly; None: :data:`EF_SEARCH`.
     seed : int, default 0
         Seeds the rows' levels in the graph.
 
@@ -98,7 +98,7 @@ def hnsw_neighbours(
     index.hnsw.rng = faiss.RandomGenerator(int(seed))
     with serial(faiss):  # one thread: the links do not depend on the scheduler
         index.add(x)
-    index.hnsw.efSearch = max(int(ef_search), k + 1)
+    index.hnsw.efSearch = max(int(EF_SEARCH if ef_search is None else ef_search), k + 1)
     _, ids = index.search(x, k + 1)
     ids = np.asarray(ids, np.int64)
     keep = ids != np.arange(n)[:, None]

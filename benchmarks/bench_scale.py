@@ -27,11 +27,25 @@ exponent of every stage, of the mapping total, of the peak memory and of the map
 slope of log(value) against log(frames) over the measured sizes (``numpy.polyfit``; 1 is
 linear, 2 quadratic), and the same over the two largest sizes only (fixed costs weigh less).
 
+Where the default searched the kNN graph's neighbours approximately (``graph_search="auto"``
+from 4000 frames on, ``topomap.similarity.approximate_knn_graph``) and N <= ``--exact-max``,
+also a build with ``graph_search="exact"`` (every pair of frames scored): its ARI, seconds, and
+the ARI between its regions and the default's ("agreement", 1 = the same map). Every build
+also reports the CPU seconds of its stages (every thread of its process), which a loaded
+machine moves less than the wall seconds.
+
+``--stream`` (traverses series): each traverse is rendered to a temporary folder, its
+features extracted (timed) and stored with its frames, poses and labels in
+``WORK/stream/``, and the rendered folder deleted; the builds read those files. 31 traverses
+(49,600 frames) then need about 0.7 GB of disk instead of 7.6 GB of PNGs. ``--prepare-only``
+renders and extracts without building.
+
 Usage (from the project root)::
 
     python benchmarks/bench_scale.py [--sizes 1600 3200 8000 16000]
         [--series traverses rate] [--rate-sizes 1600 3200 8000] [--conditions cloudy]
-        [--knn 50] [--dense-max 8000] [--dense bow|dense]
+        [--knn 50] [--dense-max 8000] [--dense bow|dense] [--exact-max 16000]
+        [--stream] [--prepare-only]
         [--work /tmp/scale] [--cache WORK/fcache] [--json] [--json-out FILE]
 
 Builds run one after another (one build at a time: the peaks stay the build's own). The
@@ -417,6 +431,17 @@ def print_table(
                 f" mapping {x['mapping_s']:.1f} s"
             )
         print(line + f"  [{r['graph_search']}; graph CPU {r['cpu_stages']['graph']:.1f} s]")
+    print("CPU seconds of the build's process (every thread), less sensitive to the load:")
+    for r in rows:
+        cpu = r["cpu_stages"]
+        print(
+            f"{r['frames']:>6} {'':>7} "
+            + " ".join(f"{cpu[k]:7.2f}" for k in STAGES)
+            + f" {sum(cpu[k] for k in STAGES):7.1f}"
+        )
+    frames = [r["frames"] for r in rows]
+    cpu_total = [sum(r["cpu_stages"][k] for k in STAGES) for r in rows]
+    print(f"exponent of the mapping CPU seconds: {exponent(frames, cpu_total):.2f}")
     for label, e in (("exponent", ex), ("two largest", top)):
         print(
             f"{label:<15} "

@@ -45,7 +45,7 @@ Usage (from the project root)::
     python benchmarks/bench_scale.py [--sizes 1600 3200 8000 16000]
         [--series traverses rate] [--rate-sizes 1600 3200 8000] [--conditions cloudy]
         [--knn 50] [--dense-max 8000] [--dense bow|dense] [--exact-max 16000]
-        [--stream] [--prepare-only]
+        [--stream] [--prepare-only] [--seed 0]
         [--work /tmp/scale] [--cache WORK/fcache] [--json] [--json-out FILE]
 
 Builds run one after another (one build at a time: the peaks stay the build's own). The
@@ -209,7 +209,7 @@ def _joined(parts: list[Any]) -> Any:
     return join_sequences(parts, "+".join(Path(p.source).name for p in parts), prefix=True)
 
 
-def config_of(variant: str, knn: int = 0) -> Any:
+def config_of(variant: str, knn: int = 0, seed: int = 0) -> Any:
     """``default`` (kNN graph; ``knn`` > 0 overrides its k), ``exact`` (the default with
     ``graph_search="exact"``: every pair of frames scored), ``bow`` (the ``bow`` preset:
     bag-of-words communities on the complete graph) or ``dense`` (the default with
@@ -217,16 +217,18 @@ def config_of(variant: str, knn: int = 0) -> Any:
     from topomap.mapping import PRESETS, MapConfig
 
     if variant == "dense":
-        return replace(MapConfig(), graph="dense")
-    if variant == "exact":
-        return replace(MapConfig(), graph_search="exact", knn=knn or MapConfig().knn)
-    if variant == "default" and knn > 0:
-        return replace(MapConfig(), knn=knn)
-    return PRESETS[variant]
+        config = replace(MapConfig(), graph="dense")
+    elif variant == "exact":
+        config = replace(MapConfig(), graph_search="exact", knn=knn or MapConfig().knn)
+    elif variant == "default" and knn > 0:
+        config = replace(MapConfig(), knn=knn)
+    else:
+        config = PRESETS[variant]
+    return replace(config, seed=seed)
 
 
 def build_worker(
-    folders: list[str], cache: str, variant: str, out: str, knn: int = 0
+    folders: list[str], cache: str, variant: str, out: str, knn: int = 0, seed: int = 0
 ) -> dict[str, Any]:
     """Build one map in this (fresh) process: features from the cache, build, save, score."""
     from topomap.evaluation import clustering_report
@@ -249,7 +251,7 @@ def build_worker(
     features = concatenate(feats) if len(feats) > 1 else feats[0]
     load_s = time.perf_counter() - t
     del feats
-    res = build_map_timed(seq, config_of(variant, knn), features=features, quiet=True)
+    res = build_map_timed(seq, config_of(variant, knn, seed), features=features, quiet=True)
     del features
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -281,20 +283,22 @@ _DONE: dict[tuple[str, ...], dict[str, Any]] = {}
 
 
 def run_build(
-    folders: list[Path], cache: Path, variant: str, out: Path, knn: int = 0
+    folders: list[Path], cache: Path, variant: str, out: Path, knn: int = 0, seed: int = 0
 ) -> dict[str, Any]:
     """:func:`build_worker` in a spawned process of its own (its peak memory is the build's);
     a build both series share runs once."""
-    key = (variant, str(knn), *map(str, folders))
+    key = (variant, str(knn), str(seed), *map(str, folders))
     if key not in _DONE:
-        _DONE[key] = _spawned(folders, cache, variant, out, knn)
+        _DONE[key] = _spawned(folders, cache, variant, out, knn, seed)
     return dict(_DONE[key])
 
 
-def _spawned(folders: list[Path], cache: Path, variant: str, out: Path, knn: int) -> dict[str, Any]:
+def _spawned(
+    folders: list[Path], cache: Path, variant: str, out: Path, knn: int, seed: int
+) -> dict[str, Any]:
     with ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn")) as pool:
         fut = pool.submit(
-            build_worker, [str(f) for f in folders], str(cache), variant, str(out), knn
+            build_worker, [str(f) for f in folders], str(cache), variant, str(out), knn, seed
         )
         return fut.result()
 
@@ -335,9 +339,16 @@ def series_rows(
         tag = f"{name}_{len(folders)}x{folders[0].name}"
         row: dict[str, Any] = {"series": name, "extraction_s": extraction}
         t = time.perf_counter()
-        knn = f"_k{args.knn}" if args.knn else ""
+        knn = (f"_k{args.knn}" if args.knn else "") + (f"_s{args.seed}" if args.seed else "")
         row.update(
-            run_build(folders, cache, "default", work / "maps" / f"{tag}{knn}.topomap", args.knn)
+            run_build(
+                folders,
+                cache,
+                "default",
+                work / "maps" / f"{tag}{knn}.topomap",
+                args.knn,
+                args.seed,
+            )
         )
         regions = row.pop("region_labels")
         row["ratio"] = row["mapping_s"] / extraction
@@ -349,7 +360,12 @@ def series_rows(
         if row["frames"] <= args.exact_max and row["graph_search"] != "exact":
             t = time.perf_counter()
             exact = run_build(
-                folders, cache, "exact", work / "maps" / f"{tag}{knn}_exact.topomap", args.knn
+                folders,
+                cache,
+                "exact",
+                work / "maps" / f"{tag}{knn}_exact.topomap",
+                args.knn,
+                args.seed,
             )
             row["exact"] = {
                 k: exact[k] for k in ("ari", "regions", "mapping_s", "peak_rss_bytes", "stages")
@@ -365,7 +381,11 @@ def series_rows(
         if row["frames"] <= args.dense_max:
             t = time.perf_counter()
             dense = run_build(
-                folders, cache, args.dense, work / "maps" / f"{tag}_{args.dense}.topomap"
+                folders,
+                cache,
+                args.dense,
+                work / "maps" / f"{tag}_{args.dense}{knn}.topomap",
+                seed=args.seed,
             )
             row["dense"] = {
                 k: dense[k] for k in ("ari", "regions", "mapping_s", "peak_rss_bytes", "stages")
@@ -464,6 +484,7 @@ def main() -> None:
         "--conditions", default="cloudy", help="cycled over traverses: cloudy,sunny,night"
     )
     ap.add_argument("--knn", type=int, default=0, help="k of the default's kNN graph (0: 50)")
+    ap.add_argument("--seed", type=int, default=0, help="MapConfig.seed of every build")
     ap.add_argument("--dense-max", type=int, default=8000, help="complete graph up to N frames")
     ap.add_argument(
         "--exact-max",

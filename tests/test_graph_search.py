@@ -136,3 +136,40 @@ def test_build_records_the_search_it_ran(small_world):
             MapConfig(levels=3, community_signature="", graph_search="approximate"),
             quiet=True,
         )
+
+
+def test_knn_path_raises_k_to_span_the_path():
+    from topomap.mapping import knn_for
+
+    step = 0.02  # metres per frame
+    path = np.c_[np.arange(500) * step, np.zeros(500), np.zeros(500)]
+    assert knn_for(MapConfig(), path) == 50  # off by default
+    assert knn_for(MapConfig(knn_path=3.0), path) == 150  # ceil(3.0 / 0.02)
+    assert knn_for(MapConfig(knn_path=0.5), path) == 50  # never below knn
+    assert knn_for(MapConfig(knn_path=3.0), None) == 50  # no poses
+    assert knn_for(MapConfig(knn_path=3.0), np.zeros((10, 3))) == 50  # standing still
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(InputError, match="knn_path"):
+            MapConfig(knn_path=bad)
+
+
+def test_knn_path_config_round_trip():
+    assert "knn_path" not in MapConfig().to_dict()  # maps without it: k = knn
+    d = MapConfig(knn_path=2.78).to_dict()
+    assert d["knn_path"] == 2.78 and MapConfig.from_dict(d) == MapConfig(knn_path=2.78)
+    del d["knn_path"]
+    assert MapConfig.from_dict(d).knn_path == 0.0
+
+
+def test_knn_path_build_is_the_build_with_that_k(small_world):
+    from topomap.mapping import knn_for
+
+    seq = read_sequence(small_world)
+    config = MapConfig(levels=3, knn=10, knn_path=2.0)
+    k = knn_for(config, seq.positions)
+    assert k > 10
+    by_path = build_map_timed(seq, config, quiet=True)
+    by_k = build_map_timed(seq, MapConfig(levels=3, knn=k), quiet=True)
+    assert by_path.stats["edges"] == by_k.stats["edges"]
+    np.testing.assert_array_equal(by_path.map.regions, by_k.map.regions)
+    assert by_path.map.config["knn"] == 10 and by_path.map.config["knn_path"] == 2.0

@@ -45,6 +45,8 @@ _CONFIG_HELP = {
     "approximate from there when the community signature has a distance), exact (every pair "
     "scored), approximate (HNSW candidates, scored exactly)",
     "knn": "neighbours per frame in knn mode",
+    "knn_path": "metres of odometry path the knn neighbours span at least: k = max(knn, "
+    "ceil(knn_path / mean frame spacing)), for runs at higher frame rates (0 = off)",
     "context": "temporal context: sum each frame's signature over this many frames either side "
     "before the similarity (0 = paper)",
     "boundary": "metres of path around each community switch whose frames take the community "

@@ -123,6 +123,15 @@ class MapConfig:
         random buildings (world seeds 0-39: k 40 / 50 / 70 at resolution 0.2 gave mean ARI
         0.783 / 0.805 / 0.806, resolution 0.15 / 0.2 / 0.25 at k 50 0.798 / 0.805 / 0.782;
         ``benchmarks/bench_buildings.py``).
+    knn_path : float
+        Metres of odometry path the ``knn`` neighbours should at least span (not in the paper;
+        0 = off, the default): the graph's k is ``max(knn, ceil(knn_path / spacing))``, with
+        ``spacing`` the mean distance between consecutive frames along the odometry path
+        (:func:`knn_for`), so a run recorded at a higher frame rate keeps neighbours over the
+        same length of path. 2.78 m is what k = 50 spans on the densest training building at
+        its default 1600 frames (random building, world seed 5: 0.0557 m per frame); at 25 Hz
+        on ``freiburg`` it gives k = 226 and ARI 0.910 against 0.624 at k = 50
+        (BENCHMARKS "Scale"). Without poses k is ``knn``. Stored in a map only when > 0.
     context : int
         Temporal context (not in the paper; 0 = paper): each frame's signature is summed over
         the ``context`` frames either side before the similarity, so one frame's few visual
@@ -219,6 +228,7 @@ class MapConfig:
     graph: str = "knn"
     graph_search: str = "auto"
     knn: int = 50
+    knn_path: float = 0.0
     context: int = 2
     backend: str = "leiden"
     resolution: float = 0.2
@@ -268,6 +278,8 @@ class MapConfig:
         object.__setattr__(self, "context", int(self.context))  # 2.0 from JSON -> 2
         if not (np.isfinite(self.boundary) and self.boundary >= 0):
             raise InputError(None, f"boundary must be >= 0 metres, got {self.boundary}")
+        if not (np.isfinite(self.knn_path) and self.knn_path >= 0):
+            raise InputError(None, f"knn_path must be >= 0 metres, got {self.knn_path}")
         if not (np.isfinite(self.lead) and self.lead >= 0):
             raise InputError(None, f"lead must be >= 0 metres, got {self.lead}")
         if self.back_merge_ties not in BACK_MERGE_TIES:
@@ -319,6 +331,8 @@ class MapConfig:
             del d["projection"]
         if self.graph_search == "exact":
             del d["graph_search"]
+        if self.knn_path == 0:
+            del d["knn_path"]
         return d
 
     @classmethod
@@ -336,6 +350,7 @@ class MapConfig:
         d.setdefault("back_merge_ties", "any")
         d.setdefault("projection", "perspective")
         d.setdefault("graph_search", "exact")
+        d.setdefault("knn_path", 0.0)
         if "signature_params" in d:
             d["signature_params"] = tuple(tuple(p) for p in d["signature_params"])
         return cls(**d)
@@ -517,6 +532,26 @@ def _plugin_signature(
     return vectors, sig.similarity, signature_to_arrays(sig)
 
 
+def knn_for(config: MapConfig, positions: np.ndarray | None) -> int:
+    """The k of the ``knn`` graph: ``config.knn``, raised to span ``config.knn_path`` metres.
+
+    Examples
+    --------
+    >>> path = np.c_[np.arange(100) * 0.01, np.zeros(100), np.zeros(100)]  # 1 cm per frame
+    >>> knn_for(MapConfig(), path), knn_for(MapConfig(knn_path=2.78), path)
+    (50, 278)
+    >>> knn_for(MapConfig(knn_path=2.78), 10 * path)  # 10 cm per frame: 28 < 50
+    50
+    """
+    if config.knn_path == 0 or positions is None or len(positions) < 2:
+        return config.knn
+    steps = np.linalg.norm(np.diff(np.asarray(positions, dtype=np.float64), axis=0), axis=1)
+    spacing = float(steps.mean())
+    if spacing <= 0:
+        return config.knn
+    return max(config.knn, min(int(np.ceil(config.knn_path / spacing)), 100_000))
+
+
 def graph_search_for(config: MapConfig, n_frames: int, metric: str | None) -> str:
     """The search a ``knn`` graph of ``n_frames`` frames runs: ``exact`` or ``approximate``.
 
@@ -665,6 +700,8 @@ def build_map_timed(
     signature_state = None
     own_graph = config.community_signature in ("", config.signature)
     search = "exact"
+    # the graph's k (knn_path: a span of odometry path); the map records the config as given
+    graph_config = replace(config, knn=knn_for(config, seq.positions))
     bow = _bow_signature(config, quiet) if config.signature == "tfidf-bow" else None
     if bow is not None and bow.scoring == "balaska":
         if vocabulary is not None:  # a given tree: its words and IDF, nothing trained
@@ -680,7 +717,7 @@ def build_map_timed(
             graph = dense_graph(similarity)
         elif own_graph:
             search = graph_search_for(config, len(seq), None)  # no distance on the BoW
-            graph = knn_graph(signatures, k=config.knn, context=config.context)
+            graph = knn_graph(signatures, k=graph_config.knn, context=config.context)
     else:
         params = dict(config.signature_params)
         signatures, score, signature_state = _plugin_signature(
@@ -688,14 +725,16 @@ def build_map_timed(
         )
         lap("signature")
         if own_graph:
-            graph, similarity, search = _plugin_graph(signatures, score, config, config.signature)
+            graph, similarity, search = _plugin_graph(
+                signatures, score, graph_config, config.signature
+            )
     if not own_graph:
         # the communities come from a descriptor of their own (a place, not a view)
         vectors, score, _ = _plugin_signature(
             seq, features, config.community_signature, {}, quiet, engine
         )
         graph, similarity, search = _plugin_graph(
-            vectors, score, config, config.community_signature
+            vectors, score, graph_config, config.community_signature
         )
     config = replace(config, graph_search=search)  # the map records the search it ran
     lap("graph")

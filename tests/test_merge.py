@@ -478,6 +478,18 @@ def test_back_merge_share_drops_stray_bridges() -> None:
         back_merge(c, p, g, share=1.5)
 
 
+def assert_groups_whole(regions: np.ndarray, pieces: np.ndarray, groups: np.ndarray) -> None:
+    """Every group of pieces lies in one region."""
+    for k in np.unique(groups):
+        assert np.unique(regions[np.isin(pieces, np.flatnonzero(groups == k))]).size == 1
+
+
+def assert_refines(coarse: np.ndarray, fine: np.ndarray) -> None:
+    """``fine`` (numbered 0..) splits regions of ``coarse`` but never joins two."""
+    pairs = set(zip(coarse.tolist(), fine.tolist(), strict=True))
+    assert len(pairs) == fine.max() + 1
+
+
 @settings(max_examples=100, deadline=None)
 @given(
     c=st.lists(st.integers(0, 3), min_size=1, max_size=40),
@@ -491,15 +503,22 @@ def test_back_merge_share_properties(c: list[int], seed: int, share: float) -> N
     r = back_merge(comm, p, g, share=share)
     union = back_merge(comm, p, g)
     # Same group => same region, always; regions refine the paper's union.
-    for k in np.unique(g):
-        assert np.unique(r[np.isin(p, np.flatnonzero(g == k))]).size == 1
-    assert len({(a, b) for a, b in zip(union.tolist(), r.tolist(), strict=True)}) == r.max() + 1
+    assert_groups_whole(r, p, g)
+    assert_refines(union, r)
     # tying groups to their largest community only refines "any" in turn
     largest = back_merge(comm, p, g, share=share, ties="largest")
-    for k in np.unique(g):
-        assert np.unique(largest[np.isin(p, np.flatnonzero(g == k))]).size == 1
-    pairs = {(a, b) for a, b in zip(r.tolist(), largest.tolist(), strict=True)}
-    assert len(pairs) == largest.max() + 1
+    assert_groups_whole(largest, p, g)
+    assert_refines(r, largest)
+    # "overlap" lies between the two: it refines "any" and "largest" refines it
+    x = np.random.default_rng(seed).normal(0.0, 3.0, (comm.size, 2))
+    over = back_merge(comm, p, g, share=share, ties="overlap", positions=x)
+    assert_groups_whole(over, p, g)
+    assert_refines(r, over)
+    assert_refines(over, largest)
+    # every bridge is made at along 0: "any" again
+    assert back_merge(comm, p, g, share=share, ties="overlap", positions=x, along=0.0).tolist() == (
+        r.tolist()
+    )
 
 
 def test_back_merge_largest_ties_keep_a_split_room_out_of_the_corridor() -> None:
@@ -516,6 +535,49 @@ def test_back_merge_largest_ties_keep_a_split_room_out_of_the_corridor() -> None
     assert back_merge(c, p, g, ties="largest").tolist() == [0] * 22
     with pytest.raises(InputError, match="ties"):
         back_merge(c, p, g, share=0.25, ties="most")
+
+
+def _corridor_room_offices() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The corridor (x 0-9, group 0), a room off it (group 1, 3 frames in the corridor's
+    community 0, then 5 in the offices' community 1) and an office (group 2, community 1)."""
+    c = np.repeat([0, 0, 1, 1], [10, 3, 5, 4])
+    p = np.repeat([0, 1, 2, 3], [10, 3, 5, 4])
+    return c, p, np.array([0, 1, 1, 2])
+
+
+def test_back_merge_overlap_ties_keep_a_room_that_meets_the_corridor_at_its_door_apart() -> None:
+    c, p, g = _corridor_room_offices()
+    # the room and the office lie beside each other above the corridor, 1 m steps
+    xs = np.r_[np.arange(10.0), np.full(8, 4.0), np.full(4, 5.5)]
+    x = np.column_stack([xs, np.r_[np.zeros(10), 1.5 + np.arange(8.0), 2.0 + np.arange(4.0)]])
+    assert back_merge(c, p, g, share=0.25, ties="overlap", positions=x).tolist() == (
+        [0] * 10 + [1] * 12
+    )
+    # the same bridge where the room's path runs back along the corridor: both sides are one
+    # corridor driven both ways, and the bridge is made
+    xs = np.r_[np.arange(10.0), np.arange(9.0, 1.0, -1.0), np.arange(4.0)]
+    along = np.column_stack([xs, np.r_[np.zeros(10), np.full(8, 0.3), np.full(4, 0.6)]])
+    assert back_merge(c, p, g, share=0.25, ties="overlap", positions=along).tolist() == [0] * 22
+    assert (
+        back_merge(c, p, g, share=0.25, ties="overlap", positions=x, along=0.0).tolist() == [0] * 22
+    )
+
+
+def test_back_merge_overlap_ties_need_positions_only_for_a_bridge() -> None:
+    c, p, g = _corridor_room_offices()
+    with pytest.raises(InputError, match="needs positions"):
+        back_merge(c, p, g, share=0.25, ties="overlap")
+    # every piece its own group: no group spans communities, nothing to measure
+    alone = np.arange(4)
+    assert back_merge(c, p, alone, share=0.25, ties="overlap").tolist() == (
+        back_merge(c, p, alone, share=0.25).tolist()
+    )
+    x = np.zeros((c.size, 2))
+    for bad in ({"along": 1.5}, {"along": float("nan")}, {"contact": 0.0}):
+        with pytest.raises(InputError, match=r"along|contact"):
+            back_merge(c, p, g, share=0.25, ties="overlap", positions=x, **bad)
+    with pytest.raises(InputError, match="positions"):
+        back_merge(c, p, g, share=0.25, ties="overlap", positions=np.zeros((3, 2)))
 
 
 # ------------------------------------------------------------- path gap (odometry drift)
@@ -762,9 +824,8 @@ def test_split_regions_properties(c: list[int], seed: int, contact: float) -> No
     r = back_merge(comm, p, g, share=0.3)
     out = split_regions(r, p, g, pos, contact=contact)
     # a refinement of the input that never splits a group, numbered by first frame
-    assert len({(a, b) for a, b in zip(r.tolist(), out.tolist(), strict=True)}) == out.max() + 1
-    for k in np.unique(g):
-        assert np.unique(out[np.isin(p, np.flatnonzero(g == k))]).size == 1
+    assert_refines(r, out)
+    assert_groups_whole(out, p, g)
     _, first = np.unique(out, return_index=True)
     assert np.all(np.diff(first) > 0)
     # more contact never splits more (contact 0 is no split at all); splitting again changes

@@ -14,7 +14,9 @@ Nodes are numbered level by level: level ``l`` (1 … L) has ``n_l`` nodes, thei
 ``level_centres_[l - 1]`` (``(n_l, D)``) and ``level_children_[l - 1][p, b]`` is the id, at
 level ``l``, of branch ``b`` of node ``p`` of level ``l - 1`` (level 0 is the root alone). The
 level-L nodes are the words. Two conventions make the tree a set of rectangular arrays, so that
-descending it is a few array operations per level and saving it is a handful of ``.npy`` files:
+descending it is a fixed loop of L levels (compiled for binary descriptors,
+:mod:`topomap.kernels.tree`; a few array operations per level for float ones) and saving it is
+a handful of ``.npy`` files:
 
 * a node with ``c < K`` children fills its unused branch slots with its first child, so a
   descriptor never picks a padding slot (ties go to the lowest slot);
@@ -41,16 +43,12 @@ from topomap.engine import Engine
 from topomap.errors import InputError, MapFileError
 from topomap.io.checks import Shaped, check_finite, check_range, check_shape, meta_int
 from topomap.kernels.kmeans import cluster_centres, sorted_kmeans
-from topomap.kernels.nn import (
-    in_threads,
-    nearest_slot_binary,
-    nearest_slot_float,
-    slot_chunk,
-    slot_key_dtype,
-)
+from topomap.kernels.nn import in_threads, nearest_slot_float, slot_chunk
 from topomap.progress import progress
 
 if TYPE_CHECKING:
+    from types import ModuleType
+
     from topomap.io.bundle import BundleLimits
 
 __all__ = ["VocabularyTree", "flat_words"]
@@ -75,6 +73,8 @@ _MAX_PADDING = 16
 _SMALL_TABLES = 256 << 20
 # Fewest descent blocks in one task of a distributed descent.
 _DESCENT_TASK_CHUNKS = 8
+# Offsets checked as Python integers up to this length (NumPy calls cost ~1 µs each).
+_FEW_OFFSETS = 16
 
 
 # --------------------------------------------------------------------------------------------
@@ -109,13 +109,20 @@ def _as_offsets(offsets: np.ndarray, m: int, what: str = "offsets") -> np.ndarra
     if o.dtype.kind not in "iu":
         raise InputError(None, f"{what} must be integers, got dtype {o.dtype}")
     o = o.astype(np.int64, copy=False)
-    if o[0] != 0 or o[-1] != m:
+    if len(o) <= _FEW_OFFSETS:  # a few images (one per call): Python integers are cheaper
+        v = o.tolist()
+        first, last = v[0], v[-1]
+        decreasing = any(b < a for a, b in itertools.pairwise(v))
+    else:
+        first, last = int(o[0]), int(o[-1])
+        decreasing = bool(np.any(o[1:] < o[:-1]))
+    if first != 0 or last != m:
         raise InputError(
             None,
             f"{what} must start at 0 and end at the number of descriptors ({m}), "
-            f"got {int(o[0])} … {int(o[-1])}",
+            f"got {first} … {last}",
         )
-    if len(o) > 1 and np.any(o[1:] < o[:-1]):
+    if decreasing:
         raise InputError(None, f"{what} must be non-decreasing")
     return o
 
@@ -131,6 +138,69 @@ def _padded_words(x: np.ndarray, width: int) -> np.ndarray:
     buf = np.zeros((len(x), width), np.uint8)
     buf[:, : x.shape[1]] = x
     return buf.view(np.uint64)
+
+
+def _tree() -> ModuleType:
+    """:mod:`topomap.kernels.tree`, imported on first use (it imports numba, ~0.5 s)."""
+    from topomap.kernels import tree
+
+    return tree
+
+
+def _csr(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, n_cols: int) -> sp.csr_matrix:
+    """A csr_matrix of valid CSR arrays (sorted indices < ``n_cols``, one index dtype), as
+    SciPy's constructor would build it, without its checks for a single row when this SciPy
+    allows.
+
+    The constructor re-derives the index dtype and re-checks the arrays in Python: 22 µs a
+    call, a fifth of the 0.1 ms budget of transforming one image. Arrays from
+    :func:`~topomap.kernels.tree.tfidf_rows` are valid by construction, so when this SciPy's
+    csr_matrix holds exactly the attributes the constructor is known to set (checked once
+    against the constructor, :func:`_csr_direct`), a one-row matrix gets them directly
+    (~1 µs); otherwise the constructor builds it.
+    """
+    shape = (len(indptr) - 1, n_cols)
+    if shape[0] == 1 and _csr_direct():
+        return _csr_set(data, indices, indptr, shape)
+    return sp.csr_matrix((data, indices, indptr), shape=shape)
+
+
+def _csr_set(
+    data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, shape: tuple[int, int]
+) -> sp.csr_matrix:
+    m = sp.csr_matrix.__new__(sp.csr_matrix)
+    fields = {"_shape": shape, "maxprint": _CSR_STATE["maxprint"]}
+    m.__dict__.update(fields, indices=indices, indptr=indptr, data=data)
+    return m
+
+
+_CSR_STATE: dict[str, Any] = {}  # "direct": whether _csr_set may be used, "maxprint"
+
+
+def _csr_direct() -> bool:
+    """Whether :func:`_csr_set` gives what SciPy's constructor does (decided on first use)."""
+    if "direct" not in _CSR_STATE:
+        parts = (np.ones(1, np.float32), np.zeros(1, np.int32), np.array([0, 1], np.int32))
+        ref = sp.csr_matrix(parts, shape=(1, 3))
+        ok = list(vars(ref)) == ["_shape", "maxprint", "indices", "indptr", "data"]
+        if ok:
+            _CSR_STATE["maxprint"] = ref.maxprint
+            m = _csr_set(*parts, (1, 3))
+            ok = vars(m).keys() == vars(ref).keys() and (m != ref).nnz == 0
+            ok = ok and m.shape == ref.shape and bool(m.has_sorted_indices)
+        _CSR_STATE["direct"] = ok
+    return bool(_CSR_STATE["direct"])
+
+
+@dataclass(frozen=True)
+class _Descent:
+    """What :meth:`VocabularyTree._descend_rows` reads (:meth:`VocabularyTree._tables`)."""
+
+    blocks: np.ndarray  # binary: (n_parents, K, W) uint64, the children's centres
+    ids: np.ndarray  # binary: (n_parents, K) int32, the children's global ids
+    first_word: int  # binary: global id of word 0
+    width: int  # binary: bytes of a padded descriptor
+    levels: list[tuple[np.ndarray, np.ndarray]]  # float: (K, P, D) blocks, flat child table
 
 
 @dataclass(frozen=True)
@@ -326,7 +396,9 @@ class VocabularyTree:
     level_children_ : tuple of L arrays (n_{l-1}, K) int32
         Child tables (see the module docstring for the padding and pass-through rules).
     descent_chunk : int
-        Descriptors sent down the tree together (a tuning knob; the words do not depend on it).
+        Descriptors sent down the tree together (float trees), and the unit in which rows
+        are shared out among threads and workers (a tuning knob; the words do not depend
+        on it).
 
     Notes
     -----
@@ -432,8 +504,8 @@ class VocabularyTree:
 
     def _fit(
         self, descriptors: np.ndarray, offsets: np.ndarray, engine: Engine | None = None
-    ) -> tuple[_WordCounts, np.ndarray]:
-        """:meth:`fit`; returns the training images' word counts and every descriptor's word."""
+    ) -> np.ndarray:
+        """:meth:`fit`; returns every descriptor's word."""
         self._check_params()
         x, binary = _as_descriptors(descriptors)
         m, d = x.shape
@@ -483,7 +555,7 @@ class VocabularyTree:
             idf = np.ones_like(idf)  # every weight 0 (e.g. one image): see Notes
         self.idf_ = idf.astype(np.float32)
         self.n_training_images_ = n_images
-        return counts, words
+        return words
 
     @overload
     def fit_transform(
@@ -533,30 +605,48 @@ class VocabularyTree:
         >>> bool((a != b).nnz == 0)
         True
         """
-        counts, words = self._fit(descriptors, offsets, engine)
-        vectors = self._tfidf(counts)
+        words = self._fit(descriptors, offsets, engine)
+        vectors = self._bow(words, _as_offsets(offsets, len(words)))
         return (vectors, words) if return_words else vectors
 
     def _compile(self) -> None:
-        """Descent tables: per level the (K, P, W|D) centre blocks of every parent's children.
+        """Set the descent's block size and drop any descent tables; they are built on the
+        first descent (:meth:`_tables`), so loading a tree only checks it."""
+        self.descent_chunk = slot_chunk(self.binary_, int(self.branching), self.n_features_in_)
+        self._descent: _Descent | None = None
 
-        Binary trees also keep the children's ids as (K, P) key-dtype tables and the key shift;
-        float trees keep the flat child table.
+    def _tables(self) -> _Descent:
+        """The descent tables of the fitted tree, built on first use.
+
+        Binary trees: the ``uint64`` centres of every parent's K children side by side and
+        their ids, numbered globally (root 0, then level by level), for
+        :func:`~topomap.kernels.tree.descend_binary`. Float trees: per level the (K, P, D)
+        centre blocks of every parent's children and the flat child table.
         """
+        tables = getattr(self, "_descent", None)
+        if tables is not None:
+            return tables
         k = int(self.branching)
-        d = self.n_features_in_
-        self.descent_chunk = slot_chunk(self.binary_, k, d)
-        width = -(-d // 8) * 8
-        self._levels = []
-        for c, ch in zip(self.level_centres_, self.level_children_, strict=True):
-            blocks = np.take(c, ch.T, axis=0)  # (K, P, D)
-            if self.binary_:
-                p = blocks.shape[1]
-                blocks = _padded_words(blocks.reshape(k * p, -1), width).reshape(k, p, -1)
-                dtype, shift = slot_key_dtype(width, len(c))
-                self._levels.append((blocks, np.ascontiguousarray(ch.T, dtype=dtype), shift))
-            else:
-                self._levels.append((blocks, ch.ravel().astype(np.intp), 0))
+        if self.binary_:
+            width = -(-self.n_features_in_ // 8) * 8
+            sizes = [len(c) for c in self.level_centres_]
+            start = np.cumsum([1, *sizes]).tolist()  # global id of each level's first node
+            blocks = np.empty((start[-2], k, width // 8), np.uint64)
+            ids = np.empty((start[-2], k), np.int32)
+            pairs = zip(self.level_centres_, self.level_children_, strict=True)
+            for i, (c, ch) in enumerate(pairs):
+                rows = slice(0, 1) if i == 0 else slice(start[i - 1], start[i])  # level i
+                blocks[rows] = _padded_words(c, width)[ch]
+                ids[rows] = ch + start[i]
+            tables = _Descent(blocks, ids, start[-2], width, [])
+        else:
+            levels = [
+                (np.take(c, ch.T, axis=0), ch.ravel().astype(np.intp))
+                for c, ch in zip(self.level_centres_, self.level_children_, strict=True)
+            ]
+            tables = _Descent(np.empty((0, k, 0)), np.empty((0, k), np.int32), 0, 0, levels)
+        self._descent = tables
+        return tables
 
     # -- using it -----------------------------------------------------------------------------
 
@@ -586,8 +676,9 @@ class VocabularyTree:
     def words(self, descriptors: np.ndarray) -> np.ndarray:
         """Word id of every descriptor: the leaf reached by descending the tree.
 
-        Descriptors go down in blocks (~2000), all of a block one level at a time, so the
-        cost is a few array operations per level and block, not a Python loop per descriptor.
+        Binary descriptors go down in one compiled loop, all of them one level at a time
+        (:func:`~topomap.kernels.tree.descend_binary`); float ones in blocks of rows, a few
+        array operations per level and block. Never a Python loop per descriptor.
 
         Parameters
         ----------
@@ -660,11 +751,15 @@ class VocabularyTree:
             blocks = [x[s : s + per_task] for s in range(0, len(x), per_task)]
             words = engine.map(_descend_task, blocks, shared={"tree": self})
             return np.concatenate(words)
+        tables = self._tables()
         if self.binary_:
-            x = _padded_words(x, self._levels[0][0].shape[2] * 8)
+            x = _padded_words(x, tables.width)
         out = np.empty(len(x), np.int64)
         # whole chunks per thread; below a few chunks threads cost more than they save
         n_parts = min(self._n_workers(), max(1, len(x) // (4 * self.descent_chunk)))
+        if n_parts == 1:
+            self._descend_rows(x, out, 0, len(x))
+            return out
         cuts = (
             np.linspace(0, -(-len(x) // self.descent_chunk), n_parts + 1).astype(np.intp)
             * self.descent_chunk
@@ -674,17 +769,24 @@ class VocabularyTree:
         return out
 
     def _descend_rows(self, x: np.ndarray, out: np.ndarray, start: int, stop: int) -> None:
-        """Words of rows ``start:stop`` of prepared ``x`` into ``out``, a chunk at a time."""
+        """Words of rows ``start:stop`` of prepared ``x`` into ``out``."""
+        tables = self._tables()
+        if self.binary_:
+            _tree().descend_binary(
+                x[start:stop],
+                tables.blocks,
+                tables.ids,
+                len(self.level_children_),
+                tables.first_word,
+                out[start:stop],
+            )
+            return
         k = int(self.branching)
         for s in range(start, stop, self.descent_chunk):
             xc = x[s : min(s + self.descent_chunk, stop)]
             node = np.zeros(len(xc), np.intp)
-            for blocks, child, shift in self._levels:
-                if self.binary_:
-                    ids = child if child.shape[1] == 1 else child.take(node, axis=1)
-                    node = nearest_slot_binary(xc, node, blocks, ids, shift)
-                else:
-                    node = child.take(node * k + nearest_slot_float(xc, node, blocks))
+            for blocks, child in tables.levels:
+                node = child.take(node * k + nearest_slot_float(xc, node, blocks))
             out[s : s + len(xc)] = node
 
     def transform(self, descriptors: np.ndarray, offsets: np.ndarray) -> sp.csr_matrix:
@@ -713,7 +815,7 @@ class VocabularyTree:
         """
         x = self._check_query(descriptors)
         off = _as_offsets(offsets, len(x))
-        return self._tfidf(_word_counts(self._descend(x), off, self.n_words_))
+        return self._bow(self._descend(x), off)
 
     def transform_words(
         self, descriptors: np.ndarray, offsets: np.ndarray, *, engine: Engine | None = None
@@ -733,25 +835,13 @@ class VocabularyTree:
         x = self._check_query(descriptors)
         off = _as_offsets(offsets, len(x))
         words = self._descend(x, engine)
-        return self._tfidf(_word_counts(words, off, self.n_words_)), words
+        return self._bow(words, off), words
 
-    def _tfidf(self, wc: _WordCounts) -> sp.csr_matrix:
-        """:meth:`transform` from the images' word counts."""
-        n_images = len(wc.sizes)
-        nw = self.n_words_
-        rows, cols = wc.images, wc.words
-        u = (wc.counts / wc.sizes[rows]) * self.idf_[cols]
-        keep = u > 0  # words of weight 0 carry nothing: no explicit zeros in the matrix
-        rows, cols, u = rows[keep], cols[keep], u[keep]
-        norm = np.sqrt(np.bincount(rows, weights=u * u, minlength=n_images))
-        u /= norm[rows]  # rows with entries have norm > 0
-        indptr = np.zeros(n_images + 1, np.int64)
-        np.cumsum(np.bincount(rows, minlength=n_images), out=indptr[1:])
-        idx_dtype = np.int32 if nw < 2**31 else np.int64
-        return sp.csr_matrix(
-            (u.astype(np.float32), cols.astype(idx_dtype), indptr.astype(idx_dtype)),
-            shape=(n_images, nw),
-        )
+    def _bow(self, words: np.ndarray, off: np.ndarray) -> sp.csr_matrix:
+        """:meth:`transform` from every descriptor's word and the images' offsets."""
+        indptr, indices, data = _tree().tfidf_rows(words, off, self.idf_)
+        idx_dtype = np.int32 if self.n_words_ < 2**31 else np.int64
+        return _csr(data, indices.astype(idx_dtype), indptr.astype(idx_dtype), self.n_words_)
 
     # -- files --------------------------------------------------------------------------------
 
@@ -952,7 +1042,7 @@ class VocabularyTree:
 def _descend_task(x: np.ndarray, tree: VocabularyTree) -> np.ndarray:
     """Words of checked descriptors ``x`` in one thread (a task of a distributed descent)."""
     if tree.binary_:
-        x = _padded_words(x, tree._levels[0][0].shape[2] * 8)
+        x = _padded_words(x, tree._tables().width)
     out = np.empty(len(x), np.int64)
     tree._descend_rows(x, out, 0, len(x))
     return out
@@ -961,13 +1051,15 @@ def _descend_task(x: np.ndarray, tree: VocabularyTree) -> np.ndarray:
 def _one_parent_each(children: np.ndarray, n_nodes: int) -> bool:
     """Whether the child table names every one of ``n_nodes`` nodes under exactly one parent.
 
-    Padding slots repeat a real child of the same parent, so each row's distinct ids count.
+    Padding slots repeat a real child of the same parent, so a node may appear several times,
+    but in one row only: each node records the last row naming it, and every entry must then
+    name a node whose record is its own row (ids already checked to be in range). Two passes
+    over the table; sorting every row, as the check did before, cost 5x more when loading.
     """
-    s = np.sort(children, axis=1)
-    distinct = np.ones(s.shape, bool)
-    distinct[:, 1:] = s[:, 1:] != s[:, :-1]
-    parents = np.bincount(s[distinct], minlength=n_nodes)  # ids already checked in range
-    return len(parents) == n_nodes and bool((parents == 1).all())
+    rows = np.arange(len(children), dtype=np.int32)[:, None]
+    parent = np.full(n_nodes, -1, np.int32)
+    parent[children] = rows
+    return bool((parent >= 0).all()) and bool((parent[children] == rows).all())
 
 
 # --------------------------------------------------------------------------------------------

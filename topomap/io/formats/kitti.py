@@ -8,8 +8,10 @@ import numpy as np
 
 from topomap.errors import InputError
 from topomap.io.formats.common import (
+    NO_SIDECARS,
     Frames,
     SequenceReader,
+    Sidecars,
     check_increasing,
     numeric_rows,
     read_located,
@@ -51,24 +53,20 @@ def read_kitti(
     poses: Path | None = None,
     *,
     times: Path | None = None,
-    labels: Path | None = None,
-    masks: Path | None = None,
-    depth: Path | None = None,
-    validate: bool = False,
+    sidecars: Sidecars = NO_SIDECARS,
 ) -> Sequence:
     """KITTI odometry: images (sorted) and ``poses.txt`` with one 3×4 pose per image.
 
     ``path`` is the sequence folder (images in it or in ``image_l/``, ``image_0/``,
     ``image_2/``, …) or the image folder. ``poses`` defaults to ``poses.txt`` in the sequence
     folder; ``times`` (one time per line) to its ``times.txt``, else the frame index.
-    Axes: see :func:`kitti_to_topomap` (x = tx, y = tz, z = −ty).
+    Axes: see :func:`kitti_to_topomap` (x = tx, y = tz, z = −ty). ``sidecars``: as
+    :func:`~topomap.io.formats.folder.read_image_folder`.
 
     Examples
     --------
-    >>> import tempfile, cv2, numpy as np
-    >>> d = Path(tempfile.mkdtemp())
-    >>> for n in ("000000", "000001"):
-    ...     _ = cv2.imwrite(str(d / f"{n}.png"), np.zeros((4, 4), np.uint8))
+    >>> from topomap.io.formats.common import write_test_images
+    >>> d = write_test_images(["000000", "000001"])
     >>> _ = (d / "poses.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\\n1 0 0 0 0 1 0 0 0 0 1 5\\n")
     >>> read_kitti(d).positions.tolist()
     [[0.0, 0.0, 0.0], [0.0, 5.0, 0.0]]
@@ -96,12 +94,12 @@ def read_kitti(
             check_increasing(timestamps, time_file, lambda i: f"line {lines[i]}")
         return Frames(paths, timestamps, positions, headings)
 
-    return read_located(path, frames_of, labels=labels, masks=masks, depth=depth, validate=validate)
+    return read_located(path, frames_of, sidecars)
 
 
 #: ``fmt="kitti"`` of :func:`topomap.io.sequences.read_sequence`
 READER = SequenceReader(
-    lambda p, o: read_kitti(p, o.poses, validate=o.validate, **o.sidecars()),
+    lambda p, o: read_kitti(p, o.poses, sidecars=o.sidecars()),
     "folder",
     takes_poses=True,
     description="KITTI odometry layout (poses.txt of 3x4 matrices, times.txt)",

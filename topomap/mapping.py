@@ -33,6 +33,7 @@ from topomap.region_vocabularies import fit_region_vocabularies
 from topomap.signatures import FrameData, create_signature
 from topomap.signatures.bow import TfidfBowSignature
 from topomap.similarity import (
+    approximate_knn_graph,
     context_similarity_matrix,
     dense_graph,
     knn_graph,
@@ -45,6 +46,13 @@ from topomap.types import FeatureSet, Sequence, TopoMap
 from topomap.vocabulary import VocabularyTree
 
 MERGE_METHODS = ("robust", "paper", "distance", "none")
+#: ``MapConfig.graph_search``.
+GRAPH_SEARCHES = ("auto", "exact", "approximate")
+#: ``graph_search="auto"`` searches approximately from this many frames on. Below it the
+#: exact graph costs little (1.7 CPU s at 3200 frames against 0.9 s approximate, 16.7 s
+#: against 2.7 s at 8000; ``benchmarks/bench_scale.py``) and default builds of a few
+#: thousand frames keep the maps they had before the approximate search existed.
+APPROXIMATE_FROM = 4000
 #: ``MapConfig.projection``: the sequence's own camera, or one of the feature projections.
 MAP_PROJECTIONS = ("auto", *PROJECTIONS)
 
@@ -101,11 +109,30 @@ class MapConfig:
         The community graph (§3): ``knn`` (default: each frame keeps its ``knn`` most
         similar frames, symmetrised; memory O(N k)) or ``dense`` (complete graph, paper
         parity).
+    graph_search : str
+        How the ``knn`` graph finds each frame's neighbours: ``auto`` (default: ``exact``
+        below :data:`APPROXIMATE_FROM` frames, ``approximate`` from there on when the
+        community signature declares a distance, as ``colour-histogram`` does), ``exact``
+        (every pair of frames scored: O(N^2)) or ``approximate`` (candidates from an HNSW
+        search by the signature's distance, scored exactly:
+        :func:`topomap.similarity.approximate_knn_graph`; 99.9 % of the exact graph's edges at
+        16,000 frames). A map records the search its build ran, and only when it is
+        ``approximate``: maps built by the exact search are the same files as before the
+        option existed.
     knn : int
         Neighbours per frame in ``knn`` mode. Default 50, with ``resolution`` 0.2 chosen on
         random buildings (world seeds 0-39: k 40 / 50 / 70 at resolution 0.2 gave mean ARI
         0.783 / 0.805 / 0.806, resolution 0.15 / 0.2 / 0.25 at k 50 0.798 / 0.805 / 0.782;
         ``benchmarks/bench_buildings.py``).
+    knn_path : float
+        Metres of odometry path the ``knn`` neighbours should at least span (not in the paper;
+        0 = off, the default): the graph's k is ``max(knn, ceil(knn_path / spacing))``, with
+        ``spacing`` the mean distance between consecutive frames along the odometry path
+        (:func:`knn_for`), so a run recorded at a higher frame rate keeps neighbours over the
+        same length of path. 2.78 m is what k = 50 spans on the densest training building at
+        its default 1600 frames (random building, world seed 5: 0.0557 m per frame); at 25 Hz
+        on ``freiburg`` it gives k = 226 and ARI 0.910 against 0.624 at k = 50
+        (BENCHMARKS "Scale"). Without poses k is ``knn``. Stored in a map only when > 0.
     context : int
         Temporal context (not in the paper; 0 = paper): each frame's signature is summed over
         the ``context`` frames either side before the similarity, so one frame's few visual
@@ -205,7 +232,9 @@ class MapConfig:
     vocabulary_descriptors: int = 200_000
     vocabulary_node_sample: int = 5000
     graph: str = "knn"
+    graph_search: str = "auto"
     knn: int = 50
+    knn_path: float = 0.0
     context: int = 2
     backend: str = "leiden"
     resolution: float = 0.2
@@ -244,6 +273,10 @@ class MapConfig:
             )
         if self.graph not in ("dense", "knn"):
             raise InputError(None, f"graph must be 'dense' or 'knn', got {self.graph!r}")
+        if self.graph_search not in GRAPH_SEARCHES:
+            raise InputError(
+                None, f"graph_search must be one of {GRAPH_SEARCHES}, got {self.graph_search!r}"
+            )
         if self.merge not in MERGE_METHODS:
             raise InputError(None, f"merge must be one of {MERGE_METHODS}, got {self.merge!r}")
         if not _whole(self.context) or self.context < 0:
@@ -251,6 +284,8 @@ class MapConfig:
         object.__setattr__(self, "context", int(self.context))  # 2.0 from JSON -> 2
         if not (np.isfinite(self.boundary) and self.boundary >= 0):
             raise InputError(None, f"boundary must be >= 0 metres, got {self.boundary}")
+        if not (np.isfinite(self.knn_path) and self.knn_path >= 0):
+            raise InputError(None, f"knn_path must be >= 0 metres, got {self.knn_path}")
         if not (np.isfinite(self.lead) and self.lead >= 0):
             raise InputError(None, f"lead must be >= 0 metres, got {self.lead}")
         if self.back_merge_ties not in BACK_MERGE_TIES:
@@ -283,8 +318,9 @@ class MapConfig:
     def to_dict(self) -> dict[str, Any]:
         """JSON-native dict (what maps store); :meth:`from_dict` inverts it.
 
-        ``projection`` is left out when it is ``perspective`` (what a map without it means),
-        so maps of perspective images keep the bytes they had before the field existed.
+        ``projection`` is left out when it is ``perspective`` and ``graph_search`` when it is
+        ``exact`` (what a map without them means), so maps of perspective images built by
+        the exact search keep the bytes they had before the fields existed.
 
         Examples
         --------
@@ -292,11 +328,17 @@ class MapConfig:
         False
         >>> MapConfig(projection="equirect").to_dict()["projection"]
         'equirect'
+        >>> "graph_search" in MapConfig(graph_search="exact").to_dict()
+        False
         """
         d = asdict(self)
         d["signature_params"] = [list(p) for p in self.signature_params]
         if self.projection == "perspective":
             del d["projection"]
+        if self.graph_search == "exact":
+            del d["graph_search"]
+        if self.knn_path == 0:
+            del d["knn_path"]
         return d
 
     @classmethod
@@ -313,6 +355,8 @@ class MapConfig:
         d.setdefault("lead", 0.0)
         d.setdefault("back_merge_ties", "any")
         d.setdefault("projection", "perspective")
+        d.setdefault("graph_search", "exact")
+        d.setdefault("knn_path", 0.0)
         if "signature_params" in d:
             d["signature_params"] = tuple(tuple(p) for p in d["signature_params"])
         return cls(**d)
@@ -494,6 +538,53 @@ def _plugin_signature(
     return vectors, sig.similarity, signature_to_arrays(sig)
 
 
+def knn_for(config: MapConfig, positions: np.ndarray | None) -> int:
+    """The k of the ``knn`` graph: ``config.knn``, raised to span ``config.knn_path`` metres.
+
+    Examples
+    --------
+    >>> path = np.c_[np.arange(100) * 0.01, np.zeros(100), np.zeros(100)]  # 1 cm per frame
+    >>> knn_for(MapConfig(), path), knn_for(MapConfig(knn_path=2.78), path)
+    (50, 278)
+    >>> knn_for(MapConfig(knn_path=2.78), 10 * path)  # 10 cm per frame: 28 < 50
+    50
+    """
+    if config.knn_path == 0 or positions is None or len(positions) < 2:
+        return config.knn
+    steps = np.linalg.norm(np.diff(np.asarray(positions, dtype=np.float64), axis=0), axis=1)
+    spacing = float(steps.mean())
+    if spacing <= 0:
+        return config.knn
+    return max(config.knn, min(int(np.ceil(config.knn_path / spacing)), 100_000))
+
+
+def graph_search_for(config: MapConfig, n_frames: int, metric: str | None) -> str:
+    """The search a ``knn`` graph of ``n_frames`` frames runs: ``exact`` or ``approximate``.
+
+    ``metric``: the distance the graph's signature declares (``neighbour_metric``), or None.
+
+    Examples
+    --------
+    >>> graph_search_for(MapConfig(), 1600, "l1"), graph_search_for(MapConfig(), 50_000, "l1")
+    ('exact', 'approximate')
+    >>> graph_search_for(MapConfig(), 50_000, None)  # no distance to search by
+    'exact'
+    """
+    if config.graph != "knn" or config.graph_search == "exact":
+        return "exact"
+    if metric is None:
+        if config.graph_search == "approximate":
+            raise InputError(
+                None,
+                "graph_search='approximate' needs a community signature that declares a "
+                "distance (colour-histogram does); use graph_search='exact' or 'auto'",
+            )
+        return "exact"
+    if config.graph_search == "auto" and n_frames < APPROXIMATE_FROM:
+        return "exact"
+    return "approximate"
+
+
 def _plugin_context(signatures: Any, config: MapConfig, name: str) -> Any:
     """A plugin signature's vectors averaged over the temporal context window."""
     if config.context == 0:
@@ -511,16 +602,26 @@ def _plugin_context(signatures: Any, config: MapConfig, name: str) -> Any:
 
 def _plugin_graph(
     vectors: Any, score: Any, config: MapConfig, name: str
-) -> tuple[Any, np.ndarray | None]:
-    """The similarity graph of a plugin signature's vectors (and the dense matrix, if any)."""
+) -> tuple[Any, np.ndarray | None, str]:
+    """The similarity graph of a plugin signature's vectors (and the dense matrix, if any),
+    and the search that found its neighbours."""
     in_context = _plugin_context(vectors, config, name)
+    # ``score`` is the signature's bound ``similarity``: the distance it declares, if any
+    metric = getattr(getattr(score, "__self__", None), "neighbour_metric", None)
+    search = graph_search_for(config, in_context.shape[0], metric)
+    if search == "approximate":
+        assert metric is not None  # graph_search_for searches by a declared distance only
+        graph = approximate_knn_graph(
+            np.asarray(in_context), config.knn, score, metric=metric, seed=config.seed
+        )
+        return graph, None, search
     if config.graph == "knn":
-        return knn_graph(in_context, k=config.knn, similarity=score), None
+        return knn_graph(in_context, k=config.knn, similarity=score), None, search
     s = score(in_context, in_context)
     off = ~np.eye(len(s), dtype=bool)
     similarity = np.zeros_like(s, dtype=np.float32)
     similarity[off] = positive_weights(s[off])
-    return dense_graph(similarity), similarity
+    return dense_graph(similarity), similarity, search
 
 
 def _check_sequence(seq: Sequence, config: MapConfig) -> None:
@@ -604,6 +705,9 @@ def build_map_timed(
     words: np.ndarray | None = None  # every descriptor's word, with the vocabulary tree
     signature_state = None
     own_graph = config.community_signature in ("", config.signature)
+    search = "exact"
+    # the graph's k (knn_path: a span of odometry path); the map records the config as given
+    graph_config = replace(config, knn=knn_for(config, seq.positions))
     bow = _bow_signature(config, quiet) if config.signature == "tfidf-bow" else None
     if bow is not None and bow.scoring == "balaska":
         if vocabulary is not None:  # a given tree: its words and IDF, nothing trained
@@ -618,7 +722,8 @@ def build_map_timed(
             similarity = context_similarity_matrix(signatures, config.context)
             graph = dense_graph(similarity)
         elif own_graph:
-            graph = knn_graph(signatures, k=config.knn, context=config.context)
+            search = graph_search_for(config, len(seq), None)  # no distance on the BoW
+            graph = knn_graph(signatures, k=graph_config.knn, context=config.context)
     else:
         params = dict(config.signature_params)
         signatures, score, signature_state = _plugin_signature(
@@ -626,13 +731,18 @@ def build_map_timed(
         )
         lap("signature")
         if own_graph:
-            graph, similarity = _plugin_graph(signatures, score, config, config.signature)
+            graph, similarity, search = _plugin_graph(
+                signatures, score, graph_config, config.signature
+            )
     if not own_graph:
         # the communities come from a descriptor of their own (a place, not a view)
         vectors, score, _ = _plugin_signature(
             seq, features, config.community_signature, {}, quiet, engine
         )
-        graph, similarity = _plugin_graph(vectors, score, config, config.community_signature)
+        graph, similarity, search = _plugin_graph(
+            vectors, score, graph_config, config.community_signature
+        )
+    config = replace(config, graph_search=search)  # the map records the search it ran
     lap("graph")
 
     comm = consensus_communities(

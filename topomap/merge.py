@@ -509,6 +509,17 @@ def _diameter(x: np.ndarray) -> float:
     return float(pdist(x).max()) if len(x) > 1 else 0.0
 
 
+#: Cosine of two frames' directions of travel below which they are driven opposite ways.
+_ANTIPARALLEL = -0.8
+
+
+def _directions(x: np.ndarray) -> np.ndarray:
+    """(N, D) unit directions of travel along the positions (zero where the robot stands)."""
+    d = np.gradient(x, axis=0) if x.shape[0] > 1 else np.zeros_like(x)
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    return d
+
+
 def _path_weights(x: np.ndarray) -> np.ndarray:
     """Path length each frame stands for: half of each adjacent step."""
     if len(x) < 2:
@@ -737,8 +748,7 @@ def _merge_robust(
     s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))]  # path length
     allowed = np.minimum(prm["offset_fraction"] * extents, prm["max_offset"])
     casts = (extents >= prm["min_extent"]) & (allowed > 0)
-    heading = np.gradient(x, axis=0) if p.size > 1 else np.zeros_like(x)
-    heading /= np.maximum(np.linalg.norm(heading, axis=1, keepdims=True), 1e-12)
+    heading = _directions(x)
 
     # median[a, b]: path-weighted median distance from a's frames to b's nearest frame, only
     # computed where a may link to b (a casts links, b is at least as large); distances beyond
@@ -792,7 +802,7 @@ def _merge_robust(
         ok = dd <= allowed[owner]
         gaps[:, b] = _weighted_medians(gap[ok], w[ok], owner[ok], n_pieces)
         anti = counters[owner] & (d <= cap[owner])
-        anti &= np.einsum("ij,ij->i", heading[frames], heading[j]) < -0.8
+        anti &= np.einsum("ij,ij->i", heading[frames], heading[j]) < _ANTIPARALLEL
         cnt = np.minimum(cap, floor)
         if prm["counter_drift"] > 0 and anti.any():
             driven = _weighted_medians(gap[anti], w[anti], owner[anti], n_pieces)
@@ -1087,8 +1097,7 @@ def _bridges(
     for k, j in zip(*np.nonzero(keep), strict=True):
         parent[find(int(k))] = find(n_c + int(j))
     samples = _path_samples(p, x, contact / 4)
-    heading = np.gradient(x, axis=0) if p.size > 1 else np.zeros_like(x)
-    heading /= np.maximum(np.linalg.norm(heading, axis=1, keepdims=True), 1e-12)
+    heading = _directions(x)
     made = np.zeros_like(keep)
     kc, kg = np.nonzero(candidates)
     for i in np.lexsort((kg, kc, -overlap[kc, kg])):
@@ -1107,7 +1116,7 @@ def _bridges(
             far = np.isfinite(d) & ~near
             if far.any():  # a pass the other way may lie farther off (drift, keeping right)
                 cos = np.einsum("ij,ij->i", heading[small[far]], heading[big[nn[far]]])
-                near[np.flatnonzero(far)[cos < -0.8]] = True
+                near[np.flatnonzero(far)[cos < _ANTIPARALLEL]] = True
             if np.mean(near) < along:
                 continue
         made[k, j] = True
